@@ -14,11 +14,11 @@ import time
 
 import numpy as np
 
-from idkit.certification import RiccatiProblem
+from idkit.certification.problem import RiccatiProblem
 from idkit.errors import SolverError
-from idkit.exact import riccati_certificate
-from idkit.lmi import solve_lmi
-from idkit.riccati import solve_riccati
+from idkit.certification.exact import riccati_certificate
+from idkit.certification.lmi import solve_lmi
+from idkit.certification.riccati import solve_riccati
 
 
 def chain(n: int) -> RiccatiProblem:

@@ -13,7 +13,7 @@
    final RMSE and the parameter errors.
 2. ehs_pump physical form, 20 s at 2 ms (data/ehs_random.csv): the default
    free set (8 of Section 4's 10; C_cpil and b4 fixed, see
-   ``idkit.identify.default_fixed``) from a start 20-35 % off, target <= 10 s;
+   ``idkit.identification.estimator.default_fixed``) from a start 20-35 % off, target <= 10 s;
    and Section 4's 10 with ``allow_unidentifiable`` (does not converge: b4
    and C_cpil run to their bounds; reported, not a target).
 """
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from idkit.csvlog import read_log
-from idkit.identify import identify, make_dataset
+from idkit.identification.logs import read_log
+from idkit.identification.estimator import identify, make_dataset
 from idkit.models import get_model
 
 DATA = Path(__file__).resolve().parents[1] / "data"

@@ -1,7 +1,7 @@
 """Benchmark of the Monte Carlo layer on the sun2018 scenario (002, Section 4).
 
 1,000 closed-loop samples of 20 s at 1 ms (theta1, theta2 normal around the design values with
-10 % standard deviations; k1, k2 uniform in [1.5, 2.5]), run by :func:`idkit.montecarlo.run_local`
+10 % standard deviations; k1, k2 uniform in [1.5, 2.5]), run by :func:`idkit.simulation.montecarlo.run_local`
 (one compiled closed loop mapped over the samples, 10 chunks, 2 threads).  Target: <= 30 s on the
 2-core machine.  The compile time (once, cached) is reported separately.  With ``--dask`` the same
 samples also run on a LocalCluster of 2 worker processes and the results are checked equal.
@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from idkit.montecarlo import ParameterDistribution, RunSpec, draw_samples, run_dask, run_local, summarize
+from idkit.simulation.montecarlo import ParameterDistribution, RunSpec, draw_samples, run_dask, run_local, summarize
 
 
 def main() -> None:

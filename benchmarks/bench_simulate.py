@@ -16,9 +16,9 @@ import time
 import casadi as ca
 import numpy as np
 
-from idkit.closedloop import assemble
+from idkit.simulation.closedloop import assemble
 from idkit.scenario import load_design
-from idkit.simulate import initial_state, parameter_vector, simulate_run, simulate_samples
+from idkit.simulation.runner import initial_state, parameter_vector, simulate_run, simulate_samples
 
 
 def python_rk4(run) -> np.ndarray:
@@ -88,7 +88,7 @@ def main() -> None:
     simulate_run(run)  # warm the compile cache (compile time reported below)
     import shutil
 
-    from idkit.compile import cache_dir
+    from idkit.simulation.compile import cache_dir
 
     shutil.rmtree(cache_dir(), ignore_errors=True)
     first = simulate_run(run)

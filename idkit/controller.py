@@ -18,9 +18,9 @@ from typing import Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .errors import ModelError
-from .model import Delay, Model, Signal, _check_free, _check_name, _make_delay
-from .parameters import Parameter, ParameterTable
+from idkit.errors import ModelError
+from idkit.model import Delay, Model, Signal, _check_free, _check_name, _make_delay
+from idkit.parameters import Parameter, ParameterTable
 
 __all__ = ["Controller", "ControllerBuilder"]
 

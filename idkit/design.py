@@ -18,7 +18,7 @@ import typing
 from pathlib import Path
 from typing import Any, Mapping, Sequence, TypeVar
 
-from .errors import DesignError
+from idkit.errors import DesignError
 
 __all__ = ["read_toml", "parse_design", "apply_overrides", "design_to_dict", "parse_value", "positive", "nonnegative",
            "one_of"]

@@ -27,8 +27,8 @@ from typing import Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .errors import ModelError
-from .parameters import Parameter, ParameterTable
+from idkit.errors import ModelError
+from idkit.parameters import Parameter, ParameterTable
 
 __all__ = ["Signal", "Delay", "Model", "ModelBuilder", "linearize"]
 

@@ -12,7 +12,7 @@ from typing import Iterable, Iterator, Literal, Mapping, Sequence
 
 import numpy as np
 
-from .errors import ModelError
+from idkit.errors import ModelError
 
 __all__ = ["Parameter", "ParameterTable", "ValidationIssue"]
 

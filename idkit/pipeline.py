@@ -33,8 +33,8 @@ from pathlib import Path
 from typing import Any, Callable, Literal, Mapping
 
 
-from .errors import DataError, DesignError
-from .jsonio import staged_directory, write_json_atomic
+from idkit.errors import DataError, DesignError
+from idkit.jsonio import staged_directory, write_json_atomic
 
 __all__ = ["Identify", "DesignRef", "Simulate", "MonteCarlo", "Report", "Pipeline", "PipelineResult",
            "load_pipeline", "run_pipeline", "intervals_from_result"]
@@ -54,7 +54,7 @@ def _nonneg_int(v: int) -> str | None:
 
 @dataclass(frozen=True)
 class Identify:
-    """Step 1: grey-box identification from a CSV log (see :func:`idkit.identify.identify`)."""
+    """Step 1: grey-box identification from a CSV log (see :func:`idkit.identification.estimator.identify`)."""
 
     model: str
     data: str
@@ -138,7 +138,7 @@ def load_pipeline(path: str | Path, overrides: tuple[str, ...] | list[str] = ())
     DesignError
         Missing file, bad TOML, unknown key, wrong type, missing value.
     """
-    from .design import apply_overrides, parse_design, read_toml
+    from idkit.design import apply_overrides, parse_design, read_toml
 
     data = apply_overrides(read_toml(path), list(overrides), file=str(path))
     return parse_design(data, Pipeline, file=str(path))
@@ -199,9 +199,9 @@ def _set_dotted(data: dict[str, Any], dotted: str, values: Mapping[str, float], 
 
 
 def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None]) -> dict[str, Any]:
-    from .csvlog import read_log
-    from .identify import identify, make_dataset
-    from .models import get_model
+    from idkit.identification.logs import read_log
+    from idkit.identification.estimator import identify, make_dataset
+    from idkit.models import get_model
 
     try:
         model = get_model(cfg.model, **dict(cfg.options))
@@ -249,10 +249,10 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     DesignError, DataError
         Bad pipeline, design or log (nothing is written).
     """
-    from .certify import certify
-    from .montecarlo import RunSpec, draw_samples, parameter_distribution, run_dask, run_local, summarize
-    from .report import write_report
-    from .simulate import simulate_run
+    from idkit.certification.certify import certify
+    from idkit.simulation.montecarlo import RunSpec, draw_samples, parameter_distribution, run_dask, run_local, summarize
+    from idkit.reporting.report import write_report
+    from idkit.simulation.runner import simulate_run
 
     def _log(msg: str) -> None:
         (log or (lambda m: print(m, file=sys.stderr, flush=True)))(msg)
@@ -268,8 +268,8 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     timings: dict[str, float] = {}
 
     # validate the design before the (long) identification
-    from .design import apply_overrides, parse_design, read_toml
-    from .scenario import load_scenario
+    from idkit.design import apply_overrides, parse_design, read_toml
+    from idkit.scenario import load_scenario
 
     design_file = _resolve(base, cfg.design.file)
     design_data = apply_overrides(read_toml(design_file), list(cfg.design.overrides), file=design_file)

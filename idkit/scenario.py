@@ -7,7 +7,7 @@ A scenario module (``idkit/scenarios/<name>.py``) exposes
 * ``runs(design) -> list[Run]``: the closed loops to simulate (the paper's
   controller and its baselines);
 * optionally ``certification(design, identified=None) -> CertificationProblem``
-  (see :mod:`idkit.certification`).
+  (see :mod:`idkit.certification.problem`).
 
 Scenario modules are imported lazily by name through :func:`load_scenario`.
 """
@@ -20,10 +20,10 @@ from typing import Mapping
 
 import casadi as ca
 
-from .controller import Controller
-from .errors import DesignError
-from .model import Model
-from .references import ReferenceSpec
+from idkit.controller import Controller
+from idkit.errors import DesignError
+from idkit.model import Model
+from idkit.references import ReferenceSpec
 
 __all__ = ["Constraint", "Run", "SCENARIOS", "load_scenario", "load_design"]
 
@@ -116,7 +116,7 @@ def load_design(path: str, overrides: list[str] | tuple[str, ...] = ()) -> tuple
         For a missing file, bad TOML, an unknown scenario, an unknown key, a
         wrong type or a missing value.
     """
-    from .design import apply_overrides, parse_design, read_toml
+    from idkit.design import apply_overrides, parse_design, read_toml
 
     data = apply_overrides(read_toml(path), list(overrides), file=path)
     name = data.get("scenario")

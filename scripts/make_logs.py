@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from idkit.models import get_model
-from idkit.openloop import simulate
+from idkit.identification.openloop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"

@@ -30,10 +30,10 @@ ROOT = Path.cwd().parent if Path.cwd().name == "notebooks" else Path.cwd()
 DESIGN = ROOT / "design"
 print("fast mode" if FAST else "full mode", "- repository", ROOT)'''
 
-HELPERS = '''from idkit.certify import certify
+HELPERS = '''from idkit.certification.certify import certify
 from idkit.scenario import load_design
-from idkit.simulate import simulate_run
-from idkit.tables import conditions_table, metrics_table'''
+from idkit.simulation.runner import simulate_run
+from idkit.reporting.tables import conditions_table, metrics_table'''
 
 
 def _nb(cells: list) -> nbformat.NotebookNode:
@@ -59,7 +59,7 @@ def sun2018() -> nbformat.NotebookNode:
 Paper 002 (Int. J. Fuzzy Syst. 2018), Section 4, example (34): barrier Lyapunov functions keep
 |x1|, |x2| below k_c1 = k_c2 = 1.5 while y tracks 0.5 cos 2t, with state delays tau1 = 1 s,
 tau2 = 2 s.  This notebook simulates the closed loop of `design/sun2018_blf.toml`, checks
-Theorem 1's conditions with `idkit.certify`, and runs a Monte Carlo over the plant parameters and
+Theorem 1's conditions with `idkit.certification.certify`, and runs a Monte Carlo over the plant parameters and
 the gains.  Everything below is measured by idkit; the verdicts are not tuned."""),
         code(SETUP),
         code(HELPERS),
@@ -99,7 +99,7 @@ conditions_table(cert)'''),
 Plant parameters theta1, theta2 normal with 10 % standard deviation (an assumption of this
 notebook: the paper gives no identification) and gains k1, k2: from the certified box when there
 is one, otherwise uniform in +/-25 % around the design (stated as uncertified)."""),
-        code('''from idkit.montecarlo import ParameterDistribution, RunSpec, draw_samples, run_local, summarize
+        code('''from idkit.simulation.montecarlo import ParameterDistribution, RunSpec, draw_samples, run_local, summarize
 
 N = 16 if FAST else 300
 box = cert["gain_set"].get("box") or {}
@@ -162,13 +162,13 @@ def li2020() -> nbformat.NotebookNode:
 # Li et al. 2020: piezoelectric actuator with Bouc-Wen hysteresis
 
 Paper 000.  Two steps: identify the Bouc-Wen model from the bundled log
-`data/piezo_multisine.csv` (`idkit.identify`, M fixed to 1 since only ratios to M are
+`data/piezo_multisine.csv` (`idkit.identification.estimator`, M fixed to 1 since only ratios to M are
 identifiable), then simulate the state-feedback design `design/li2020_piezo_sf.toml` and check
 its Remark 4/5 conditions."""),
         code(SETUP),
         code(HELPERS),
-        code('''from idkit.csvlog import read_log
-from idkit.identify import identify, make_dataset
+        code('''from idkit.identification.logs import read_log
+from idkit.identification.estimator import identify, make_dataset
 from idkit.models import get_model
 
 model = get_model("piezo_boucwen", input="u")

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from idkit import scenario as scenario_mod
-from idkit.certification import CertificationProblem, RiccatiProblem
-from idkit.certify import box_leaves, certify, verify_box, verify_certificate
-from idkit.cli import main as idkit_main
-from idkit.conditions import Condition
+from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.certification.certify import box_leaves, certify, verify_box, verify_certificate
+from idkit.cli.main import main as idkit_main
+from idkit.certification.conditions import Condition
 
 A2 = np.array([[0.0, 1.0], [0.0, 0.0]])
 B2 = np.array([[0.0], [1.0]])
@@ -71,7 +71,7 @@ def test_tampered_P_fails(cert):
     t = copy.deepcopy(cert)
     t["riccati"][0]["exact"]["P"][0][0] = "2"
     t["riccati"][0]["P"][0][0] = 2.0
-    from idkit.certify import canonical_hash
+    from idkit.certification.certify import canonical_hash
     t["integrity"]["sha256"] = canonical_hash(t)  # even with a recomputed hash the exact re-check fails
     probs = verify_certificate(t)
     assert probs and any("lqr" in p for p in probs)
@@ -81,7 +81,7 @@ def test_tampered_verdict_fails(cert):
     t = copy.deepcopy(cert)
     t["verdict"] = "refuted"
     assert verify_certificate(t)
-    from idkit.certify import canonical_hash
+    from idkit.certification.certify import canonical_hash
     t["integrity"]["sha256"] = canonical_hash(t)
     assert any("verdict" in p for p in verify_certificate(t))
 
@@ -89,7 +89,7 @@ def test_tampered_verdict_fails(cert):
 def test_tampered_box_fails(cert):
     t = copy.deepcopy(cert)
     t["gain_set"]["leaves"] = t["gain_set"]["leaves"][:-1]
-    from idkit.certify import canonical_hash
+    from idkit.certification.certify import canonical_hash
     t["integrity"]["sha256"] = canonical_hash(t)
     assert any("tile" in p for p in verify_certificate(t))
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from idkit.csvlog import parse_mapping, read_log, signal_columns
+from idkit.identification.logs import parse_mapping, read_log, signal_columns
 from idkit.errors import DataError
 
 

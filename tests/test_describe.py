@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import csv
 
-from idkit.cli import main
+from idkit.cli.main import main
 from idkit.models import MODELS, get_model
 from idkit.parameters import Parameter, ParameterTable
 

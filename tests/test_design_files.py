@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from idkit.cli import main
+from idkit.cli.main import main
 from idkit.errors import DesignError
 from idkit.scenario import SCENARIOS, load_design
 
@@ -68,7 +68,7 @@ def test_overrides_are_validated(tmp_path):
 
 def test_simulate_cli_writes_outputs(tmp_path):
     out = tmp_path / "sim"
-    proc = subprocess.run([sys.executable, "-m", "idkit.cli", "simulate", str(ROOT / "design/sun2018_blf.toml"),
+    proc = subprocess.run([sys.executable, "-m", "idkit.cli.main", "simulate", str(ROOT / "design/sun2018_blf.toml"),
                            "--out", str(out), "--set", "simulation.t_final=2.0"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     for f in ("metrics.json", "trajectory.csv", "outputs.png", "tracking_error.png", "control_input.png",

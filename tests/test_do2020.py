@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 
-from idkit.conditions import check_point
+from idkit.certification.conditions import check_point
 from idkit.controllers.do2020 import (A_CHAIN, B_CHAIN, IT2FNNSpec, compared_control1, conditions_control1,
                                       conditions_control2, control1, control2, it2fnn_firing, it2fnn_output,
                                       it2fnn_regressor, passive, riccati_M_control1, riccati_M_control2,
@@ -164,7 +164,7 @@ def test_design_files_parse_and_certification_findings():
 
 
 def test_short_closed_loop_is_finite_and_force_bounded():
-    simulate = pytest.importorskip("idkit.simulate")
+    simulate = pytest.importorskip("idkit.simulation.runner")
     d = sc2.Design(scenario=sc2.NAME, simulation=sc1.Simulation(t_final=0.3, roads=("bump",)))
     for run in sc2.runs(d):
         res = simulate.simulate_run(run, compile=False)

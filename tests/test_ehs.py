@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from idkit.conditions import ARB, FLOAT, check_box, check_point, exact_arb
+from idkit.certification.conditions import ARB, FLOAT, check_box, check_point, exact_arb
 from idkit.controllers import ehs as C
 from idkit.design import parse_design, read_toml
 from idkit.errors import DataError, DesignError, ModelError
@@ -163,7 +163,7 @@ def test_condition_on_a_gain_box() -> None:
 
 # ---------------------------------------------------------------------------- observer on a log
 def _log(T: float = 1.0, dt: float = 0.002) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    from idkit.openloop import simulate
+    from idkit.identification.openloop import simulate
 
     m = E.build("physical")
     t = np.arange(0, T, dt)
@@ -252,7 +252,7 @@ def test_design_errors() -> None:
 @pytest.mark.parametrize("name", DESIGNS)
 def test_short_closed_loop(name: str) -> None:
     """Short horizon, all three controllers: finite signals, physical pressures, stroke respected."""
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     d = _design(name)
     d = replace(d, simulation=replace(d.simulation, t_final=0.4, transient=0.1))
@@ -270,7 +270,7 @@ def test_short_closed_loop(name: str) -> None:
 
 def test_x3d_dot_is_the_derivative_of_x3d() -> None:
     """Along a closed-loop trajectory (observer at the truth), x3d_dot matches d/dt x3d numerically."""
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     d = _design(DESIGNS[1])
     d = replace(d, simulation=replace(d.simulation, t_final=0.5, record_every=1, controllers=("ibs",)))
@@ -288,7 +288,7 @@ def test_design_step_is_converged_for_the_mismatched_sine():
     import numpy as np
 
     from idkit.scenario import load_design
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     mismatch = ["plant.M=11.0", "plant.b23=350", "plant.b4=400", "plant.V10=4.1e-4", "plant.C_cli=1.2e-10",
                 "plant.beta_e=4e8", "plant.D1=6.2e-7", "simulation.t_final=0.1", "simulation.record_every=1",

@@ -188,7 +188,7 @@ def test_linear_split_is_exact(form: str) -> None:
 
 def test_open_loop_log_generation() -> None:
     """The identification developer's use: a short open-loop random-input record at 2 ms is finite."""
-    from idkit.openloop import simulate
+    from idkit.identification.openloop import simulate
 
     m = E.build("physical")
     t = np.arange(0, 0.4, 0.002)

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from idkit.exact import (check_riccati_certificate, exact_hurwitz, exact_positive_definite, hamiltonian_axis_proof,
+from idkit.certification.exact import (check_riccati_certificate, exact_hurwitz, exact_positive_definite, hamiltonian_axis_proof,
                          rationalize, riccati_certificate)
-from idkit.riccati import solve_riccati
-from idkit.certification import RiccatiProblem
+from idkit.certification.riccati import solve_riccati
+from idkit.certification.problem import RiccatiProblem
 
 A2 = np.array([[0.0, 1.0], [0.0, 0.0]])
 B2 = np.array([[0.0], [1.0]])

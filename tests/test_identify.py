@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from idkit.csvlog import Log
+from idkit.identification.logs import Log
 from idkit.errors import DataError, UnidentifiableError
-from idkit.identify import estimate_noise, identifiability, identify, make_dataset
+from idkit.identification.estimator import estimate_noise, identifiability, identify, make_dataset
 from idkit.model import ModelBuilder
 from idkit.models import get_model
-from idkit.openloop import simulate
+from idkit.identification.openloop import simulate
 
 TRUE = {"D": 0.15, "F": 1.0, "mu1": 1.0, "mu2": 1.0, "beta": 1.0, "chi": 0.5}
 START = {"D": 0.2, "F": 1.2, "mu1": 0.8, "mu2": 1.2, "beta": 1.3, "chi": 0.4}

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from idkit.cli import main
+from idkit.cli.main import main
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 PIEZO = ["--model", "piezo_boucwen", "--option", "input=u"]

@@ -9,12 +9,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from idkit.csvlog import Log
+from idkit.identification.logs import Log
 from idkit.errors import UnidentifiableError
-from idkit.identify import _covariance, default_fixed, identify, make_dataset
-from idkit.identify_baseline import format_baseline, online_baseline
+from idkit.identification.estimator import _covariance, default_fixed, identify, make_dataset
+from idkit.identification.baseline import format_baseline, online_baseline
 from idkit.models import get_model
-from idkit.openloop import OpenLoop, simulate
+from idkit.identification.openloop import OpenLoop, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 from make_logs import EHS_NOISE, ehs_random_input  # noqa: E402

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from idkit.errors import DataError
-from idkit.inputs import choose_hold, evaluate, near_nyquist_fraction, stage_values
+from idkit.identification.inputs import choose_hold, evaluate, near_nyquist_fraction, stage_values
 
 
 def _multisine(n=256, dt=0.01, seed=0):

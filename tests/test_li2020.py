@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from idkit.conditions import Condition, check_point
+from idkit.certification.conditions import Condition, check_point
 from idkit.controller import ControllerBuilder
 from idkit.controllers import li2020 as L
 from idkit.errors import ModelError
@@ -246,7 +246,7 @@ def test_kappa1_c1_and_omega_by_hand():
     assert om["V2_0"] == pytest.approx(v20, rel=1e-12)
     assert om["radius"] == pytest.approx(math.sqrt(2 * (v20 + c1 / 1e-6)), rel=1e-9)
     # the same formulas in ball arithmetic
-    from idkit.conditions import ARB, exact_arb
+    from idkit.certification.conditions import ARB, exact_arb
     ball = L.omega_radius({k: exact_arb(x) for k, x in v.items()}, ARB)["radius"]
     assert float(ball.lower()) <= om["radius"] * (1 + 1e-12) and float(ball.upper()) >= om["radius"] * (1 - 1e-12)
 
@@ -300,7 +300,7 @@ def test_certification_problems():
 # ------------------------------------------------------------------------------------------- closed loop
 @pytest.mark.parametrize("toml", [SF_TOML, OF_TOML])
 def test_short_closed_loop_is_finite_and_respects_saturation(toml):
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     mod, d = load_design(toml, ["simulation.t_final=0.5", "simulation.transient=0.25"])
     bound = theta_bound(d.plant.beta, d.plant.chi, d.plant.n)
@@ -324,7 +324,7 @@ def test_short_closed_loop_is_finite_and_respects_saturation(toml):
 @pytest.mark.slow
 @pytest.mark.parametrize("toml", [SF_TOML, OF_TOML])
 def test_full_horizon_runs_are_finite(toml):
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     mod, d = load_design(toml)
     for run in mod.runs(d):

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from idkit.certification import RiccatiProblem
-from idkit.lmi import LMI_DOES_NOT_PROVE, solve_lmi
-from idkit.riccati import solve_riccati
+from idkit.certification.problem import RiccatiProblem
+from idkit.certification.lmi import LMI_DOES_NOT_PROVE, solve_lmi
+from idkit.certification.riccati import solve_riccati
 
 A2 = np.array([[0.0, 1.0], [0.0, 0.0]])
 B2 = np.array([[0.0], [1.0]])

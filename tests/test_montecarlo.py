@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from idkit.errors import DataError, DesignError
-from idkit.montecarlo import (ProgressBar, RunSpec, Samples, draw_samples,
+from idkit.simulation.montecarlo import (ProgressBar, RunSpec, Samples, draw_samples,
                               parameter_distribution, run_dask, run_local, split_samples, summarize)
 
 SUN = "design/sun2018_blf.toml"
@@ -113,7 +113,7 @@ def test_local_matches_single_runs(sun_study):
     """Mapped samples agree with one-at-a-time runs, and the fractions with a direct count."""
     from dataclasses import replace
 
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     spec, samples, local = sun_study
     run = spec.build()
@@ -159,7 +159,7 @@ def test_process_pool_matches_local(sun_study):
 def test_sampling_keeps_tiny_variances_beside_huge_ones():
     # variances 1e-22 and 1e13 in one covariance (as the EHS identification gives): the sample
     # standard deviations must match both
-    from idkit.montecarlo import ParameterDistribution, draw_samples
+    from idkit.simulation.montecarlo import ParameterDistribution, draw_samples
 
     sd = np.array([1e-11, 2.4e-6, 3e6])
     R = np.array([[1.0, 0.3, -0.2], [0.3, 1.0, 0.1], [-0.2, 0.1, 1.0]])

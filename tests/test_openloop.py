@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from idkit.inputs import evaluate
+from idkit.identification.inputs import evaluate
 from idkit.models import get_model
-from idkit.openloop import OpenLoop, choose_substeps, simulate
+from idkit.identification.openloop import OpenLoop, choose_substeps, simulate
 
 
 def _log(n=801, dt=2.5e-3, seed=3):

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from idkit.cli import main as cli_main
+from idkit.cli.main import main as cli_main
 from idkit.errors import DesignError
 from idkit.pipeline import load_pipeline, run_pipeline
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from idkit.certification import RiccatiProblem
+from idkit.certification.problem import RiccatiProblem
 from idkit.errors import ModelError
-from idkit.riccati import hinf_norm, matrix_sign, riccati_residual, solve_riccati, structured_conditions
+from idkit.certification.riccati import hinf_norm, matrix_sign, riccati_residual, solve_riccati, structured_conditions
 
 A2 = np.array([[0.0, 1.0], [0.0, 0.0]])
 B2 = np.array([[0.0], [1.0]])

@@ -9,7 +9,7 @@ import pytest
 from numpy.polynomial import polynomial as npoly
 from scipy.integrate import solve_ivp
 
-from idkit.closedloop import assemble
+from idkit.simulation.closedloop import assemble
 from idkit.controller import ControllerBuilder
 from idkit.design import parse_design, read_toml
 from idkit.errors import ModelError
@@ -17,7 +17,7 @@ from idkit.model import ModelBuilder
 from idkit.references import ReferenceSpec
 from idkit.scenario import Run
 from idkit.scenarios import sun2018
-from idkit.simulate import simulate_run, simulate_samples
+from idkit.simulation.runner import simulate_run, simulate_samples
 
 
 def _delay_plant(tau, a=-1.0, tau_min=None, tau_max=None):
@@ -100,7 +100,7 @@ def _sun_run(t_final=20.0, dt=1e-3):
 def _method_of_steps(run, t_eval):
     """Independent reference: DOP853 on [m, m+1] intervals with dense output as history."""
     cl = assemble(run)
-    from idkit.simulate import initial_state, parameter_vector
+    from idkit.simulation.runner import initial_state, parameter_vector
 
     f = ca.Function("f", [cl.t, cl.z, cl.P, cl.dval, cl.drate], [cl.zdot])
     P = parameter_vector(run)
@@ -260,7 +260,7 @@ def test_sun2018_factored_grid_basis_equals_the_25_rule_grid():
 
 def test_runs_without_a_c_compiler(monkeypatch):
     # no compiler on the machine: the blocks run in CasADi's virtual machine, same numbers
-    import idkit.compile as comp
+    import idkit.simulation.compile as comp
 
     run = _sun_run(0.5)
     ref = simulate_run(run, compile=True)

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from idkit.conditions import FLOAT, check_point
+from idkit.certification.conditions import FLOAT, check_point
 from idkit.controllers import teleop as T
 from idkit.design import parse_design, read_toml
 from idkit.errors import DesignError
@@ -194,7 +194,7 @@ def _short(design, t_final=0.3):
 
 
 def test_short_closed_loop_and_delay_buffer(design):
-    from idkit.simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     run = S.runs(_short(design))[0]
     res = simulate_run(run, compile=False)

@@ -70,7 +70,7 @@ Its IT2FNN is the same as the proposed one.
 
 Riccati-like equations (20) and (41)
 ------------------------------------
-As :class:`idkit.certification.RiccatiProblem` ``A^T P + P A + P M P + Q = 0``
+As :class:`idkit.certification.problem.RiccatiProblem` ``A^T P + P A + P M P + Q = 0``
 with ``A`` the integrator chain above (the proof, (28), differentiates
 ``e^T P e`` with ``A``, the ``K^T e`` part being cancelled by ``u1``) and
 
@@ -92,11 +92,11 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ..certification import RiccatiProblem
-from ..conditions import Condition, Ops
-from ..controller import Controller, ControllerBuilder
-from ..errors import ModelError
-from ..model import Model
+from idkit.certification.problem import RiccatiProblem
+from idkit.certification.conditions import Condition, Ops
+from idkit.controller import Controller, ControllerBuilder
+from idkit.errors import ModelError
+from idkit.model import Model
 
 __all__ = [
     "IT2FNNSpec", "it2fnn_firing", "it2fnn_regressor", "it2fnn_output",

@@ -8,7 +8,7 @@ Contents
 * :func:`dbs_controller` -- a direct adaptive backstepping baseline in the
   spirit of 004's ref. [19] (form documented in its docstring);
 * :func:`conditions` -- the paper's gain conditions (k3 and l3 bounds of (23)
-  and Theorem 1, ``v_i`` of (25)) as :class:`~idkit.conditions.Condition`
+  and Theorem 1, ``v_i`` of (25)) as :class:`~idkit.certification.conditions.Condition`
   margins, bounded rigorously over a parameter box;
 * :func:`run_observer_on_log` -- the observer (28)-(31) alone, run on a
   logged ``x, v, P1, P2, u`` record (the baseline printed beside the batch
@@ -58,12 +58,12 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ..conditions import Condition, Ops
-from ..controller import Controller, ControllerBuilder
-from ..blocks import log_sigmoid
-from ..errors import DataError, ModelError
-from ..model import Model
-from ..models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, friction_tanh, lip_terms
+from idkit.certification.conditions import Condition, Ops
+from idkit.controller import Controller, ControllerBuilder
+from idkit.blocks import log_sigmoid
+from idkit.errors import DataError, ModelError
+from idkit.model import Model
+from idkit.models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, friction_tanh, lip_terms
 
 __all__ = [
     "ESTIMATES", "IBS_GAINS", "OBSERVER_GAINS", "PID_GAINS", "DBS_GAINS", "gamma_bound", "observer_equations",

@@ -58,11 +58,11 @@ from typing import Any, Mapping, Sequence
 
 import casadi as ca
 
-from ..blocks import saturation, smooth_sign
-from ..conditions import ARB, FLOAT, Condition, Ops, at_arb_precision, exact_arb
-from ..controller import Controller, ControllerBuilder
-from ..errors import ModelError
-from ..model import Model
+from idkit.blocks import saturation, smooth_sign
+from idkit.certification.conditions import ARB, FLOAT, Condition, Ops, at_arb_precision, exact_arb
+from idkit.controller import Controller, ControllerBuilder
+from idkit.errors import ModelError
+from idkit.model import Model
 
 __all__ = [
     "SF_GAINS", "SF_INITIAL", "OF_GAINS", "OF_INITIAL", "TDE_DELAY",

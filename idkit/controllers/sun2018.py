@@ -26,10 +26,10 @@ from typing import Sequence
 
 import casadi as ca
 
-from ..blocks import safe_sinc
-from ..conditions import Condition
-from ..controller import Controller, ControllerBuilder
-from ..model import Model
+from idkit.blocks import safe_sinc
+from idkit.certification.conditions import Condition
+from idkit.controller import Controller, ControllerBuilder
+from idkit.model import Model
 
 __all__ = ["fuzzy_basis_1d", "fuzzy_basis_grid", "build_controller", "conditions", "ultimate_bound"]
 
@@ -142,7 +142,7 @@ def build_controller(plant: Model, centres: Sequence[float] = (-1.5, -0.75, 0.0,
     return cb.build(measured=["x1", "x2"])
 
 
-def ultimate_bound(v: dict, ops) -> object:  # noqa: ANN001 - ops is idkit.conditions.Ops
+def ultimate_bound(v: dict, ops) -> object:  # noqa: ANN001 - ops is idkit.certification.conditions.Ops
     """Theorem 1's bound ``sqrt(2 c / b)`` on ``|z1|`` with b, c of eq. (33).
 
     ``b = min(k1 pi / kb1^2, k2 pi / kb2^2, gamma / 2)``;

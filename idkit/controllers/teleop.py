@@ -53,10 +53,10 @@ from typing import Any, Mapping, Sequence
 
 import casadi as ca
 
-from ..conditions import Condition, Ops
-from ..controller import Controller, ControllerBuilder
-from ..model import Model
-from ..models.teleop_2dof import communication_delay, environment_torque
+from idkit.certification.conditions import Condition, Ops
+from idkit.controller import Controller, ControllerBuilder
+from idkit.model import Model
+from idkit.models.teleop_2dof import communication_delay, environment_torque
 
 __all__ = ["build", "nftsmc_coefficients", "switching_function", "switching_derivative", "rbf_basis",
            "conditions", "rates_and_bounds", "inertia_bounds", "DEFAULT_GAINS", "DELAY_MIN", "DELAY_MAX"]
@@ -309,7 +309,7 @@ def inertia_bounds(v: Mapping[str, Any], side: str, ops: Ops) -> tuple[Any, Any]
     side : {"s", "m"}
         Slave or master arm.
     ops : Ops
-        Arithmetic namespace (:data:`idkit.conditions.FLOAT` or ``ARB``).
+        Arithmetic namespace (:data:`idkit.certification.conditions.FLOAT` or ``ARB``).
 
     ``P = [[a + 2 b c, e + b c], [e + b c, e]]`` with ``c = cos q2``: ``lambda_max <= trace
     <= a + e + 2 b`` and ``lambda_min = det / lambda_max >= (a e - e^2 - b^2) / (a + e + 2 b)``.

@@ -8,8 +8,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ..errors import DesignError
-from ..model import Model
+from idkit.errors import DesignError
+from idkit.model import Model
 
 __all__ = ["MODELS", "get_model"]
 

@@ -14,8 +14,8 @@ non-smooth only at ``z = 0``.
 """
 from __future__ import annotations
 
-from ..blocks import boucwen_displacement_rate
-from ..model import Model, ModelBuilder
+from idkit.blocks import boucwen_displacement_rate
+from idkit.model import Model, ModelBuilder
 
 __all__ = ["build"]
 
@@ -30,7 +30,7 @@ def build(**opts: object) -> Model:
         ``m_L, c_L, k_L, alpha, beta, gamma, delta, nu``.
     """
     if opts:
-        from ..errors import DesignError
+        from idkit.errors import DesignError
 
         raise DesignError(f"boucwen_oscillator takes no options, got {sorted(opts)}")
     b = ModelBuilder("boucwen_oscillator", description=__doc__ or "")

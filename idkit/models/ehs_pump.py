@@ -104,10 +104,10 @@ from typing import Any, Mapping
 
 import casadi as ca
 
-from ..blocks import log_sigmoid
-from ..errors import ModelError
-from ..model import Model, ModelBuilder
-from ..references import ReferenceSpec, reference_expression
+from idkit.blocks import log_sigmoid
+from idkit.errors import ModelError
+from idkit.model import Model, ModelBuilder
+from idkit.references import ReferenceSpec, reference_expression
 
 __all__ = [
     "IDENTIFIED", "TABLE2", "TABLE3_RANGES", "PARAMETER_SPECS", "LinearTerm",

@@ -37,9 +37,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from ..blocks import boucwen_input_rate, saturation, saturation_slope
-from ..errors import ModelError
-from ..model import Model, ModelBuilder
+from idkit.blocks import boucwen_input_rate, saturation, saturation_slope
+from idkit.errors import ModelError
+from idkit.model import Model, ModelBuilder
 
 __all__ = ["NOMINAL", "build", "theta_bound"]
 

@@ -52,9 +52,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..blocks import deadzone_slope_offset, saturation, smooth_sign
-from ..errors import ModelError
-from ..model import Model, ModelBuilder
+from idkit.blocks import deadzone_slope_offset, saturation, smooth_sign
+from idkit.errors import ModelError
+from idkit.model import Model, ModelBuilder
 
 __all__ = ["RoadSpec", "road_events", "road_expression", "road_numpy", "build", "SEAT_NUMBERS"]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..model import Model, ModelBuilder
+from idkit.model import Model, ModelBuilder
 
 __all__ = ["build"]
 

@@ -41,8 +41,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..blocks import deadzone_breakpoints
-from ..model import Model, ModelBuilder
+from idkit.blocks import deadzone_breakpoints
+from idkit.model import Model, ModelBuilder
 
 __all__ = ["build", "arm_dynamics", "arm_energy", "environment_torque", "communication_delay",
            "breakpoints", "ARM_NOMINAL"]

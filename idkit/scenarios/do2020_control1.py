@@ -8,7 +8,7 @@ its error ``xs`` (so ``tracking_rmse["xs"]`` is the displacement RMS and
 ``tracking_max_after_transient["xs"]`` with ``transient = 0`` its peak) and
 ``control_energy["u"]`` (integral of the applied command squared).
 
-``P`` of (20) comes from :func:`idkit.riccati.solve_riccati` and is used only
+``P`` of (20) comes from :func:`idkit.certification.riccati.solve_riccati` and is used only
 when the solver reports a real symmetric stabilising solution whose residual
 is small and which is positive definite.  Table 1's ``Q = -2 I`` admits none
 (proved: see :func:`riccati_findings`), so the runs use the closest admissible
@@ -25,17 +25,17 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..certification import CertificationProblem, RiccatiProblem
-from ..controller import Controller
-from ..controllers.do2020 import (A_CHAIN, B_CHAIN, IT2FNNSpec, compared_control1, conditions_control1, control1,
+from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.controller import Controller
+from idkit.controllers.do2020 import (A_CHAIN, B_CHAIN, IT2FNNSpec, compared_control1, conditions_control1, control1,
                                   passive, riccati_problem_control1)
-from ..design import positive
-from ..errors import DesignError, SolverError
-from ..model import Model
-from ..models.seat_mr import RoadSpec
-from ..models.seat_mr import build as build_plant
-from ..references import ReferenceSpec
-from ..scenario import Run
+from idkit.design import positive
+from idkit.errors import DesignError, SolverError
+from idkit.model import Model
+from idkit.models.seat_mr import RoadSpec
+from idkit.models.seat_mr import build as build_plant
+from idkit.references import ReferenceSpec
+from idkit.scenario import Run
 
 __all__ = ["NAME", "Plant", "Road", "Table1", "Admissible", "Table2", "Fuzzy", "Initial", "Simulation", "Design",
            "solve_checked", "checked_P", "riccati_findings", "riccati_P", "plant_for", "fuzzy_spec", "make_run",
@@ -195,7 +195,7 @@ def solve_checked(problem: RiccatiProblem, rtol: float = 1e-8) -> tuple[np.ndarr
         relative residual is below ``rtol``, it is symmetric and positive
         definite (smallest eigenvalue, recomputed here, positive).
     """
-    from ..riccati import riccati_residual, solve_riccati
+    from idkit.certification.riccati import riccati_residual, solve_riccati
 
     sol = solve_riccati(problem)
     if sol.P is None or not sol.exists:
@@ -246,7 +246,7 @@ def checked_P(paper: RiccatiProblem, admissible: RiccatiProblem) -> tuple[np.nda
 def riccati_findings(problem: RiccatiProblem, a: float, b: float, R: float, names: tuple[str, str]) -> list[str]:
     """Plain sentences on the existence of a solution of a paper's Riccati-like equation.
 
-    Uses :func:`idkit.riccati.structured_conditions` for ``M = B (a - b/R) B^T``
+    Uses :func:`idkit.certification.riccati.structured_conditions` for ``M = B (a - b/R) B^T``
     and the solver's Hamiltonian eigenvalues.
 
     Parameters
@@ -269,7 +269,7 @@ def riccati_findings(problem: RiccatiProblem, a: float, b: float, R: float, name
         verdict (:func:`solve_checked`), the Hamiltonian eigenvalues on the
         imaginary axis if any, and the independent ``v = e1`` argument.
     """
-    from ..riccati import structured_conditions
+    from idkit.certification.riccati import structured_conditions
 
     out: list[str] = []
     sc = structured_conditions(problem.A, B_CHAIN, a, b, R, problem.Q, names=names)

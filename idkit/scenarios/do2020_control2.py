@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from ..certification import CertificationProblem, RiccatiProblem
-from ..controller import Controller
-from ..controllers.do2020 import A_CHAIN, B_CHAIN, conditions_control2, control2, riccati_problem_control2
-from ..design import positive
-from ..model import Model
-from ..scenario import Run
-from .do2020_control1 import (Admissible, Fuzzy, Initial, Plant, Road, Simulation, Table2, _check_roads,
+from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.controller import Controller
+from idkit.controllers.do2020 import A_CHAIN, B_CHAIN, conditions_control2, control2, riccati_problem_control2
+from idkit.design import positive
+from idkit.model import Model
+from idkit.scenario import Run
+from idkit.scenarios.do2020_control1 import (Admissible, Fuzzy, Initial, Plant, Road, Simulation, Table2, _check_roads,
                               _compared_P, _pair, _sym2, admissible_findings, checked_P, delta_phi, fuzzy_spec,
                               riccati_findings, road_runs)
 

@@ -25,15 +25,15 @@ from typing import Any, Mapping
 
 import casadi as ca
 
-from ..certification import CertificationProblem
-from ..conditions import FLOAT, check_point
-from ..controllers.ehs import (DBS_GAINS, ESTIMATES, IBS_GAINS, OBSERVER_GAINS, PID_GAINS, bound_terms, conditions,
+from idkit.certification.problem import CertificationProblem
+from idkit.certification.conditions import FLOAT, check_point
+from idkit.controllers.ehs import (DBS_GAINS, ESTIMATES, IBS_GAINS, OBSERVER_GAINS, PID_GAINS, bound_terms, conditions,
                                dbs_controller, ibs_controller, pid_controller)
-from ..design import nonnegative, one_of, positive
-from ..errors import DesignError
-from ..models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, build as build_plant, friction_tanh
-from ..references import ReferenceSpec, reference_derivatives, reference_expression
-from ..scenario import Run
+from idkit.design import nonnegative, one_of, positive
+from idkit.errors import DesignError
+from idkit.models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, build as build_plant, friction_tanh
+from idkit.references import ReferenceSpec, reference_derivatives, reference_expression
+from idkit.scenario import Run
 
 __all__ = ["NAME", "Reference", "Load", "Gains", "Rates", "PID", "DBS", "ModelOptions", "Initial", "Simulation",
            "Certification", "Design", "plant_for", "runs", "certification", "parameter_box"]

@@ -11,14 +11,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
-from ..controller import Controller
-from ..controllers.li2020 import pid, pid_pole_placement
-from ..design import positive
-from ..errors import DesignError
-from ..model import Model
-from ..models.piezo_boucwen import build as build_piezo
-from ..references import ReferenceSpec
-from ..scenario import Constraint, Run
+from idkit.controller import Controller
+from idkit.controllers.li2020 import pid, pid_pole_placement
+from idkit.design import positive
+from idkit.errors import DesignError
+from idkit.model import Model
+from idkit.models.piezo_boucwen import build as build_piezo
+from idkit.references import ReferenceSpec
+from idkit.scenario import Constraint, Run
 
 __all__ = ["Plant", "Initial", "Reference", "Simulation", "Tde", "Pid", "Baselines", "build_plant",
            "reference_spec", "reference_values", "make_run", "pid_run", "plant_constants", "scheme_runs",

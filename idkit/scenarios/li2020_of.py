@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import DesignError
-from ..certification import CertificationProblem
-from ..conditions import FLOAT
-from ..controllers.li2020 import largest_admissible, omega_radius, output_feedback, remark5_conditions
-from ..design import nonnegative, positive
-from ..scenario import Run
-from .li2020_common import (Baselines, Initial, Pid, Plant, Reference, Simulation, Tde, check_box_gains,
+from idkit.errors import DesignError
+from idkit.certification.problem import CertificationProblem
+from idkit.certification.conditions import FLOAT
+from idkit.controllers.li2020 import largest_admissible, omega_radius, output_feedback, remark5_conditions
+from idkit.design import nonnegative, positive
+from idkit.scenario import Run
+from idkit.scenarios.li2020_common import (Baselines, Initial, Pid, Plant, Reference, Simulation, Tde, check_box_gains,
                             plant_constants, reference_values, scheme_runs)
 
 __all__ = ["NAME", "Gains", "Observer", "Estimates", "Certification", "Design", "runs", "certification",
@@ -121,7 +121,7 @@ def runs(design: Design) -> list[Run]:
 
 def _observer_error(design: Design) -> dict[str, float]:
     """``sup |x2_hat - x2|`` and ``sup |z1|`` after the transient, and ``sup |e_d|``, on the proposed run."""
-    from ..simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     res = simulate_run(runs(design)[0])
     after = res.time >= design.simulation.transient

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..certification import CertificationProblem
-from ..controllers.li2020 import remark4_conditions, state_feedback
-from ..design import positive
-from ..models.piezo_boucwen import theta_bound
-from ..scenario import Run
-from .li2020_common import (Baselines, Initial, Pid, Plant, Reference, Simulation, Tde, check_box_gains,
+from idkit.certification.problem import CertificationProblem
+from idkit.controllers.li2020 import remark4_conditions, state_feedback
+from idkit.design import positive
+from idkit.models.piezo_boucwen import theta_bound
+from idkit.scenario import Run
+from idkit.scenarios.li2020_common import (Baselines, Initial, Pid, Plant, Reference, Simulation, Tde, check_box_gains,
                             plant_constants, scheme_runs)
 
 __all__ = ["NAME", "Gains", "Estimates", "Certification", "Design", "runs", "certification", "controller_gains"]

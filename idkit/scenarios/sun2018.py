@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..certification import CertificationProblem
-from ..design import positive
-from ..controllers.sun2018 import build_controller, conditions
-from ..models.strict_feedback import build as build_plant
-from ..references import ReferenceSpec
-from ..scenario import Run
+from idkit.certification.problem import CertificationProblem
+from idkit.design import positive
+from idkit.controllers.sun2018 import build_controller, conditions
+from idkit.models.strict_feedback import build as build_plant
+from idkit.references import ReferenceSpec
+from idkit.scenario import Run
 
 __all__ = ["NAME", "Plant", "Gains", "Initial", "Reference", "Fuzzy", "Simulation", "Bounds", "Design", "runs",
            "certification"]
@@ -128,7 +128,7 @@ def runs(design: Design) -> list[Run]:
 
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Theorem 1's conditions at the design point; ``x*_10`` measured on the design's simulation."""
-    from ..simulate import simulate_run
+    from idkit.simulation.runner import simulate_run
 
     run = _run(design)
     res = simulate_run(run)

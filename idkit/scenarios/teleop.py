@@ -16,12 +16,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..design import nonnegative, positive
-from ..certification import CertificationProblem
-from ..conditions import FLOAT
-from ..controllers import teleop as ctl
-from ..models.teleop_2dof import build as build_plant
-from ..scenario import Run
+from idkit.design import nonnegative, positive
+from idkit.certification.problem import CertificationProblem
+from idkit.certification.conditions import FLOAT
+from idkit.controllers import teleop as ctl
+from idkit.models.teleop_2dof import build as build_plant
+from idkit.scenario import Run
 
 __all__ = ["NAME", "Plant", "Gains", "Impedance", "RBF", "Initial", "Simulation", "Baseline", "Bounds",
            "Design", "runs", "certification", "gain_values", "condition_point"]
@@ -272,7 +272,7 @@ def condition_point(design: Design) -> dict[str, float]:
 
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Conditions of (9)-(31) and (34)-(56) at the design point; rates and ultimate sets as figures."""
-    from ..conditions import Condition
+    from idkit.certification.conditions import Condition
 
     point = condition_point(design)
     conds = ctl.conditions("s") + ctl.conditions("m")

@@ -1,7 +1,7 @@
 """Batch grey-box identification by simulation (output) error.
 
 The estimator is a bounded Levenberg-Marquardt on the simulation error of the
-open-loop CasADi simulator (:mod:`idkit.openloop`), with exact sensitivities
+open-loop CasADi simulator (:mod:`idkit.identification.openloop`), with exact sensitivities
 of the whole simulation by CasADi forward AD through ``mapaccum``:
 
 * decision vector: the free parameters on their declared scale
@@ -38,7 +38,7 @@ zero variance there), and a parameter held at a bound by the data gets none.
 
 Speed: the simulation and its sensitivities are compiled to C once per
 model/substeps/free-set structure (:meth:`OpenLoop.compiled_sensitivities`,
-cached by :mod:`idkit.compile`), and a long log whose start point fits badly
+cached by :mod:`idkit.simulation.compile`), and a long log whose start point fits badly
 is approached by horizon continuation (fits on the first ``N/64, N/16, N/4``
 samples first), which avoids the long curved single-shooting valley of an
 integrating plant (the EHS position integrates the pump flow).
@@ -53,11 +53,11 @@ from typing import Any, Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .csvlog import Log, signal_columns
-from .errors import DataError, SolverError, UnidentifiableError
-from .inputs import HOLDS, choose_hold
-from .model import Model
-from .openloop import OpenLoop, choose_substeps
+from idkit.identification.logs import Log, signal_columns
+from idkit.errors import DataError, SolverError, UnidentifiableError
+from idkit.identification.inputs import HOLDS, choose_hold
+from idkit.model import Model
+from idkit.identification.openloop import OpenLoop, choose_substeps
 
 __all__ = ["Dataset", "IdentificationResult", "make_dataset", "estimate_noise", "identify",
            "identifiability", "fit_initial_state", "default_fixed"]
@@ -548,7 +548,7 @@ def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
     x0 : sequence of float, optional
         Initial state (start value when ``fit_x0``); model default otherwise.
     substeps : int, optional
-        RK4 steps per sample; chosen by :func:`~idkit.openloop.choose_substeps`
+        RK4 steps per sample; chosen by :func:`~idkit.identification.openloop.choose_substeps`
         when omitted.
     allow_unidentifiable : bool
         Fit even when the identifiability check fails.

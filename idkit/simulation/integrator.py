@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .closedloop import ClosedLoopSystem
-from .errors import ModelError
+from idkit.simulation.closedloop import ClosedLoopSystem
+from idkit.errors import ModelError
 
 __all__ = ["StepLayout", "build_step", "delay_geometry", "SHORT_DELAY_STEPS", "LONG_WINDOW"]
 

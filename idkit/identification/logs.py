@@ -19,7 +19,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import DataError
+from idkit.errors import DataError
 
 __all__ = ["Log", "read_log", "parse_mapping", "signal_columns", "MIN_SAMPLES"]
 

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .errors import ModelError
-from .model import Delay
-from .references import reference_derivatives
-from .scenario import Run
+from idkit.errors import ModelError
+from idkit.model import Delay
+from idkit.references import reference_derivatives
+from idkit.scenario import Run
 
 __all__ = ["ClosedLoopSystem", "assemble"]
 

@@ -52,14 +52,14 @@ def figures(out_dir: str | Path, *, nominal: Any = None, mc_metrics: Mapping[str
         Nominal closed loop: ``nominal_tracking.png`` (errors and references,
         input) is drawn.
     mc_metrics : dict, optional
-        Monte Carlo metrics (:func:`idkit.simulate.simulate_samples` layout):
+        Monte Carlo metrics (:func:`idkit.simulation.runner.simulate_samples` layout):
         ``mc_tracking.png`` (histograms of max |e| after the transient and
         RMSE, with the bounds of ``summary``) and ``mc_constraints.png``.
     samples : Samples, optional
         With ``mc_metrics``: ``mc_gains.png``, the gain (or first two
         parameter) samples marked by whether every bound was met.
     summary : dict, optional
-        From :func:`idkit.montecarlo.summarize` (bounds drawn on the histograms).
+        From :func:`idkit.simulation.montecarlo.summarize` (bounds drawn on the histograms).
     identification : dict, optional
         Identification result: ``identified.png``, relative 95 % intervals.
     references : sequence of str
@@ -258,7 +258,7 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
     run, nominal : Run, SimulationResult
         The nominal closed loop and its result.
     montecarlo : dict
-        ``montecarlo.json`` content (with ``summary`` from :func:`idkit.montecarlo.summarize`).
+        ``montecarlo.json`` content (with ``summary`` from :func:`idkit.simulation.montecarlo.summarize`).
     mc_metrics : dict
         Per-sample metrics of the Monte Carlo.
     samples : Samples

@@ -15,8 +15,8 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-from .errors import CertificateError, DataError, DesignError
-from .jsonio import write_json_atomic
+from idkit.errors import CertificateError, DataError, DesignError
+from idkit.jsonio import write_json_atomic
 
 __all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic", "problem_from_design"]
 
@@ -84,8 +84,8 @@ def problem_from_design(path: str, overrides: list[str], identified: Mapping[str
     DesignError
         Bad design file, unknown scenario, or a scenario without ``certification``.
     """
-    from .design import apply_overrides, parse_design, read_toml
-    from .scenario import load_scenario
+    from idkit.design import apply_overrides, parse_design, read_toml
+    from idkit.scenario import load_scenario
 
     data = apply_overrides(read_toml(path), overrides, file=path)
     name = data.get("scenario")
@@ -132,7 +132,7 @@ def certify_main(argv: list[str]) -> int:
         0 certified, 1 refuted or inconclusive, 2 bad input (raised as
         :class:`~idkit.errors.DesignError` / :class:`~idkit.errors.DataError`).
     """
-    from .certify import certify
+    from idkit.certification.certify import certify
 
     ap = _Parser(prog="idkit certify", description="check a design's gain conditions and certify gains")
     ap.add_argument("design")
@@ -154,7 +154,7 @@ def certify_main(argv: list[str]) -> int:
 
 def verify_main(argv: list[str]) -> int:
     """``idkit verify cert.json``: 0 when the certificate re-verifies, 1 otherwise."""
-    from .certify import verify_certificate
+    from idkit.certification.certify import verify_certificate
 
     ap = _Parser(prog="idkit verify", description="re-check a certificate from its contents alone")
     ap.add_argument("cert")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
-from .errors import DesignError
+from idkit.errors import DesignError
 
 __all__ = ["main"]
 
@@ -35,7 +35,7 @@ def main(argv: Sequence[str]) -> int:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(list(argv))
 
-    from .pipeline import run_pipeline
+    from idkit.pipeline import run_pipeline
 
     res = run_pipeline(args.pipeline, args.out, scheduler=args.scheduler, samples=args.samples,
                        overrides=args.sets, progress=not args.no_progress)

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .identify import Dataset, IdentificationResult
-from .model import Model
+from idkit.identification.estimator import Dataset, IdentificationResult
+from idkit.model import Model
 
 __all__ = ["EHS_MODELS", "online_baseline", "format_baseline"]
 
@@ -51,8 +51,8 @@ def online_baseline(model: Model, data: Dataset, batch: IdentificationResult | N
         return None
     import time
 
-    from .controllers.ehs import run_observer_on_log
-    from .errors import DataError
+    from idkit.controllers.ehs import run_observer_on_log
+    from idkit.errors import DataError
 
     sig = {n: np.asarray(v, float) for n, v in data.outputs.items()}
     if model.nu:

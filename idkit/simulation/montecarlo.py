@@ -14,7 +14,7 @@ Samples
     same samples wherever they are run.
 
 Runs
-    :func:`run_local` runs :func:`idkit.simulate.simulate_samples` (one
+    :func:`run_local` runs :func:`idkit.simulation.runner.simulate_samples` (one
     compiled closed loop, mapped over the samples) chunk by chunk on this
     machine; :func:`run_dask` sends the same chunks to a
     :mod:`dask.distributed` cluster (a scheduler address, a ``Client``, or a
@@ -38,8 +38,8 @@ from typing import Any, Mapping, Sequence, TextIO
 
 import numpy as np
 
-from .errors import DataError, DesignError
-from .scenario import Run
+from idkit.errors import DataError, DesignError
+from idkit.scenario import Run
 
 __all__ = ["RunSpec", "ParameterDistribution", "Samples", "MonteCarloResult", "ProgressBar",
            "parameter_distribution", "draw_samples", "split_samples", "run_local", "run_dask", "summarize"]
@@ -72,7 +72,7 @@ class RunSpec:
     def from_file(cls, path: str, overrides: Sequence[str] = (), label: str | None = None,
                   t_final: float | None = None) -> "RunSpec":
         """Read a design file (with ``table.key=value`` overrides) into a spec."""
-        from .design import apply_overrides, read_toml
+        from idkit.design import apply_overrides, read_toml
 
         data = apply_overrides(read_toml(path), list(overrides), file=path)
         return cls(design_data=data, label=label, t_final=t_final, file=path)
@@ -86,8 +86,8 @@ class RunSpec:
             Bad design data, unknown label, or a horizon that is not a
             multiple of the step.
         """
-        from .design import parse_design
-        from .scenario import load_scenario
+        from idkit.design import parse_design
+        from idkit.scenario import load_scenario
 
         name = self.design_data.get("scenario")
         if not isinstance(name, str):
@@ -388,7 +388,7 @@ class MonteCarloResult:
     n : int
         Number of samples.
     metrics : dict
-        As :func:`idkit.simulate.simulate_samples` (arrays concatenated over chunks).
+        As :func:`idkit.simulation.runner.simulate_samples` (arrays concatenated over chunks).
     samples : Samples
         The samples that were run.
     wall_s : float
@@ -409,7 +409,7 @@ class MonteCarloResult:
 
 def _run_chunk(spec: RunSpec | Run, params: Mapping[str, np.ndarray], gains: Mapping[str, np.ndarray],
                compile: bool | None, threads: int) -> dict[str, Any]:
-    from .simulate import simulate_samples
+    from idkit.simulation.runner import simulate_samples
 
     run = spec.build() if isinstance(spec, RunSpec) else spec
     return simulate_samples(run, params=params, gains=gains, compile=compile, threads=threads)
@@ -450,7 +450,7 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
     progress : bool
         Show a progress bar on ``stream`` (stderr).
     compile : bool or None
-        As in :func:`idkit.simulate.simulate_run`.
+        As in :func:`idkit.simulation.runner.simulate_run`.
     threads : int
         Threads of each mapped call.
     processes : int
@@ -510,7 +510,7 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
     progress : bool
         Progress bar on ``stream`` (stderr), advanced as chunks complete.
     compile : bool or None
-        As in :func:`idkit.simulate.simulate_run` (each worker compiles once, cached).
+        As in :func:`idkit.simulation.runner.simulate_run` (each worker compiles once, cached).
     threads : int
         Threads of each mapped call on a worker.
 

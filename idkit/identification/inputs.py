@@ -33,7 +33,7 @@ from typing import Literal
 
 import numpy as np
 
-from .errors import DataError
+from idkit.errors import DataError
 
 __all__ = ["HOLDS", "Hold", "choose_hold", "evaluate", "stage_values", "bandlimited_fine",
            "near_nyquist_fraction"]

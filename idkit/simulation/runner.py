@@ -1,7 +1,7 @@
 """The closed-loop simulation runner.
 
 :func:`simulate_run` integrates one :class:`~idkit.scenario.Run` with the
-fixed-step RK4 of :mod:`idkit.integrator`: steps are grouped in blocks with
+fixed-step RK4 of :mod:`idkit.simulation.integrator`: steps are grouped in blocks with
 ``mapaccum`` (the block function is compiled with the C compiler when one is
 present), delayed arguments are read from the history carried in the block
 state, and the result comes back as a :class:`SimulationResult`.
@@ -21,11 +21,11 @@ from typing import Any, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from .closedloop import ClosedLoopSystem, assemble
-from .compile import compiled, parallel_map
-from .errors import DesignError, ModelError
-from .integrator import StepLayout, build_step
-from .scenario import Run
+from idkit.simulation.closedloop import ClosedLoopSystem, assemble
+from idkit.simulation.compile import compiled, parallel_map
+from idkit.errors import DesignError, ModelError
+from idkit.simulation.integrator import StepLayout, build_step
+from idkit.scenario import Run
 
 __all__ = ["SimulationResult", "simulate_run", "simulate_samples", "parameter_vector", "initial_state"]
 

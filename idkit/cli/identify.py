@@ -28,12 +28,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .csvlog import parse_mapping, read_log
-from .errors import DataError
-from .identify import Dataset, identify, make_dataset, fit_initial_state
-from .identify_baseline import format_baseline, online_baseline
-from .inputs import HOLDS
-from .jsonio import to_jsonable
+from idkit.identification.logs import parse_mapping, read_log
+from idkit.errors import DataError
+from idkit.identification.estimator import Dataset, identify, make_dataset, fit_initial_state
+from idkit.identification.baseline import format_baseline, online_baseline
+from idkit.identification.inputs import HOLDS
+from idkit.jsonio import to_jsonable
 
 __all__ = ["identify_main", "predict_main", "parse_options", "write_atomic"]
 
@@ -121,8 +121,8 @@ def _progress(msg: str) -> None:
 
 
 def _model(name: str, options: dict[str, Any]):
-    from .errors import ModelError
-    from .models import get_model
+    from idkit.errors import ModelError
+    from idkit.models import get_model
 
     try:
         return get_model(name, **options)
@@ -237,7 +237,7 @@ def predict_main(argv: Sequence[str]) -> int:
     p = model.parameters.vector(vals)
     log = read_log(a.data, time_column=a.time_column)
     data = make_dataset(model, log, parse_mapping(a.map), a.hold)
-    from .openloop import OpenLoop, choose_substeps
+    from idkit.identification.openloop import OpenLoop, choose_substeps
 
     ns = choose_substeps(model, data.time, data.inputs, data.hold, p)
     x0 = model.x0 if a.no_fit_x0 else fit_initial_state(model, data, p, substeps=ns)

@@ -7,7 +7,7 @@ __all__ = ["conditions_table", "metrics_table"]
 
 
 def conditions_table(cert: Mapping[str, Any]) -> Any:
-    """The conditions of a certificate (``idkit.certify.certify`` output) as a DataFrame.
+    """The conditions of a certificate (``idkit.certification.certify.certify`` output) as a DataFrame.
 
     Columns: condition id, expression, margin at the design point, rigorous verdict.
     """
@@ -20,7 +20,7 @@ def conditions_table(cert: Mapping[str, Any]) -> Any:
 def metrics_table(results: Mapping[str, Any]) -> Any:
     """Tracking RMSE, max error after the transient and violated constraints of several runs.
 
-    ``results`` maps a run label to a :class:`~idkit.simulate.SimulationResult`.
+    ``results`` maps a run label to a :class:`~idkit.simulation.runner.SimulationResult`.
     """
     import pandas as pd
 

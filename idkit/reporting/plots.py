@@ -6,7 +6,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .simulate import SimulationResult
+from idkit.simulation.runner import SimulationResult
 
 __all__ = ["plot_runs"]
 

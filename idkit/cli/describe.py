@@ -11,7 +11,7 @@ import argparse
 import math
 from pathlib import Path
 
-from .errors import DesignError
+from idkit.errors import DesignError
 
 __all__ = ["models_main", "describe_main", "parameter_rows"]
 
@@ -33,7 +33,7 @@ def models_main(argv: list[str]) -> int:
     argparse.ArgumentParser(prog="idkit models", description="list the declared plant models").parse_args(argv)
     import importlib
 
-    from .models import MODELS
+    from idkit.models import MODELS
 
     for name, module in MODELS.items():
         doc = (importlib.import_module(module).__doc__ or "").strip().splitlines()
@@ -42,7 +42,7 @@ def models_main(argv: list[str]) -> int:
 
 
 def _parse_options(items: list[str]) -> dict[str, object]:
-    from .design import parse_value
+    from idkit.design import parse_value
 
     out: dict[str, object] = {}
     for it in items:
@@ -60,7 +60,7 @@ def describe_main(argv: list[str]) -> int:
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
     ap.add_argument("--tsv", help="write the parameter table as TSV")
     args = ap.parse_args(argv)
-    from .models import get_model
+    from idkit.models import get_model
 
     try:
         m = get_model(args.model, **_parse_options(args.option))

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DataError
-from .jsonio import staged_directory, write_json_atomic
+from idkit.errors import DataError
+from idkit.jsonio import staged_directory, write_json_atomic
 
 __all__ = ["main", "box_corner_runs"]
 
@@ -61,8 +61,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     args = ap.parse_args(argv)
 
-    from .scenario import load_design
-    from .simulate import simulate_run
+    from idkit.scenario import load_design
+    from idkit.simulation.runner import simulate_run
 
     mod, design = load_design(args.design, args.set)
     runs = list(mod.runs(design))
@@ -90,7 +90,7 @@ def main(argv: list[str]) -> int:
         for run, res in results:
             res.to_csv(tmp / f"trajectory_{run.label}.csv")
         if not args.no_plots:
-            from .plots import plot_runs
+            from idkit.reporting.plots import plot_runs
 
             main_runs = [(r, s) for r, s in results if "_corner" not in r.label]
             limits = {c["name"]: c["limit"] for c in main_runs[0][1].metrics["constraints"]}

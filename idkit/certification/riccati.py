@@ -18,7 +18,7 @@ solution only if the Hamiltonian has no eigenvalue on the imaginary axis
 subspace is a graph), the residual is small in absolute terms and relative to
 the size of the terms (which grow like ``||P||^2``), ``P`` is symmetric and
 ``A + M P`` is Hurwitz.  Definiteness of ``P`` is reported separately
-(:mod:`idkit.exact` proves it in rational arithmetic).
+(:mod:`idkit.certification.exact` proves it in rational arithmetic).
 
 :func:`structured_conditions` states, for ``M = B (a I - b R^-1) B^T``, what
 can be proved about existence from the signs of ``M`` and ``Q``.
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from .certification import RiccatiProblem
-from .errors import ModelError
+from idkit.certification.problem import RiccatiProblem
+from idkit.errors import ModelError
 
 __all__ = ["RiccatiSolution", "solve_riccati", "riccati_residual", "StructuredConditions", "structured_conditions",
            "hinf_norm", "matrix_sign"]
@@ -55,7 +55,7 @@ class RiccatiSolution:
         ``||P - P^T|| <= 1e-8 ||P||`` before symmetrisation.
     positive_definite : bool
         Smallest eigenvalue of ``P`` positive (floating point; see
-        :func:`idkit.exact.exact_positive_definite` for the proof).
+        :func:`idkit.certification.exact.exact_positive_definite` for the proof).
     stabilizing : bool
         ``A + M P`` Hurwitz.
     residual : float

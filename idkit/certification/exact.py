@@ -35,7 +35,7 @@ from typing import Any
 import flint
 import numpy as np
 
-from .errors import CertificateError
+from idkit.errors import CertificateError
 
 __all__ = ["to_fraction", "rationalize", "fmpq_matrix", "matrix_strings", "ldl_pivots", "exact_positive_definite",
            "exact_hurwitz", "riccati_residual_exact", "riccati_certificate", "check_riccati_certificate",

@@ -1,6 +1,6 @@
 """Open-loop simulation of a :class:`~idkit.model.Model` driven by a sampled input.
 
-The input between samples is reconstructed by :mod:`idkit.inputs` (zero-order
+The input between samples is reconstructed by :mod:`idkit.identification.inputs` (zero-order
 hold, first-order hold or band-limited) together with its exact derivative,
 which rate-driven plants (Bouc-Wen driven by ``du/dt``) read as ``ud``.  The
 state is advanced by fixed-step RK4 built in CasADi from ``Model.f`` with
@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .compile import compiled
-from .errors import DataError, ModelError
-from .inputs import HOLDS, stage_values
-from .model import Model
+from idkit.simulation.compile import compiled
+from idkit.errors import DataError, ModelError
+from idkit.identification.inputs import HOLDS, stage_values
+from idkit.model import Model
 
 __all__ = ["OpenLoop", "CompiledSensitivities", "simulate", "choose_substeps"]
 
@@ -68,7 +68,7 @@ class CompiledSensitivities:
     inputs) and an auxiliary vector (e.g. the fixed parameter values) are
     arguments, so the generated C depends only on the model, the substep
     count and the structure of the decision vector: one cached library
-    (:mod:`idkit.compile`) serves every log, horizon and fixed value.
+    (:mod:`idkit.simulation.compile`) serves every log, horizon and fixed value.
 
     Attributes
     ----------
@@ -364,7 +364,7 @@ def simulate(model: Model, time: np.ndarray, inputs: np.ndarray, *, hold: str = 
     time, inputs : ndarray
         Sample times ``(N,)`` and input samples ``(N, nu)``.
     hold : str
-        Input reconstruction (see :mod:`idkit.inputs`).
+        Input reconstruction (see :mod:`idkit.identification.inputs`).
     params : dict or ndarray, optional
         Parameter values (dict overrides of the nominal, or a full vector).
     x0 : ndarray, optional

@@ -1,4 +1,4 @@
-"""What a scenario hands to the certifier (:mod:`idkit.certify`).
+"""What a scenario hands to the certifier (:mod:`idkit.certification.certify`).
 
 A scenario module's ``certification(design, identified=None)`` returns a
 :class:`CertificationProblem`: the paper's conditions (written once, next to
@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .conditions import Condition
+from idkit.certification.conditions import Condition
 
 __all__ = ["RiccatiProblem", "CertificationProblem"]
 

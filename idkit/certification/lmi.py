@@ -31,7 +31,7 @@ The solver's status is never trusted: the result counts as feasible only if
 the eigenvalues of the returned ``P`` and of the full (un-split) expression
 ``A^T P + P A + P M P + Q`` have the right signs in floating point, and
 :func:`solve_lmi` can in addition prove it in rational arithmetic
-(:func:`idkit.exact.riccati_certificate`).
+(:func:`idkit.certification.exact.riccati_certificate`).
 """
 from __future__ import annotations
 
@@ -40,8 +40,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .certification import RiccatiProblem
-from .errors import SolverError
+from idkit.certification.problem import RiccatiProblem
+from idkit.errors import SolverError
 
 __all__ = ["LMIResult", "solve_lmi", "LMI_PROVES", "LMI_DOES_NOT_PROVE"]
 
@@ -76,7 +76,7 @@ class LMIResult:
     bounds_nothing : bool
         True when ``Q`` is not positive definite.
     exact : dict or None
-        :func:`idkit.exact.riccati_certificate` of the rounded ``P``.
+        :func:`idkit.certification.exact.riccati_certificate` of the rounded ``P``.
     proves, does_not_prove : str
         Plain sentences.
     solve_time : float
@@ -229,7 +229,7 @@ def solve_lmi(problem: RiccatiProblem, *, form: Literal["auto", "P", "X"] = "aut
                      f"{maxR:.3g}; solver status {status})")
     ex = None
     if exact and ok:
-        from .exact import riccati_certificate
+        from idkit.certification.exact import riccati_certificate
 
         ex = riccati_certificate(A, M, Q, Pm)
         if not (ex["P_positive_definite"] and ex["strict_inequality"]["holds"]):

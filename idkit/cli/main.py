@@ -14,14 +14,14 @@ __all__ = ["COMMANDS", "main"]
 
 # command -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "simulate": ("idkit.simulate_cli", "main", "simulate a design file's closed loops"),
-    "identify": ("idkit.identify_cli", "identify_main", "identify model parameters from a CSV log"),
-    "predict": ("idkit.identify_cli", "predict_main", "simulate identified parameters on another log"),
-    "certify": ("idkit.certify_cli", "certify_main", "check a design's gain conditions and certify gains"),
-    "verify": ("idkit.certify_cli", "verify_main", "re-check a certificate from its contents alone"),
-    "run": ("idkit.pipeline_cli", "main", "run an identify -> certify -> simulate pipeline"),
-    "models": ("idkit.describe_cli", "models_main", "list the declared plant models"),
-    "describe": ("idkit.describe_cli", "describe_main", "show a model's states, inputs, delays and parameters"),
+    "simulate": ("idkit.cli.simulate", "main", "simulate a design file's closed loops"),
+    "identify": ("idkit.cli.identify", "identify_main", "identify model parameters from a CSV log"),
+    "predict": ("idkit.cli.identify", "predict_main", "simulate identified parameters on another log"),
+    "certify": ("idkit.cli.certify", "certify_main", "check a design's gain conditions and certify gains"),
+    "verify": ("idkit.cli.certify", "verify_main", "re-check a certificate from its contents alone"),
+    "run": ("idkit.cli.run", "main", "run an identify -> certify -> simulate pipeline"),
+    "models": ("idkit.cli.describe", "models_main", "list the declared plant models"),
+    "describe": ("idkit.cli.describe", "describe_main", "show a model's states, inputs, delays and parameters"),
 }
 
 
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     if cmd not in COMMANDS:
         print(f"idkit: error: unknown command {cmd!r}\n{_usage()}", file=sys.stderr)
         return 2
-    from .errors import IdkitError
+    from idkit.errors import IdkitError
 
     module, func, _ = COMMANDS[cmd]
     try:

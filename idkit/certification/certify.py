@@ -1,20 +1,20 @@
 """The certification engine: point checks, Riccati certificates, certified gain boxes, re-checkable cert.json.
 
-:func:`certify` turns a scenario's :class:`~idkit.certification.CertificationProblem`
+:func:`certify` turns a scenario's :class:`~idkit.certification.problem.CertificationProblem`
 into the content of ``cert.json``:
 
 * ``conditions``: every paper condition at the design point, float value and
-  rigorous arb verdict (:func:`idkit.conditions.check_point`);
-* ``riccati``: each Riccati-like equation solved by :func:`idkit.riccati.solve_riccati`
+  rigorous arb verdict (:func:`idkit.certification.conditions.check_point`);
+* ``riccati``: each Riccati-like equation solved by :func:`idkit.certification.riccati.solve_riccati`
   with its independent checks, an exact certificate of the rounded ``P``
-  (:func:`idkit.exact.riccati_certificate`), an exact proof of imaginary-axis
+  (:func:`idkit.certification.exact.riccati_certificate`), an exact proof of imaginary-axis
   Hamiltonian eigenvalues when there are some
-  (:func:`idkit.exact.hamiltonian_axis_proof`), and the LMI form
-  (:func:`idkit.lmi.solve_lmi`);
+  (:func:`idkit.certification.exact.hamiltonian_axis_proof`), and the LMI form
+  (:func:`idkit.certification.lmi.solve_lmi`);
 * ``gain_set``: the largest box of ``box_gains`` around the design point found
   by coordinate ascent on the log-volume (each face pushed out by bisection),
   verified by interval bisection: the box is split (midpoints, dimension
-  ``depth mod d``) until :func:`idkit.conditions.check_box` proves every
+  ``depth mod d``) until :func:`idkit.certification.conditions.check_box` proves every
   condition on every piece.  The pieces are stored as binary paths so a
   verifier can rebuild them exactly and check that they tile the box
   (prefix-free code with Kraft sum exactly 1);
@@ -42,10 +42,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .certification import CertificationProblem, RiccatiProblem
-from .conditions import Condition, FLOAT, check_box, check_point
-from .errors import CertificateError
-from .jsonio import to_jsonable
+from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.certification.conditions import Condition, FLOAT, check_box, check_point
+from idkit.errors import CertificateError
+from idkit.jsonio import to_jsonable
 
 __all__ = ["certify", "verify_certificate", "verify_box", "find_box", "box_leaves", "plot_slices",
            "canonical_hash", "CERT_VERSION"]
@@ -289,8 +289,8 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
 
 # ----------------------------------------------------------------------------------------------- riccati
 def _riccati_entry(rp: RiccatiProblem, *, lmi: bool) -> dict[str, Any]:
-    from .exact import exact_hurwitz, hamiltonian_axis_proof, rationalize, riccati_certificate
-    from .riccati import solve_riccati
+    from idkit.certification.exact import exact_hurwitz, hamiltonian_axis_proof, rationalize, riccati_certificate
+    from idkit.certification.riccati import solve_riccati
 
     sol = solve_riccati(rp)
     entry: dict[str, Any] = {
@@ -318,7 +318,7 @@ def _riccati_entry(rp: RiccatiProblem, *, lmi: bool) -> dict[str, Any]:
         ex["eigenvalues"] = [[float(z.real), float(z.imag)] for z in np.linalg.eigvals(Acl)]
         entry["gain_closed_loop"] = ex
     if lmi:
-        from .lmi import solve_lmi
+        from idkit.certification.lmi import solve_lmi
 
         try:
             entry["lmi"] = solve_lmi(rp).to_dict()
@@ -499,7 +499,7 @@ def verify_certificate(cert: Mapping[str, Any], problem: CertificationProblem | 
     list of str
         Problems found; empty when the certificate re-verifies.
     """
-    from .exact import check_riccati_certificate, exact_hurwitz, fmpq_matrix, hamiltonian_axis_proof
+    from idkit.certification.exact import check_riccati_certificate, exact_hurwitz, fmpq_matrix, hamiltonian_axis_proof
 
     problems: list[str] = []
     if not isinstance(cert, Mapping):
