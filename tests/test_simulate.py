@@ -93,6 +93,7 @@ def _sun_run(t_final=20.0, dt=1e-3):
     data = read_toml("design/sun2018_blf.toml")
     data["simulation"]["t_final"] = t_final
     data["simulation"]["dt"] = dt
+    data["simulation"]["transient"] = min(float(data["simulation"]["transient"]), t_final)
     d = parse_design(data, sun2018.Design, file="design/sun2018_blf.toml")
     return sun2018.runs(d)[0]
 

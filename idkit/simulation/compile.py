@@ -14,11 +14,12 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["compiler_available", "cache_dir", "compiled", "ParallelMap", "parallel_map"]
+__all__ = ["compiler_available", "cache_dir", "compiled", "ParallelMap", "parallel_map", "cached_library_from_sources"]
 
 
 def compiler_available() -> str | None:
@@ -199,3 +200,54 @@ def parallel_map(fn: ca.Function, threads: int = 2, *, flags: tuple[str, ...] = 
     if lib is None:
         return None
     return ParallelMap(fn, str(lib), threads)
+
+
+def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "Callable[[Path], list[str]]",
+                                flags: tuple[str, ...] = ("-O2",), *, optional_flags: tuple[str, ...] = ()
+                                ) -> tuple[Path | None, bool]:
+    """A shared library built from generated sources, cached under a key of its inputs.
+
+    Unlike :func:`compiled`, no code is generated on a cache hit: the key is the hash of
+    ``key_material`` (e.g. serialized CasADi functions and a driver template), the flags, the
+    compiler and CasADi's version, and ``write_sources(folder)`` is only called on a miss.
+
+    Parameters
+    ----------
+    stem : str
+        File name stem of the library in :func:`cache_dir`.
+    key_material : bytes
+        Everything the sources are generated from.
+    write_sources : callable
+        ``write_sources(folder) -> [file names to compile]``; writes the sources into ``folder``.
+    flags : tuple of str
+        Compiler flags.
+    optional_flags : tuple of str
+        Flags tried first and dropped when the compiler rejects them (e.g. ``-fopenmp``).
+
+    Returns
+    -------
+    (Path or None, bool)
+        The library (None without a compiler or when compilation failed) and whether it came
+        from the cache.
+    """
+    cc = compiler_available()
+    if cc is None:
+        return None, False
+    key = hashlib.sha256(key_material + repr((flags, optional_flags, cc, ca.__version__)).encode()).hexdigest()[:24]
+    lib = cache_dir() / f"{stem}_{key}.so"
+    if lib.exists():
+        return lib, True
+    with tempfile.TemporaryDirectory() as tmp:
+        sources = write_sources(Path(tmp))
+        out = Path(tmp, "lib.so")
+        for extra in ((optional_flags, ()) if optional_flags else ((),)):
+            proc = subprocess.run([cc, *flags, *extra, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"],
+                                  cwd=tmp, capture_output=True, text=True)
+            if proc.returncode == 0:
+                break
+        else:
+            return None, False
+        part = lib.with_suffix(f".{os.getpid()}.part")
+        shutil.copyfile(out, part)
+        os.replace(part, lib)
+    return lib, False

@@ -23,6 +23,8 @@ import numpy as np
 
 from idkit.simulation.closedloop import ClosedLoopSystem, assemble
 from idkit.simulation.compile import compiled, parallel_map
+from idkit.simulation.driver import DriverSetup
+from idkit.simulation.driver import setup as driver_setup
 from idkit.errors import DesignError, ModelError
 from idkit.simulation.integrator import StepLayout, build_step
 from idkit.scenario import Run
@@ -143,15 +145,17 @@ def initial_state(run: Run) -> np.ndarray:
     return np.concatenate([x0, xc0])
 
 
-def _initial_carries(cl: ClosedLoopSystem, layout: StepLayout, z0: np.ndarray, Pm: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def _initial_carries(cl: ClosedLoopSystem, layout: StepLayout, z0: np.ndarray, Pm: np.ndarray,
+                     su: DriverSetup | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Initial carries (one column per sample) and the delayed expressions' values at ``t = 0``.
 
     ``Pm`` holds one parameter vector per column; the history is constant at ``e(0, z0)``.
     """
     ns = Pm.shape[1]
     E0 = np.zeros((len(cl.delays), ns))
-    if cl.delays:
+    if su is not None:
+        E0 = su.initial_delays(z0, Pm)
+    elif cl.delays:
         dexpr = ca.vertcat(*[d.expr for d in cl.delays])
         f = ca.Function("e0", [cl.t, cl.z, cl.P], [dexpr]).map(ns)
         E0 = np.array(f(0.0, np.tile(z0[:, None], (1, ns)), Pm)).reshape(len(cl.delays), ns)
@@ -376,16 +380,24 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
     if abs(n_steps * run.dt - run.t_final) > 1e-9 * max(1.0, run.t_final):
         raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}")
     cl = assemble(run)
-    step, layout = build_step(cl, run.dt, run.transient, record=True)
+    su = driver_setup(cl, run.dt, run.transient, record=True, compile=compile)
+    layout = su.layout
     P = parameter_vector(run)
     z0 = initial_state(run)
-    C0, E0 = _initial_carries(cl, layout, z0, P[:, None])
+    C0, E0 = _initial_carries(cl, layout, z0, P[:, None], su)
     t_sim = time.perf_counter()
     every = max(1, int(run.record_every))
-    C, recs, info = _drive(step, layout, cl, n_steps, run.dt, C0, P[:, None], E0, compile, every=every)
+    if su.library is not None:
+        C, R = su.run(C0, P[:, None], E0, n_steps, run.dt, every=every)
+        recs = []
+    else:  # no C compiler (or compile=False): the block runner in CasADi's virtual machine
+        C, recs, info = _drive(su.step, layout, cl, n_steps, run.dt, C0, P[:, None], E0, False, every=every)
+        R = None
     carry = C[:, 0]
-    wall_sim = time.perf_counter() - t_sim - info["compile_s"]
-    R = np.hstack(recs).T if recs else np.zeros((0, len(layout.rec_names)))
+    wall_sim = time.perf_counter() - t_sim
+    compile_s = float(su.info.get("compile_s", 0.0))
+    if R is None:
+        R = np.hstack(recs).T if recs else np.zeros((0, len(layout.rec_names)))
     nz, nu, ny = layout.nz, len(cl.input_names), len(cl.output_names)
     sig_names = layout.rec_names[nz + nu + ny:]
     result = SimulationResult(
@@ -401,7 +413,7 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
     )
     met = _metrics(run, cl, layout, carry, n_steps)
     met.update({"dt": run.dt, "steps": n_steps, "wall_s": time.perf_counter() - t_start,
-                "integration_s": wall_sim, "compile_s": info["compile_s"], "compiled": info["compiled"],
+                "integration_s": wall_sim, "compile_s": compile_s, "compiled": su.library is not None,
                 "final_state": {n: float(v) for n, v in zip(cl.state_names, carry[1:1 + nz])}})
     result.metrics = met
     return result
@@ -446,7 +458,8 @@ def simulate_samples(
     ns = lens.pop() if lens else 1
     n_steps = int(round(run.t_final / run.dt))
     cl = assemble(run)
-    step, layout = build_step(cl, run.dt, run.transient, record=False)
+    su = driver_setup(cl, run.dt, run.transient, record=False, compile=compile)
+    layout = su.layout
     base = parameter_vector(run)
     pnames = run.plant.parameters.names + run.controller.gains.names
     Pm = np.tile(base[:, None], (1, ns))
@@ -456,16 +469,19 @@ def simulate_samples(
                 raise DesignError(f"unknown parameter or gain {k!r} in samples")
             Pm[pnames.index(k), :] = np.asarray(v, dtype=float)
     z0 = initial_state(run)
-    C, E0 = _initial_carries(cl, layout, z0, Pm)
-    # chunks keep the delay windows of a block in cache (1000 samples at once is 2.5x slower)
-    parts, info = [], {"compile_s": 0.0}
-    for a in range(0, ns, _SAMPLE_CHUNK):
-        b = min(ns, a + _SAMPLE_CHUNK)
-        Cp, _, inf = _drive(step, layout, cl, n_steps, run.dt, C[:, a:b], Pm[:, a:b], E0[:, a:b], compile,
-                            threads=threads, keep_rec=False)
-        parts.append(Cp)
-        info["compile_s"] += inf["compile_s"]
-    C = np.hstack(parts)
+    C, E0 = _initial_carries(cl, layout, z0, Pm, su)
+    info = {"compile_s": float(su.info.get("compile_s", 0.0))}
+    if su.library is not None:
+        # one compiled call: OpenMP threads over the samples, each with its own history buffers
+        C, _ = su.run(C, Pm, E0, n_steps, run.dt, record=False, threads=threads)
+    else:  # CasADi's virtual machine, block by block, chunks of samples
+        parts = []
+        for a in range(0, ns, _SAMPLE_CHUNK):
+            b = min(ns, a + _SAMPLE_CHUNK)
+            Cp, _, _ = _drive(su.step, layout, cl, n_steps, run.dt, C[:, a:b], Pm[:, a:b], E0[:, a:b], False,
+                              threads=threads, keep_rec=False)
+            parts.append(Cp)
+        C = np.hstack(parts)
     out: dict[str, Any] = {"n": ns}
     sl = layout.metric_slices
     out["tracking_rmse"] = {n: np.sqrt(C[sl["sse"][0] + i] / n_steps) for i, n in enumerate(layout.error_names)}
