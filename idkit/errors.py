@@ -13,7 +13,22 @@ __all__ = [
     "UnidentifiableError",
     "SolverError",
     "CertificateError",
+    "OutputError",
+    "BudgetError",
+    "Terminated",
+    "EXIT_CODES",
 ]
+
+#: Exit code of each kind of failure (documented in docs/exit_codes.md).
+EXIT_CODES: dict[str, int] = {
+    "success": 0,
+    "refuted, inconclusive or failed check": 1,
+    "bad input": 2,
+    "unidentifiable parameters": 3,
+    "request exceeds the memory budget": 4,
+    "interrupted (SIGINT)": 130,
+    "terminated (SIGTERM)": 143,
+}
 
 
 class IdkitError(Exception):
@@ -87,3 +102,38 @@ class CertificateError(IdkitError):
     """A certificate does not re-verify (tampered, inconsistent or malformed)."""
 
     exit_code = 1
+
+
+class OutputError(IdkitError):
+    """An output path cannot be used (exists, not writable, not a folder...); nothing was written."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, path: str | None = None, option: str = "--out") -> None:
+        self.path = path
+        self.option = option
+        where = f"{option} {path!r}" if path is not None else option
+        super().__init__(f"{where}: {message}")
+
+
+class BudgetError(IdkitError):
+    """A request would need more memory than the budget (``--max-memory``); nothing was run."""
+
+    exit_code = 4
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread on SIGTERM so that clean-up runs as for Ctrl-C (exit code 143)."""
+
+    exit_code = 143
+
+
+class FitRejectedError(IdkitError):
+    """An identification result fails its acceptance checks (stationarity, lack of fit,
+    declared constraints, finite steps); the message names the reasons."""
+
+    exit_code = 4
+
+    def __init__(self, message: str, reasons: list[str] | None = None) -> None:
+        self.reasons = reasons or []
+        super().__init__(message)

@@ -1,4 +1,17 @@
-"""Output shared by the commands: plain JSON from numpy/rational values, atomic writes."""
+"""Files shared by the commands: plain JSON in and out, checked output paths, atomic folders.
+
+Reading: :func:`read_json` turns every way a JSON input can fail (missing,
+a directory, unreadable, not UTF-8, too large, too deeply nested, an integer
+too long to convert, ``NaN`` tokens, invalid syntax) into one-line
+:class:`~idkit.errors.DataError` naming the file.
+
+Writing: :func:`check_output_file` and :func:`check_output_dir` are called
+before any work starts; :func:`write_json_atomic` writes through a temporary
+file and a rename; :func:`staged_directory` builds a whole output folder beside
+the target and renames it into place, so ``out`` holds either the previous
+folder or the complete new one, never a mix.  Outputs get mode ``0666 & ~umask``
+(0644 with the usual umask).
+"""
 from __future__ import annotations
 
 import contextlib
@@ -13,7 +26,13 @@ from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["to_jsonable", "write_json_atomic", "staged_directory"]
+from idkit.errors import DataError, OutputError
+
+__all__ = ["to_jsonable", "write_json_atomic", "staged_directory", "read_json", "check_output_file",
+           "check_output_dir", "file_mode", "MAX_JSON_BYTES"]
+
+#: Largest JSON input read (result files, certificates).
+MAX_JSON_BYTES = 256 * 2**20
 
 
 def to_jsonable(x: Any) -> Any:
@@ -42,6 +61,134 @@ def to_jsonable(x: Any) -> Any:
     return x
 
 
+def _umask() -> int:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)  # no /proc: read it by setting and restoring
+    os.umask(mask)
+    return mask
+
+
+def file_mode(directory: bool = False) -> int:
+    """Mode of new outputs: ``0o666`` (``0o777`` for a folder) less the process umask."""
+    return (0o777 if directory else 0o666) & ~_umask()
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def read_json(path: str | Path, *, what: str = "JSON file") -> Any:
+    """Read a JSON file, every failure as one-line :class:`DataError` naming the file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file; a UTF-8 byte-order mark is accepted.
+    what : str
+        What the file should be, for the messages (``"certificate"``...).
+    """
+    p = str(path)
+    if not p:
+        raise DataError(f"empty file name (expected a {what})")
+    try:
+        with open(p, "rb") as fh:
+            raw = fh.read(MAX_JSON_BYTES + 1)
+    except FileNotFoundError:
+        raise DataError("file not found", file=p) from None
+    except IsADirectoryError:
+        raise DataError(f"is a directory, not a {what}", file=p) from None
+    except PermissionError:
+        raise DataError("permission denied (cannot read)", file=p) from None
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
+    if len(raw) > MAX_JSON_BYTES:
+        raise DataError(f"larger than {MAX_JSON_BYTES // 2**20} MiB; not a {what}", file=p)
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"not UTF-8 text (byte {exc.start}); not a {what}", file=p) from None
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise DataError(f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", file=p) from None
+    except RecursionError:
+        raise DataError("not valid JSON for idkit: nested too deeply", file=p) from None
+    except ValueError as exc:  # NaN/Infinity tokens, integers too long to convert
+        raise DataError(f"not valid JSON: {str(exc).split(';')[0]}", file=p) from None
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p.absolute()
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def _check_parent(p: Path, option: str) -> None:
+    """The folder that will hold ``p`` exists (or can be made) and is writable."""
+    anc = _nearest_existing(p.parent if str(p.parent) else Path("."))
+    if not anc.is_dir():
+        raise OutputError(f"{anc} is a file, not a folder", path=str(p), option=option)
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise OutputError(f"folder {anc} is not writable", path=str(p), option=option)
+
+
+def check_output_file(path: str | Path | None, *, option: str = "--out") -> Path:
+    """Check, before any work, that a file can be written at ``path``.
+
+    Refused: an empty path, an existing directory, a path below a file, a
+    parent that cannot be written (missing parents are created at write time).
+
+    Raises
+    ------
+    OutputError
+        With the option and the path.
+    """
+    if path is None or not str(path).strip():
+        raise OutputError("empty path", path="" if path is None else str(path), option=option)
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError("is an existing directory (a file is written here)", path=str(p), option=option)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise OutputError("exists and is not writable", path=str(p), option=option)
+    _check_parent(p, option)
+    return p
+
+
+def check_output_dir(path: str | Path | None, *, force: bool = False, option: str = "--out") -> Path:
+    """Check, before any work, that an output folder can be (re)placed at ``path``.
+
+    Refused: an empty path, an existing file, an existing non-empty folder
+    without ``force``, a parent that cannot be written.
+
+    Raises
+    ------
+    OutputError
+        With the option and the path.
+    """
+    if path is None or not str(path).strip():
+        raise OutputError("empty path (name an output folder)", path="" if path is None else str(path),
+                          option=option)
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError("is an existing file (a folder is written here)", path=str(p), option=option)
+    if p.is_dir() and any(p.iterdir()) and not force:
+        raise OutputError("folder exists and is not empty (use --force to replace it whole)", path=str(p),
+                          option=option)
+    if p.absolute() == Path.cwd() or p.absolute() in Path.cwd().parents:
+        raise OutputError("is the working directory or one of its parents", path=str(p), option=option)
+    _check_parent(p, option)
+    return p
+
+
 def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
     """Write ``to_jsonable(data)`` to ``path`` through a temporary file and a rename.
 
@@ -58,6 +205,7 @@ def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w") as fh:
             json.dump(to_jsonable(data), fh, indent=indent, allow_nan=False)
             fh.write("\n")
@@ -68,27 +216,81 @@ def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
         raise
 
 
-@contextlib.contextmanager
-def staged_directory(out: str | Path, prefix: str = ".idkit-") -> Iterator[Path]:
-    """Write a command's outputs into a temporary folder beside ``out``, then move them in.
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
-    The files appear in ``out`` only when the block finishes without an exception; on any
-    error nothing is left behind (the temporary folder is always removed).
+
+def _remove_stale(parent: Path, prefix: str, name: str) -> None:
+    """Remove staging folders of ``name`` left by processes that no longer run (killed with SIGKILL)."""
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return
+    for e in entries:
+        n = e.name
+        if not n.startswith(f"{prefix}{name}.") or not e.is_dir():
+            continue
+        try:
+            pid = int(n[len(prefix) + len(name) + 1:].split(".")[0])
+        except ValueError:
+            continue
+        if pid != os.getpid() and not _pid_alive(pid):
+            shutil.rmtree(e, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = False) -> Iterator[Path]:
+    """Build a command's output folder beside ``out``, then rename it into place.
+
+    ``out`` ends up holding either what it held before (on any error, Ctrl-C
+    or SIGTERM the staging folder is removed) or exactly the files written in
+    the block: an existing folder is never merged into.  An existing
+    non-empty ``out`` is refused unless ``force``, which replaces it whole (the
+    old folder is moved aside and removed after the new one is in place).
+    Staging folders left by a killed process are removed on the next run.
 
     Parameters
     ----------
     out : str or Path
-        Destination folder (created if needed).
+        Destination folder (missing parents are created).
     prefix : str
-        Prefix of the temporary folder's name.
+        Prefix of the staging folder's name (``<prefix><name>.<pid>.<random>``).
+    force : bool
+        Replace an existing non-empty ``out``.
+
+    Raises
+    ------
+    OutputError
+        When ``out`` cannot be used (see :func:`check_output_dir`).
     """
-    dest = Path(out)
+    dest = check_output_dir(out, force=force)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=dest.parent))
+    _remove_stale(dest.parent, prefix, dest.name)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.{os.getpid()}.", dir=dest.parent))
+    old: Path | None = None
     try:
         yield tmp
-        dest.mkdir(parents=True, exist_ok=True)
-        for f in tmp.iterdir():
-            os.replace(f, dest / f.name)
+        mode, dmode = file_mode(), file_mode(directory=True)
+        os.chmod(tmp, dmode)
+        for f in tmp.rglob("*"):
+            os.chmod(f, dmode if f.is_dir() else mode)
+        if dest.exists():
+            check_output_dir(dest, force=force)  # something may have appeared while the work ran
+            old = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.{os.getpid()}.old.", dir=dest.parent))
+            os.replace(dest, old / "previous")
+        try:
+            os.replace(tmp, dest)
+        except BaseException:
+            if old is not None and not dest.exists():
+                os.replace(old / "previous", dest)
+            raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)

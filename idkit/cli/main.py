@@ -3,12 +3,19 @@
 Every command module exposes ``main(argv: list[str]) -> int``.  Errors of type
 :class:`~idkit.errors.IdkitError` are printed as one line on stderr and turned
 into the error's exit code (2 for bad input, 3 for unidentifiable parameters,
-1 for refuted or failed checks).
+4 for a request over the memory budget, 1 for refuted or failed checks; the
+table is docs/exit_codes.md).  Ctrl-C (SIGINT) exits 130 and SIGTERM 143,
+both after the same clean-up: SIGTERM is turned into
+:class:`~idkit.errors.Terminated` (a ``KeyboardInterrupt``), so every
+``finally`` and staging folder is undone as for Ctrl-C.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
+import signal
 import sys
+from typing import Any, Iterator
 
 __all__ = ["COMMANDS", "main"]
 
@@ -32,6 +39,26 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def _raise_terminated(signum: int, frame: Any) -> None:
+    from idkit.errors import Terminated
+
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While the command runs, SIGTERM raises :class:`~idkit.errors.Terminated` in the main thread."""
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``idkit`` console script."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -45,13 +72,19 @@ def main(argv: list[str] | None = None) -> int:
     from idkit.errors import IdkitError
 
     module, func, _ = COMMANDS[cmd]
+    from idkit.errors import Terminated
+
     try:
-        return int(getattr(importlib.import_module(module), func)(rest) or 0)
+        with _sigterm_as_interrupt():
+            return int(getattr(importlib.import_module(module), func)(rest) or 0)
     except IdkitError as exc:
-        print(f"idkit {cmd}: error: {exc}", file=sys.stderr)
+        print(f"idkit {cmd}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return exc.exit_code
+    except Terminated:
+        print(f"idkit {cmd}: terminated (SIGTERM); nothing written", file=sys.stderr)
+        return Terminated.exit_code
     except KeyboardInterrupt:
-        print(f"idkit {cmd}: interrupted", file=sys.stderr)
+        print(f"idkit {cmd}: interrupted; nothing written", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into head & co.
         import os

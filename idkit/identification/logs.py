@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import csv
 import math
+import re
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -21,7 +23,7 @@ import numpy as np
 
 from idkit.errors import DataError
 
-__all__ = ["Log", "read_log", "parse_mapping", "signal_columns", "MIN_SAMPLES"]
+__all__ = ["Log", "read_log", "parse_mapping", "signal_columns", "MIN_SAMPLES", "MAX_CELL"]
 
 #: Fewest samples accepted in a log.
 MIN_SAMPLES = 10
@@ -69,9 +71,36 @@ def _where_row(i: int) -> str:
     return f"data row {i} (file line {i + 1})"
 
 
+#: A log cell: a plain decimal number (ASCII digits, optional sign, point and exponent; no ``_``).
+_NUMBER = re.compile(r"[ \t]*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*")
+#: Largest cell accepted (Python's csv module refuses larger fields).
+MAX_CELL = 128 * 1024
+
+
+def _bad_cell(p: str, i: int, header: list[str], row: list[str]) -> DataError:
+    """The error for the first cell of ``row`` that is not a finite plain number."""
+    for j, cell in enumerate(row):
+        s = cell.strip()
+        col = header[j]
+        if not s:
+            return DataError(f"{_where_row(i)}: empty cell", file=p, column=col)
+        if s.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            return DataError(f"{_where_row(i)}: {s!r} is not a finite number", file=p, column=col)
+        if _NUMBER.fullmatch(cell) is None:
+            hint = " (digit separators '_' are not accepted)" if "_" in s else ""
+            return DataError(f"{_where_row(i)}: not a number: {s[:30]!r}{hint}", file=p, column=col)
+    return DataError(f"{_where_row(i)}: bad cell", file=p)
+
+
 def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str] = (),
              min_samples: int = MIN_SAMPLES) -> Log:
-    """Read and validate a CSV log.
+    """Read and validate a CSV log, streaming.
+
+    The file is parsed row by row into one float array (8 bytes a cell), so
+    memory stays within a few times the file size, and the first bad cell is
+    reported as soon as it is read.  A UTF-8 byte-order mark is accepted.  A
+    cell is a plain decimal number: ``1_0``, ``nan``, ``inf``, hexadecimal and
+    non-ASCII digits are refused.
 
     Parameters
     ----------
@@ -87,54 +116,83 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
     Returns
     -------
     Log
+        Columns are views into one array (no copies).
 
     Raises
     ------
     DataError
-        Unreadable file, missing column, empty/NaN/non-numeric cell, ragged
-        row, non-increasing or duplicated time, too few samples.
+        Unreadable file, missing column, empty/NaN/non-numeric cell, a cell
+        over 128 KiB, ragged row, non-increasing or duplicated time, too few
+        samples.
     """
     p = str(path)
+    if not p:
+        raise DataError("empty file name (expected a CSV log)")
     try:
-        with open(p, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+        fh = open(p, newline="", encoding="utf-8-sig")
     except FileNotFoundError:
         raise DataError("file not found", file=p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"cannot read: {exc}", file=p) from None
-    # drop fully blank trailing lines
-    while rows and not any(c.strip() for c in rows[-1]):
-        rows.pop()
-    if not rows:
-        raise DataError("empty file (no header row)", file=p)
-    header = [h.strip() for h in rows[0]]
-    if len(set(header)) != len(header):
-        dup = sorted({h for h in header if header.count(h) > 1})[0]
-        raise DataError("duplicated column name in header", file=p, column=dup)
-    for name in [time_column, *required]:
-        if name not in header:
-            raise DataError(f"missing column (header has: {', '.join(header)})", file=p, column=name)
-    data = rows[1:]
-    if len(data) < min_samples:
-        raise DataError(f"too few samples: {len(data)} data rows, need at least {min_samples}", file=p)
-    ncol = len(header)
-    arr = np.empty((len(data), ncol))
-    for i, row in enumerate(data, start=1):
-        if len(row) != ncol:
-            raise DataError(f"{_where_row(i)}: has {len(row)} cells, header has {ncol}", file=p)
-        for j, cell in enumerate(row):
-            s = cell.strip()
-            if not s:
-                raise DataError(f"{_where_row(i)}: empty cell", file=p, column=header[j])
+    except IsADirectoryError:
+        raise DataError("is a directory, not a CSV log", file=p) from None
+    except PermissionError:
+        raise DataError("permission denied (cannot read)", file=p) from None
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
+    buf = array("d")
+    n = 0
+    blank_run = 0
+    with fh:
+        reader = csv.reader(fh)
+        try:
             try:
-                v = float(s)
-            except ValueError:
-                raise DataError(f"{_where_row(i)}: not a number: {s[:30]!r}", file=p, column=header[j]) from None
-            if not math.isfinite(v):
-                raise DataError(f"{_where_row(i)}: {s!r} is not a finite number", file=p, column=header[j])
-            arr[i - 1, j] = v
+                first = next(reader)
+            except StopIteration:
+                first = None
+            while first is not None and not any(c.strip() for c in first):
+                first = next(reader, None)
+            if first is None:
+                raise DataError("empty file (no header row)", file=p)
+            header = [h.strip() for h in first]
+            if len(set(header)) != len(header):
+                dup = sorted({h for h in header if header.count(h) > 1})[0]
+                raise DataError("duplicated column name in header", file=p, column=dup)
+            for name in [time_column, *required]:
+                if name not in header:
+                    raise DataError(f"missing column (header has: {', '.join(header)[:200]})", file=p,
+                                    column=name)
+            ncol = len(header)
+            match = _NUMBER.fullmatch
+            for row in reader:
+                if not any(c.strip() for c in row):
+                    blank_run += 1  # blank lines are allowed only at the end
+                    continue
+                if blank_run:
+                    raise DataError(f"{_where_row(n + 1)}: blank line inside the data", file=p)
+                n += 1
+                if len(row) != ncol:
+                    raise DataError(f"{_where_row(n)}: has {len(row)} cells, header has {ncol}", file=p)
+                if not all(map(match, row)):
+                    raise _bad_cell(p, n, header, row)
+                buf.extend(map(float, row))
+        except csv.Error as exc:
+            raise DataError(f"{_where_row(n + 1)}: not CSV: {exc} (a cell may hold at most 128 KiB)", file=p) \
+                from None
+        except UnicodeDecodeError as exc:
+            raise DataError(f"not UTF-8 text (byte {exc.start} of a block after data row {n})", file=p) from None
+        except OSError as exc:
+            raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
+    if n < min_samples:
+        raise DataError(f"too few samples: {n} data rows, need at least {min_samples}", file=p)
+    arr = np.frombuffer(buf, dtype=float).reshape(n, ncol)
+    finite = np.isfinite(arr)
+    if not finite.all():  # a plain number too large for a float (1e999)
+        i, j = (int(v) for v in np.argwhere(~finite)[0])
+        raise DataError(f"{_where_row(i + 1)}: not a finite number (overflows a float)", file=p, column=header[j])
+    del finite
+    arr = np.ascontiguousarray(arr.T)  # one contiguous row per column
+    del buf
     it = header.index(time_column)
-    t = arr[:, it]
+    t = arr[it]
     dt = np.diff(t)
     bad = np.nonzero(dt <= 0)[0]
     if bad.size:
@@ -142,8 +200,8 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
         what = "duplicated time" if dt[bad[0]] == 0 else "time decreases"
         raise DataError(f"{_where_row(i)}: {what} ({t[i - 2]:g} then {t[i - 1]:g}); time must increase strictly",
                         file=p, column=time_column)
-    cols = {h: arr[:, j].copy() for j, h in enumerate(header) if j != it}
-    return Log(path=p, time=t.copy(), columns=cols, time_column=time_column)
+    cols = {h: arr[j] for j, h in enumerate(header) if j != it}
+    return Log(path=p, time=t, columns=cols, time_column=time_column)
 
 
 def parse_mapping(items: Sequence[str] | None, *, what: str = "--map") -> dict[str, str]:

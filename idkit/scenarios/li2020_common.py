@@ -13,7 +13,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 from idkit.controller import Controller
 from idkit.controllers.li2020 import pid, pid_pole_placement
-from idkit.design import positive
+from idkit.design import bounded, count, positive, step
 from idkit.errors import DesignError
 from idkit.model import Model
 from idkit.models.piezo_boucwen import build as build_piezo
@@ -70,10 +70,10 @@ class Reference:
 class Simulation:
     """Horizon, RK4 step and the transient excluded from the max-error metric."""
 
-    t_final: float = positive(20.0)
-    dt: float = positive(1e-3)
-    transient: float = 5.0
-    record_every: int = 1
+    t_final: float = positive(20.0, hi=1e9)
+    dt: float = step(1e-3)
+    transient: float = bounded(5.0, 0.0, "t_final")
+    record_every: int = count(1, 1, 10**9)
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class Tde:
     """TDE delay ``h`` of (16) and further delays to run the proposed law with (Section IV, last paragraph)."""
 
     h: float = positive(1e-3)
-    extra_h: tuple[float, ...] = ()
+    extra_h: tuple[float, ...] = bounded((), 0.0, 1e3, lo_open=True, max_len=100)
 
 
 @dataclass(frozen=True)
