@@ -54,13 +54,14 @@ def _exact_dde(a: float, tau: float, t: np.ndarray) -> np.ndarray:
     return out
 
 
+@pytest.mark.parametrize("compile", [False, None])
 @pytest.mark.parametrize("steps", [1, 3, 20])
-def test_constant_delay_matches_method_of_steps(steps):
+def test_constant_delay_matches_method_of_steps(steps, compile):
     h = 0.01
     tau = steps * h
     plant = _delay_plant(tau)
     run = Run("dde", plant, _zero_controller(plant), {}, t_final=6 * tau, dt=h)
-    res = simulate_run(run, compile=False)
+    res = simulate_run(run, compile=compile)
     exact = _exact_dde(-1.0, tau, res.time)
     # RK4 with Hermite history is exact for cubic pieces; later pieces are degree > 3
     err = np.max(np.abs(res.state("x") - exact))
@@ -70,13 +71,14 @@ def test_constant_delay_matches_method_of_steps(steps):
     assert np.max(np.abs(res.state("x")[:k] - exact[:k])) < 1e-12
 
 
-def test_time_varying_delay_against_quadrature():
+@pytest.mark.parametrize("compile", [False, None])
+def test_time_varying_delay_against_quadrature(compile):
     # x' = x(t - tau(t)), history 1; while t - tau(t) <= tau_min, x(s) = 1 + s for s in [0, tau_min]
     h = 1e-3
     tau = lambda t: 0.5 + 0.1 * ca.sin(3 * t)  # noqa: E731
     plant = _delay_plant(tau, a=1.0, tau_min=0.4, tau_max=0.6)
     run = Run("tv", plant, _zero_controller(plant), {}, t_final=0.8, dt=h)
-    res = simulate_run(run, compile=False)
+    res = simulate_run(run, compile=compile)
     tt = res.time
 
     def xdot(t):
@@ -271,3 +273,47 @@ def test_runs_without_a_c_compiler(monkeypatch):
     assert np.max(np.abs(res.states - ref.states)) < 1e-12
     mc = simulate_samples(run, gains={"k1": np.array([1.5, 2.5])})
     assert mc["finite"].all()
+
+
+# design file, overrides, run label, horizon [s]: constant long delays (sun2018, delays shortened
+# so the history is read within the horizon), time-varying delays and decimated records (teleop),
+# an input delay (do2020), a one-sample time-delay estimate and input rates (li2020), and the EHS
+# at 1e-5 s
+_DRIVER_CASES = [
+    ("design/sun2018_blf.toml", ["plant.tau1=0.05", "plant.tau2=0.1"], "blf", 0.3),
+    ("design/teleop_bnftsmc.toml", [], "bnftsmc", 0.4),
+    ("design/do2020_seat_control1.toml", [], "passive_bump", 0.25),
+    ("design/li2020_piezo_sf.toml", [], "proposed", 0.5),
+    ("design/ehs_ibs.toml", [], "ibs", 0.02),
+]
+
+
+@pytest.mark.parametrize("path,overrides,label,horizon", _DRIVER_CASES)
+def test_compiled_driver_matches_the_block_integrator(path, overrides, label, horizon):
+    # the C driver (one call per run) against the block runner in CasADi's virtual machine
+    from dataclasses import replace
+
+    from idkit.scenario import load_design
+    from idkit.simulation.compile import compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    mod, design = load_design(path, overrides)
+    run = next(r for r in mod.runs(design) if r.label == label)
+    run = replace(run, t_final=horizon, transient=min(run.transient, horizon / 2))
+    a = simulate_run(run)
+    b = simulate_run(run, compile=False)
+    assert a.metrics["compiled"] is True and b.metrics["compiled"] is False
+    assert a.states.shape == b.states.shape and a.states.shape[0] >= 5
+    np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.inputs, b.inputs, rtol=0, atol=1e-12 * max(1.0, np.max(np.abs(b.inputs))))
+    for n in b.signals:
+        np.testing.assert_allclose(a.signals[n], b.signals[n], rtol=1e-12, atol=1e-12)
+    for n, v in b.metrics["tracking_rmse"].items():
+        assert abs(a.metrics["tracking_rmse"][n] - v) <= 1e-12 * max(1.0, abs(v))
+    assert [c["max"] for c in a.metrics["constraints"]] == pytest.approx(
+        [c["max"] for c in b.metrics["constraints"]], rel=1e-12, abs=1e-12)
+    # the same setup is reused for another Run object of the same closed loop (cached in memory)
+    again = simulate_run(replace(run, label="again"))
+    assert again.metrics["compile_s"] == 0.0
+    assert np.array_equal(again.states, a.states)
