@@ -1,5 +1,44 @@
-"""idkit: identification and gain design for nonlinear control, built on CasADi."""
+"""idkit: identification and gain design for nonlinear control, built on CasADi.
+
+The public API is imported lazily (``import idkit`` stays fast):
+
+* :class:`ModelBuilder` declares a plant (``idkit.model``);
+* :func:`identify`, :func:`predict`: grey-box identification from a CSV log;
+* :func:`certify`, :func:`verify`: a design's gain conditions and its certificate;
+* :func:`simulate`: a design's closed loops;
+* :func:`load_design`, :func:`load_result`: a validated design file, an identification result.
+"""
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 __version__ = "0.1.0"
-__all__ = ["__version__"]
+__all__ = ["__version__", "ModelBuilder", "identify", "predict", "certify", "verify", "simulate", "load_design",
+           "load_result"]
+
+_LAZY: dict[str, tuple[str, str]] = {
+    "ModelBuilder": ("idkit.model", "ModelBuilder"),
+    "identify": ("idkit.api", "identify"),
+    "predict": ("idkit.api", "predict"),
+    "certify": ("idkit.api", "certify"),
+    "verify": ("idkit.api", "verify"),
+    "simulate": ("idkit.api", "simulate"),
+    "load_design": ("idkit.scenario", "load_design"),
+    "load_result": ("idkit.results", "load_result"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name on first use (PEP 562)."""
+    if name in _LAZY:
+        module, attr = _LAZY[name]
+        value = getattr(importlib.import_module(module), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'idkit' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    """Public names, including the lazy ones."""
+    return sorted(set(globals()) | set(__all__))

@@ -201,10 +201,10 @@ def _set_dotted(data: dict[str, Any], dotted: str, values: Mapping[str, float], 
 def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None]) -> dict[str, Any]:
     from idkit.identification.logs import read_log
     from idkit.identification.estimator import identify, make_dataset
-    from idkit.models import get_model
+    from idkit.models import resolve_model
 
     try:
-        model = get_model(cfg.model, **dict(cfg.options))
+        model = resolve_model(cfg.model, dict(cfg.options), base=base)  # a plant file is relative to the pipeline
     except TypeError as exc:
         raise DesignError(f"bad model options: {exc}", key="identify.options") from None
     path = _resolve(base, cfg.data)
@@ -269,10 +269,12 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
 
     # validate the design before the (long) identification
     from idkit.design import apply_overrides, parse_design, read_toml
-    from idkit.scenario import load_scenario
+    from idkit.scenario import load_scenario, resolve_design_paths
 
     design_file = _resolve(base, cfg.design.file)
     design_data = apply_overrides(read_toml(design_file), list(cfg.design.overrides), file=design_file)
+    if isinstance(design_data.get("scenario"), str):  # relative paths inside the design: against the design file
+        design_data = resolve_design_paths(design_data, design_file)
     name = design_data.get("scenario")
     if not isinstance(name, str):
         raise DesignError("missing value", file=design_file, key="scenario")

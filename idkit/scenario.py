@@ -9,14 +9,23 @@ A scenario module (``idkit/scenarios/<name>.py``) exposes
 * optionally ``certification(design, identified=None) -> CertificationProblem``
   (see :mod:`idkit.certification.problem`).
 
-Scenario modules are imported lazily by name through :func:`load_scenario`.
+Scenario modules are imported lazily through :func:`load_scenario`: a built-in
+name (:data:`SCENARIOS`), a name registered by an installed package in the
+entry-point group ``idkit.scenarios``, or a scenario file
+``scenario = "path/to/my_scenario.py"`` (relative to the design file; the file
+runs as code, see :mod:`idkit.userfiles`).  A scenario module may also expose
+``resolve_paths(data, base) -> data`` to make the relative paths of its design
+files absolute (taken against the design file's folder); every loader calls it
+through :func:`resolve_design_paths`.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import ModuleType
-from typing import Mapping
+from typing import Any, Mapping
 
 import casadi as ca
 
@@ -25,7 +34,8 @@ from idkit.errors import DesignError
 from idkit.model import Model
 from idkit.references import ReferenceSpec
 
-__all__ = ["Constraint", "Run", "SCENARIOS", "load_scenario", "load_design"]
+__all__ = ["Constraint", "Run", "SCENARIOS", "ENTRY_POINT_GROUP", "load_scenario", "load_design",
+           "resolve_design_paths", "design_from_data"]
 
 
 @dataclass(frozen=True)
@@ -96,19 +106,139 @@ SCENARIOS: dict[str, str] = {
     "do2020_seat_control2": "idkit.scenarios.do2020_control2",
     "teleop_bnftsmc": "idkit.scenarios.teleop",
     "ehs_ibs": "idkit.scenarios.ehs_ibs",
+    "generic": "idkit.scenarios.generic",
 }
+
+ENTRY_POINT_GROUP = "idkit.scenarios"
+_REQUIRED = ("NAME", "Design", "runs")
+
+
+def _check_contract(mod: ModuleType, file: str) -> ModuleType:
+    from idkit.userfiles import UserFileError
+
+    missing = [n for n in _REQUIRED if not hasattr(mod, n)]
+    if missing:
+        raise UserFileError(f"a scenario file defines NAME, a frozen dataclass Design and runs(design); "
+                            f"{', '.join(missing)} missing", file=file, line=1)
+    if not dataclasses.is_dataclass(mod.Design):
+        raise UserFileError("Design must be a dataclass (the schema of the design file)", file=file, line=1)
+    if not callable(mod.runs):
+        raise UserFileError("runs must be a function runs(design) -> list[Run]", file=file, line=1)
+    return mod
 
 
 def load_scenario(name: str, *, file: str | None = None) -> ModuleType:
-    """Import the scenario module registered under ``name``."""
-    if name not in SCENARIOS:
-        raise DesignError(f"unknown scenario {name!r} (known: {', '.join(sorted(SCENARIOS))})", file=file,
+    """The scenario module for ``scenario = name`` in a design file.
+
+    Parameters
+    ----------
+    name : str
+        A built-in name, an ``idkit.scenarios`` entry-point name, or a scenario
+        file ``path/to/my_scenario.py`` (relative paths are taken against the
+        design file's folder).
+    file : str, optional
+        The design file (for relative paths and error messages).
+
+    Raises
+    ------
+    DesignError
+        Unknown name; :class:`~idkit.userfiles.UserFileError` for a mistake in a scenario file.
+    """
+    if name in SCENARIOS:
+        return importlib.import_module(SCENARIOS[name])
+    from idkit.userfiles import load_module, looks_like_path, resolve_path
+
+    if looks_like_path(name):
+        base = Path(file).resolve().parent if file else None
+        mod = load_module(name, base=base, what="scenario file")
+        return _check_contract(mod, str(resolve_path(name, base)))
+    from importlib.metadata import entry_points
+
+    eps = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    if name in eps:
+        try:
+            mod = eps[name].load()
+        except Exception as exc:  # noqa: BLE001 - a broken plug-in: one line naming it
+            raise DesignError(f"entry point {name!r} ({eps[name].value}) of group {ENTRY_POINT_GROUP} does not "
+                              f"load: {type(exc).__name__}: {exc}", file=file, key="scenario") from None
+        return _check_contract(mod, getattr(mod, "__file__", None) or eps[name].value)
+    known = sorted(set(SCENARIOS) | set(eps))
+    raise DesignError(f"unknown scenario {name!r} (known: {', '.join(known)}; or a scenario file "
+                      f"path/to/my_scenario.py)", file=file, key="scenario")
+
+
+def resolve_design_paths(data: dict[str, Any], file: str | None) -> dict[str, Any]:
+    """Make a design's relative paths absolute, taken against the design file's folder.
+
+    The ``scenario`` value when it is a file, and whatever the scenario's own
+    ``resolve_paths(data, base)`` rewrites (plant files, CSV references,
+    result files).  ``data`` is not modified; a copy is returned.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML (after overrides).
+    file : str or None
+        The design file (None: the cwd is the base).
+    """
+    import copy
+
+    from idkit.userfiles import looks_like_path
+
+    out = copy.deepcopy(data)
+    base = Path(file).resolve().parent if file else Path.cwd()
+    name = out.get("scenario")
+    if isinstance(name, str) and name not in SCENARIOS and looks_like_path(name):
+        p = Path(name).expanduser()
+        out["scenario"] = str(p if p.is_absolute() else (base / p).resolve())
+    if isinstance(out.get("scenario"), str):
+        mod = load_scenario(out["scenario"], file=file)
+        hook = getattr(mod, "resolve_paths", None)
+        if callable(hook):
+            out = hook(out, base)
+    return out
+
+
+def design_from_data(data: dict[str, Any], file: str | None = None) -> tuple[ModuleType, object]:
+    """Validate parsed design data: ``(scenario module, design)``.
+
+    Relative paths are resolved (:func:`resolve_design_paths`); the
+    ``scenario`` key is dropped when the schema has no such field.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML (after overrides), with ``scenario = "..."``.
+    file : str, optional
+        The design file (relative paths, error messages).
+
+    Raises
+    ------
+    DesignError
+        Missing or unknown scenario, unknown key, wrong type or missing value.
+    """
+    from idkit.design import parse_design
+
+    name = data.get("scenario")
+    if not isinstance(name, str):
+        raise DesignError("missing value (the design file must start with scenario = \"...\")", file=file,
                           key="scenario")
-    return importlib.import_module(SCENARIOS[name])
+    data = resolve_design_paths(data, file)
+    mod = load_scenario(data["scenario"], file=file)
+    fields = {f.name for f in dataclasses.fields(mod.Design)}
+    body = data if "scenario" in fields else {k: v for k, v in data.items() if k != "scenario"}
+    return mod, parse_design(body, mod.Design, file=file)
 
 
 def load_design(path: str, overrides: list[str] | tuple[str, ...] = ()) -> tuple[ModuleType, object]:
     """Read, override and validate a design file; returns ``(scenario module, design)``.
+
+    Parameters
+    ----------
+    path : str
+        The design file (TOML, data only).
+    overrides : sequence of str
+        ``table.key=value`` items applied before validation.
 
     Raises
     ------
@@ -116,12 +246,7 @@ def load_design(path: str, overrides: list[str] | tuple[str, ...] = ()) -> tuple
         For a missing file, bad TOML, an unknown scenario, an unknown key, a
         wrong type or a missing value.
     """
-    from idkit.design import apply_overrides, parse_design, read_toml
+    from idkit.design import apply_overrides, read_toml
 
-    data = apply_overrides(read_toml(path), list(overrides), file=path)
-    name = data.get("scenario")
-    if not isinstance(name, str):
-        raise DesignError("missing value (the design file must start with scenario = \"...\")", file=path,
-                          key="scenario")
-    mod = load_scenario(name, file=path)
-    return mod, parse_design(data, mod.Design, file=path)
+    data = apply_overrides(read_toml(path), list(overrides), file=str(path))
+    return design_from_data(data, str(path))

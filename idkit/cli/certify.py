@@ -84,17 +84,12 @@ def problem_from_design(path: str, overrides: list[str], identified: Mapping[str
     DesignError
         Bad design file, unknown scenario, or a scenario without ``certification``.
     """
-    from idkit.design import apply_overrides, parse_design, read_toml
-    from idkit.scenario import load_scenario
+    from idkit.design import apply_overrides, read_toml
+    from idkit.scenario import design_from_data
 
     data = apply_overrides(read_toml(path), overrides, file=path)
-    name = data.get("scenario")
-    if not isinstance(name, str):
-        raise DesignError("missing value (a design file starts with scenario = \"<name>\")", file=path, key="scenario")
-    mod = load_scenario(name, file=path)
-    fields = {f.name for f in dataclasses.fields(mod.Design)}
-    body = data if "scenario" in fields else {k: v for k, v in data.items() if k != "scenario"}
-    design = parse_design(body, mod.Design, file=path)
+    mod, design = design_from_data(data, path)
+    name = mod.NAME
     if not hasattr(mod, "certification"):
         raise DesignError(f"scenario {name!r} has no certification conditions", file=path, key="scenario")
     return name, mod.certification(design, identified=identified)

@@ -33,11 +33,15 @@ def models_main(argv: list[str]) -> int:
     argparse.ArgumentParser(prog="idkit models", description="list the declared plant models").parse_args(argv)
     import importlib
 
-    from idkit.models import MODELS
+    from idkit.models import MODELS, plugin_models
 
     for name, module in MODELS.items():
         doc = (importlib.import_module(module).__doc__ or "").strip().splitlines()
         print(f"{name:<20} {doc[0] if doc else ''}")
+    for name, ep in plugin_models().items():
+        if name not in MODELS:
+            print(f"{name:<20} {ep.value} (installed plug-in, entry point group idkit.models)")
+    print("(or any plant file: --model path/to/plant.py[:factory]; see docs/your_own_plant.md)")
     return 0
 
 
@@ -56,7 +60,7 @@ def _parse_options(items: list[str]) -> dict[str, object]:
 def describe_main(argv: list[str]) -> int:
     """Print a model's declaration; exit 1 when its parameter table has errors."""
     ap = argparse.ArgumentParser(prog="idkit describe", description="show a model's declaration")
-    ap.add_argument("model")
+    ap.add_argument("model", help="model name, plug-in name or plant file path/to/plant.py[:factory]")
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
     ap.add_argument("--tsv", help="write the parameter table as TSV")
     args = ap.parse_args(argv)

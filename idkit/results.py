@@ -1,0 +1,298 @@
+"""Identification results (``result.json``) as typed objects.
+
+:func:`load_result` reads the file written by ``idkit identify`` (or
+:func:`idkit.identify`) into an :class:`IdentificationReport`:
+``.summary()`` prints the estimates the way MATLAB's ``present`` does
+(parameter, estimate, standard deviation, 95 % interval, unit, free/fixed),
+``.to_pandas()`` gives the same table as a DataFrame, ``.plot()`` draws the
+estimates with their intervals, and ``.values`` / ``.intervals`` / ``.corners()``
+feed simulation and certification.  A result is data: it is parsed as JSON and
+checked, never executed.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from idkit.errors import DataError
+
+__all__ = ["ParameterEstimate", "IdentificationReport", "load_result", "report_from_json"]
+
+
+@dataclass(frozen=True)
+class ParameterEstimate:
+    """One identified (or fixed) parameter.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name.
+    value : float
+        Estimate (or the fixed value).
+    std : float or None
+        Standard deviation (None when fixed or undetermined).
+    ci95 : tuple of float or None
+        95 % Gauss-Newton interval, clipped to the declared bounds.
+    fixed : bool
+        Held fixed during the fit.
+    unit : str
+        Unit, when the model is known.
+    """
+
+    name: str
+    value: float
+    std: float | None
+    ci95: tuple[float, float] | None
+    fixed: bool
+    unit: str = ""
+
+
+@dataclass(frozen=True)
+class IdentificationReport:
+    """An identification result: estimates, fit, identifiability and solver status.
+
+    Attributes
+    ----------
+    model : str
+        Name of the model the result is for (its ``ModelBuilder`` name).
+    parameters : dict
+        ``name -> ParameterEstimate`` in the model's order.
+    fit : dict
+        ``rmse`` and ``nrmse_percent`` per measured output.
+    solver : dict
+        Status, success, iterations, wall time.
+    identifiability : dict
+        Singular values, condition number, unidentifiable combinations.
+    x0 : list of float
+        Fitted initial state.
+    info : dict
+        Data file, hold, noise levels and the rest of the run's facts.
+    path : str or None
+        The file it was read from.
+    """
+
+    model: str
+    parameters: dict[str, ParameterEstimate]
+    fit: dict[str, Any] = field(default_factory=dict)
+    solver: dict[str, Any] = field(default_factory=dict)
+    identifiability: dict[str, Any] = field(default_factory=dict)
+    x0: list[float] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+    path: str | None = None
+
+    # -- numbers for the rest of idkit --------------------------------------------------------------
+    @property
+    def values(self) -> dict[str, float]:
+        """``{name: value}`` of every parameter in the result (free and fixed)."""
+        return {n: p.value for n, p in self.parameters.items()}
+
+    @property
+    def free(self) -> list[str]:
+        """Names of the parameters that were fitted."""
+        return [n for n, p in self.parameters.items() if not p.fixed]
+
+    @property
+    def intervals(self) -> dict[str, tuple[float, float]]:
+        """``{name: (lo, hi)}`` 95 % intervals of the free parameters that have one."""
+        return {n: p.ci95 for n, p in self.parameters.items() if not p.fixed and p.ci95 is not None}
+
+    def corners(self, names: Sequence[str] | None = None) -> list[dict[str, float]]:
+        """Parameter values at every corner of the 95 % intervals (``2^k`` dicts, free ones only).
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+            Parameters to vary (default: every free parameter with an interval).
+        """
+        iv = self.intervals
+        use = list(iv) if names is None else list(names)
+        missing = [n for n in use if n not in iv]
+        if missing:
+            raise DataError(f"parameter {missing[0]!r} has no 95 % interval in this result", file=self.path)
+        out = []
+        for corner in itertools.product(*[iv[n] for n in use]):
+            v = self.values
+            v.update(dict(zip(use, (float(c) for c in corner))))
+            out.append(v)
+        return out
+
+    def check_model(self, model: Any) -> None:
+        """Refuse a result that was identified for another model.
+
+        Parameters
+        ----------
+        model : Model
+            The plant the values are meant for.
+
+        Raises
+        ------
+        DataError
+            The model names differ, or the result names a parameter the model does not declare.
+        """
+        if self.model != model.name:
+            raise DataError(f"this result is for model {self.model!r}, not {model.name!r}", file=self.path,
+                            column="model")
+        for n in self.parameters:
+            if n not in model.parameters:
+                raise DataError(f"parameter {n!r} is not a parameter of model {model.name}", file=self.path,
+                                column=n)
+
+    def with_units(self, model: Any) -> "IdentificationReport":
+        """A copy whose estimates carry the units declared in ``model``."""
+        ps = {n: ParameterEstimate(p.name, p.value, p.std, p.ci95, p.fixed,
+                                   model.parameters[n].unit if n in model.parameters else p.unit)
+              for n, p in self.parameters.items()}
+        return IdentificationReport(self.model, ps, self.fit, self.solver, self.identifiability, self.x0, self.info,
+                                    self.path)
+
+    # -- presentation --------------------------------------------------------------------------------
+    def summary(self) -> str:
+        """A plain-text report like MATLAB's ``present``: the estimates, then fit and status."""
+        def num(x: float | None) -> str:
+            return "" if x is None or not math.isfinite(x) else f"{x:.6g}"
+
+        lines = [f"Identified model {self.model!r}" + (f" from {self.info.get('data')}" if self.info.get("data") else "")]
+        head = f"  {'parameter':<12} {'estimate':>12} {'std':>11} {'95 % interval':>27}  {'unit':<10} status"
+        lines += [head, "  " + "-" * (len(head) - 2)]
+        for p in self.parameters.values():
+            ci = f"[{num(p.ci95[0])}, {num(p.ci95[1])}]" if p.ci95 else ""
+            rel = f" ({100 * p.std / abs(p.value):.2g} %)" if p.std is not None and p.value else ""
+            lines.append(f"  {p.name:<12} {num(p.value):>12} {num(p.std):>11} {ci:>27}  {p.unit:<10} "
+                         f"{'fixed' if p.fixed else 'free' + rel}")
+        for n, v in (self.fit.get("rmse") or {}).items():
+            nr = (self.fit.get("nrmse_percent") or {}).get(n)
+            lines.append(f"  fit {n}: RMSE {v:.4g}" + (f", NRMSE {nr:.3g} %" if isinstance(nr, (int, float)) else ""))
+        s = self.solver
+        if s:
+            lines.append(f"  solver: {s.get('status')}, success {s.get('success')}, {s.get('iterations')} iterations")
+        cn = self.identifiability.get("condition_number")
+        if isinstance(cn, (int, float)):
+            lines.append(f"  identifiability: condition number {cn:.3g}")
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def to_pandas(self) -> Any:
+        """The estimates as a ``pandas.DataFrame`` indexed by parameter."""
+        import pandas as pd
+
+        rows = [{"parameter": p.name, "estimate": p.value, "std": p.std,
+                 "ci95_low": p.ci95[0] if p.ci95 else None, "ci95_high": p.ci95[1] if p.ci95 else None,
+                 "unit": p.unit, "fixed": p.fixed} for p in self.parameters.values()]
+        return pd.DataFrame(rows).set_index("parameter")
+
+    def plot(self, ax: Any = None) -> Any:
+        """Estimates of the free parameters with their 95 % intervals, relative to the estimate.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+            Where to draw (default: a new figure).
+
+        Returns
+        -------
+        matplotlib Axes
+        """
+        from matplotlib.figure import Figure
+
+        if ax is None:
+            ax = Figure(figsize=(6, 3)).add_subplot(111)
+        names = [n for n in self.free if self.parameters[n].value]
+        rel_lo, rel_hi = [], []
+        for n in names:
+            p = self.parameters[n]
+            lo, hi = p.ci95 if p.ci95 else (p.value, p.value)
+            rel_lo.append(100 * (p.value - lo) / abs(p.value))
+            rel_hi.append(100 * (hi - p.value) / abs(p.value))
+        ax.errorbar(range(len(names)), [0.0] * len(names), yerr=[rel_lo, rel_hi], fmt="o", capsize=4)
+        ax.axhline(0.0, color="0.7", lw=0.8)
+        ax.set_xticks(range(len(names)), names)
+        ax.set_ylabel("95 % interval [% of estimate]")
+        ax.set_title(f"{self.model}: identified parameters")
+        return ax
+
+
+def _finite_or_none(x: Any) -> float | None:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+        return None
+    return float(x)
+
+
+def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> IdentificationReport:
+    """Build an :class:`IdentificationReport` from the parsed ``result.json``.
+
+    Parameters
+    ----------
+    doc : mapping
+        The parsed JSON.
+    path : str, optional
+        The file, for error messages.
+
+    Raises
+    ------
+    DataError
+        No ``model`` or ``parameters``, or a parameter without a finite value or with a bad interval.
+    """
+    if not isinstance(doc, Mapping):
+        raise DataError("not an identification result (expected a JSON object)", file=path)
+    model = doc.get("model")
+    if not isinstance(model, str):
+        raise DataError("no 'model' name (not an identification result)", file=path, column="model")
+    params = doc.get("parameters")
+    if not isinstance(params, Mapping) or not params:
+        raise DataError("no 'parameters' table", file=path, column="parameters")
+    out: dict[str, ParameterEstimate] = {}
+    for n, e in params.items():
+        if not isinstance(e, Mapping):
+            raise DataError("parameter entry is not a table", file=path, column=str(n))
+        v = _finite_or_none(e.get("value"))
+        if v is None:
+            raise DataError("value missing or not a finite number", file=path, column=str(n))
+        ci = e.get("ci95")
+        civ = None
+        if ci is not None:
+            if not (isinstance(ci, (list, tuple)) and len(ci) == 2):
+                raise DataError("ci95 must be [lo, hi]", file=path, column=str(n))
+            lo, hi = _finite_or_none(ci[0]), _finite_or_none(ci[1])
+            if lo is None or hi is None or not lo <= v <= hi:
+                raise DataError(f"bad 95 % interval {list(ci)} for value {v}", file=path, column=str(n))
+            civ = (lo, hi)
+        out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(e.get("std")), civ, bool(e.get("fixed", False)))
+    return IdentificationReport(model, out, dict(doc.get("fit") or {}), dict(doc.get("solver") or {}),
+                                dict(doc.get("identifiability") or {}), list(doc.get("x0") or []),
+                                dict(doc.get("info") or {}), path)
+
+
+def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
+    """Read ``result.json`` (from ``idkit identify``) into an :class:`IdentificationReport`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The result file.
+    model : Model, optional
+        When given, the result is checked against it (:meth:`IdentificationReport.check_model`)
+        and its units are attached.
+
+    Raises
+    ------
+    DataError
+        Missing file, invalid JSON, not a result, or a result for another model.
+    """
+    p = str(path)
+    try:
+        doc = json.loads(Path(p).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError("file not found", file=p) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"not valid JSON: {exc}", file=p) from None
+    rep = report_from_json(doc, p)
+    if model is not None:
+        rep.check_model(model)
+        rep = rep.with_units(model)
+    return rep
