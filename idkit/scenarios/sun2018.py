@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idkit.certification.problem import CertificationProblem
-from idkit.design import positive
+from idkit.design import bounded, positive, step
 from idkit.controllers.sun2018 import build_controller, conditions
 from idkit.models.strict_feedback import build as build_plant
 from idkit.references import ReferenceSpec
@@ -66,17 +66,17 @@ class Reference:
 class Fuzzy:
     """Fuzzy basis (left open by the paper)."""
 
-    centres: tuple[float, ...] = (-1.5, -0.75, 0.0, 0.75, 1.5)
-    width: float = positive(1.0)
+    centres: tuple[float, ...] = bounded((-1.5, -0.75, 0.0, 0.75, 1.5), -1e6, 1e6, min_len=1, max_len=1000)
+    width: float = positive(1.0, hi=1e6)
 
 
 @dataclass(frozen=True)
 class Simulation:
     """Horizon, step and transient window."""
 
-    t_final: float = positive(20.0)
-    dt: float = positive(1e-3)
-    transient: float = 5.0
+    t_final: float = positive(20.0, hi=1e9)
+    dt: float = step(1e-3)
+    transient: float = bounded(5.0, 0.0, "t_final")
 
 
 @dataclass(frozen=True)
