@@ -29,7 +29,7 @@ from idkit.certification.problem import CertificationProblem, RiccatiProblem
 from idkit.controller import Controller
 from idkit.controllers.do2020 import (A_CHAIN, B_CHAIN, IT2FNNSpec, compared_control1, conditions_control1, control1,
                                   passive, riccati_problem_control1)
-from idkit.design import positive
+from idkit.design import bounded, count, positive, seed, step
 from idkit.errors import DesignError, SolverError
 from idkit.model import Model
 from idkit.models.seat_mr import RoadSpec
@@ -79,15 +79,15 @@ class Plant:
 class Road:
     """Seeded road generation (Fig. 6), see :class:`idkit.models.seat_mr.RoadSpec`."""
 
-    seed: int = 1
-    n_events: int = 6
+    seed: int = seed(1)
+    n_events: int = count(6, 0, 10_000)
     amplitude_bump: float = positive(0.04)
     amplitude_step: float = positive(0.03)
     width_min: float = positive(0.2)
     width_max: float = positive(0.6)
     rise: float = positive(0.05)
-    t_start: float = 0.5
-    horizon: float = positive(10.0)
+    t_start: float = bounded(0.5, 0.0, 1e9)
+    horizon: float = positive(10.0, hi=1e9)
 
 
 @dataclass(frozen=True)
@@ -138,8 +138,8 @@ class Table2:
 class Fuzzy:
     """IT2FNN sets (the paper's centres are in its ref. [13]; these are our documented choice)."""
 
-    centres_e1: tuple[float, ...] = (-0.05, 0.0, 0.05)
-    centres_e2: tuple[float, ...] = (-0.5, 0.0, 0.5)
+    centres_e1: tuple[float, ...] = bounded((-0.05, 0.0, 0.05), -1e6, 1e6, min_len=1, max_len=100)
+    centres_e2: tuple[float, ...] = bounded((-0.5, 0.0, 0.5), -1e6, 1e6, min_len=1, max_len=100)
     sigma_upper: tuple[float, ...] = field(default=(0.05, 0.5), metadata={"check": _pair})
     sigma_lower: tuple[float, ...] = field(default=(0.03, 0.3), metadata={"check": _pair})
     g_hat0: float = positive(1.0 / 15.0)
@@ -162,8 +162,8 @@ class Initial:
 class Simulation:
     """Horizon, step and which roads to run."""
 
-    t_final: float = positive(10.0)
-    dt: float = positive(5e-4)
+    t_final: float = positive(10.0, hi=1e9)
+    dt: float = step(5e-4)
     roads: tuple[str, ...] = ("bump", "step")
     passive: bool = True
     compared: bool = True
