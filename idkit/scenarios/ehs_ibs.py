@@ -29,7 +29,7 @@ from idkit.certification.problem import CertificationProblem
 from idkit.certification.conditions import FLOAT, check_point
 from idkit.controllers.ehs import (DBS_GAINS, ESTIMATES, IBS_GAINS, OBSERVER_GAINS, PID_GAINS, bound_terms, conditions,
                                dbs_controller, ibs_controller, pid_controller)
-from idkit.design import nonnegative, one_of, positive
+from idkit.design import bounded, count, nonnegative, one_of, positive, step
 from idkit.errors import DesignError
 from idkit.models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, build as build_plant, friction_tanh
 from idkit.references import ReferenceSpec, reference_derivatives, reference_expression
@@ -49,19 +49,19 @@ class Reference:
     amplitude: float = 0.1
     frequency: float = 0.0
     frequency_end: float = 0.1
-    duration: float = 40.0
-    times: tuple[float, ...] = ()
-    levels: tuple[float, ...] = ()
-    rise: float = 0.3
+    duration: float = positive(40.0, hi=1e9)
+    times: tuple[float, ...] = bounded((), 0.0, 1e9, max_len=10_000)
+    levels: tuple[float, ...] = bounded((), max_len=10_000)
+    rise: float = positive(0.3, hi=1e9)
 
 
 @dataclass(frozen=True)
 class Load:
     """Extra external force ``F_d(t)`` [N] added to ``F_ext`` (smooth steps; empty: none)."""
 
-    times: tuple[float, ...] = ()
-    levels: tuple[float, ...] = ()
-    rise: float = positive(0.5)
+    times: tuple[float, ...] = bounded((), 0.0, 1e9, max_len=10_000)
+    levels: tuple[float, ...] = bounded((), max_len=10_000)
+    rise: float = positive(0.5, hi=1e9)
 
 
 @dataclass(frozen=True)
@@ -139,10 +139,10 @@ class Initial:
 class Simulation:
     """Horizon, RK4 step, transient window, controllers to run."""
 
-    t_final: float = positive(40.0)
-    dt: float = positive(2e-4)
-    transient: float = 2.0
-    record_every: int = 10
+    t_final: float = positive(40.0, hi=1e9)
+    dt: float = step(2e-4)
+    transient: float = bounded(2.0, 0.0, "t_final")
+    record_every: int = count(10, 1, 10**9)
     controllers: tuple[str, ...] = ("ibs", "pid", "dbs")
 
 
