@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from idkit.design import nonnegative, positive
+from idkit.design import bounded, count, nonnegative, positive, step
 from idkit.certification.problem import CertificationProblem
 from idkit.certification.conditions import FLOAT
 from idkit.controllers import teleop as ctl
@@ -108,8 +108,8 @@ class Impedance:
 class RBF:
     """RBFNN (6)-(7): node count, centres, width and input."""
 
-    nodes: int = 5
-    c: tuple[float, ...] = (-4.0, -2.0, 0.0, 2.0, 4.0)
+    nodes: int = count(5, 1, 1000)
+    c: tuple[float, ...] = bounded((-4.0, -2.0, 0.0, 2.0, 4.0), -1e6, 1e6, min_len=1, max_len=1000)
     v: float = positive(2.0)
     input: str = field(default="q_dq", metadata={"check": lambda s: None if s in ("q_dq", "e_de")
                                                   else "must be 'q_dq' or 'e_de'"})
@@ -132,10 +132,10 @@ class Initial:
 class Simulation:
     """Horizon, RK4 step, transient window, recording stride."""
 
-    t_final: float = positive(20.0)
-    dt: float = positive(5e-4)
-    transient: float = 2.0
-    record_every: int = 10
+    t_final: float = positive(20.0, hi=1e9)
+    dt: float = step(5e-4)
+    transient: float = bounded(2.0, 0.0, "t_final")
+    record_every: int = count(10, 1, 10**9)
 
 
 @dataclass(frozen=True)
