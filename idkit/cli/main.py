@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "run": ("idkit.cli.run", "main", "run an identify -> certify -> simulate pipeline"),
     "models": ("idkit.cli.describe", "models_main", "list the declared plant models"),
     "describe": ("idkit.cli.describe", "describe_main", "show a model's states, inputs, delays and parameters"),
+    "linearize": ("idkit.cli.linearize", "linearize_main", "write a model's A, B, C, D at an operating point (JSON)"),
 }
 
 

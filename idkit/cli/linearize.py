@@ -1,0 +1,134 @@
+"""``idkit linearize --model M [--option k=v ...] [--params result.json] [--at NAME=VALUE ...] [--out lin.json]``.
+
+Writes the Jacobians ``A, B, C, D`` of the model at an operating point, with
+the point, the names of the states, inputs and outputs and the parameter
+values used, as JSON (stdout when no ``--out``).  ``--at`` gives states and
+inputs by name; when it gives as many of them as the plant has inputs and
+``--trim`` is set, ``f(x, u) = 0`` is solved for the rest
+(:func:`idkit.controllers.library.trim`); otherwise unnamed states and inputs
+are at the model's initial state and 0.  Delayed arguments are set to their
+current values and input rates to 0 (:func:`idkit.model.linearize`).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+from idkit.errors import DesignError
+
+__all__ = ["linearize_main", "linearization_document"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise DesignError(f"{self.prog}: {message}")
+
+
+def _pairs(items: Sequence[str], what: str) -> dict[str, Any]:
+    from idkit.design import parse_value
+
+    out: dict[str, Any] = {}
+    for it in items:
+        if "=" not in it:
+            raise DesignError(f"{it!r} is not NAME=VALUE", key=what)
+        k, v = it.split("=", 1)
+        out[k.strip()] = parse_value(v.strip())
+    return out
+
+
+def linearization_document(model: Any, values: dict[str, float], at: dict[str, float], *, trim: bool = False
+                           ) -> dict[str, Any]:
+    """The JSON document of a linearisation.
+
+    Parameters
+    ----------
+    model : Model
+        The plant.
+    values : dict
+        Parameter values (every parameter).
+    at : dict
+        Given states and inputs by name.
+    trim : bool
+        Solve ``f(x, u) = 0`` for the states and inputs not given.
+
+    Returns
+    -------
+    dict
+        ``model, states, inputs, outputs, x_op, u_op, parameters, A, B, C, D, xdot_op, trimmed``.
+
+    Raises
+    ------
+    DesignError
+        A name in ``at`` that is not a state or input, or a value that is not a finite number.
+    """
+    from idkit.controllers.library import trim as trim_point
+    from idkit.model import linearize
+
+    for k, v in at.items():
+        if k not in model.state_names and k not in model.input_names:
+            raise DesignError(f"{k!r} is not a state or input of {model.name} (states: "
+                              f"{', '.join(model.state_names)}; inputs: {', '.join(model.input_names)})", key="--at")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+            raise DesignError(f"{k}: expected a finite number, got {v!r}", key="--at")
+    p = model.parameters.vector(values)
+    if trim:
+        x, u, _ = trim_point(model, p, {k: float(v) for k, v in at.items() if k in model.state_names},
+                             {k: float(v) for k, v in at.items() if k in model.input_names})
+    else:
+        x = np.array([float(at.get(n, s.initial)) for n, s in zip(model.state_names, model.states)])
+        u = np.array([float(at.get(n, 0.0)) for n in model.input_names])
+    A, B, C, D = linearize(model, x, u, p)
+    m = model.without_delays()
+    xdot = np.array(m.f(0.0, x, u, np.zeros(m.nu), p, np.zeros(0)), float).ravel()
+    return {"model": model.name, "states": model.state_names, "inputs": model.input_names,
+            "outputs": model.output_names, "x_op": x.tolist(), "u_op": u.tolist(),
+            "parameters": {k: float(v) for k, v in model.parameters.as_dict(p).items()},
+            "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(), "xdot_op": xdot.tolist(),
+            "trimmed": bool(trim),
+            "note": "delayed arguments at their current values, input rates 0; x' = A dx + B du, y = C dx + D du "
+                    "about (x_op, u_op) (an equilibrium only when xdot_op = 0)"}
+
+
+def linearize_main(argv: Sequence[str]) -> int:
+    """``idkit linearize``: write A, B, C, D and the operating point as JSON."""
+    from idkit.jsonio import to_jsonable, write_json_atomic
+    from idkit.models import get_model
+    from idkit.results import load_result
+
+    ap = _Parser(prog="idkit linearize", description="linearise a model at an operating point")
+    ap.add_argument("--model", required=True, help="model name, plug-in name or plant file path/to/plant.py")
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
+    ap.add_argument("--params", default=None, help="identification result.json (values mapped by name)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                    help="a parameter value (wins over --params)")
+    ap.add_argument("--at", action="append", default=[], metavar="NAME=VALUE", help="a state or input value")
+    ap.add_argument("--trim", action="store_true", help="solve f(x, u) = 0 for the states and inputs not given")
+    ap.add_argument("--out", default=None, help="JSON file (default: stdout)")
+    a = ap.parse_args(list(argv))
+    try:
+        model = get_model(a.model, **_pairs(a.option, "--option"))
+    except TypeError as exc:
+        raise DesignError(f"bad build option for {a.model}: {exc}", key="--option") from None
+    values = model.parameters.as_dict()
+    if a.params:
+        values.update(load_result(a.params, model).values)
+    for k, v in _pairs(a.sets, "--set").items():
+        if k not in model.parameters:
+            raise DesignError(f"{k!r} is not a parameter of {model.name}", key="--set")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise DesignError(f"{k}: expected a number, got {v!r}", key="--set")
+        values[k] = float(v)
+    doc = linearization_document(model, values, _pairs(a.at, "--at"), trim=a.trim)
+    if a.out:
+        write_json_atomic(a.out, to_jsonable(doc), indent=2)
+        print(f"wrote {a.out}: A {len(doc['A'])}x{len(doc['A'][0]) if doc['A'] else 0}, "
+              f"B {len(doc['B'])}x{len(doc['B'][0]) if doc['B'] else 0}")
+    else:
+        json.dump(to_jsonable(doc), sys.stdout, indent=2)
+        print()
+    return 0
