@@ -95,6 +95,26 @@ def problem_from_design(path: str, overrides: list[str], identified: Mapping[str
     return name, mod.certification(design, identified=identified)
 
 
+def _check_result_model(design: str, sets: list[str], params: str) -> None:
+    """Refuse an identification result for another model than the design's plant.
+
+    A result without a ``model`` name (hand-written intervals) cannot be checked and is let through.
+    """
+    from idkit.results import load_result
+    from idkit.scenario import load_design
+
+    try:
+        named = isinstance(json.loads(Path(params).read_text(encoding="utf-8")).get("model"), str)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        named = False  # load_identified reports the file's problem
+    if not named:
+        return
+    mod, d = load_design(design, sets)
+    runs = list(mod.runs(d)) if hasattr(mod, "runs") else []
+    if runs:
+        load_result(params).check_model(runs[0].plant)
+
+
 def _summary(cert: Mapping[str, Any], out: str) -> str:
     lines = [f"design {cert['design']}: {cert['verdict'].upper()}"]
     for c in cert["conditions"]:
@@ -139,7 +159,12 @@ def certify_main(argv: list[str]) -> int:
     ap.add_argument("--no-lmi", action="store_true", help="skip the LMI form")
     args = ap.parse_args(argv)
     identified = load_identified(args.params) if args.params else None
-    _, problem = problem_from_design(args.design, args.sets, identified)
+    from idkit.api import design_sets
+
+    sets = design_sets(args.design, args.sets, args.params)
+    if args.params:  # refuse a result for another model
+        _check_result_model(args.design, sets, args.params)
+    _, problem = problem_from_design(args.design, sets, identified)
     out = args.out or str(Path(args.design).with_suffix(".cert.json"))
     cert = certify(problem, box=not args.no_box, lmi=not args.no_lmi, plot_dir=args.plots)
     write_json_atomic(out, cert)

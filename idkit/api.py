@@ -1,0 +1,451 @@
+"""The Python API behind ``import idkit``: the command-line steps as functions returning typed objects.
+
+>>> import idkit
+>>> res = idkit.identify("plant.py", "log.csv", free=["J", "b"])       # doctest: +SKIP
+>>> print(res.summary())                                               # doctest: +SKIP
+>>> cert = idkit.certify("design.toml", params="result.json")          # doctest: +SKIP
+>>> sims = idkit.simulate("design.toml", params="result.json")         # doctest: +SKIP
+
+A model is a built-in name, an installed plug-in's name, a plant file
+``path/to/plant.py[:factory]`` or a :class:`~idkit.model.Model`; a result is a
+path to ``result.json`` or an :class:`~idkit.results.IdentificationReport`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from idkit.errors import DataError
+from idkit.results import IdentificationReport, load_result, report_from_json
+
+__all__ = ["identify", "predict", "certify", "verify", "simulate", "Prediction", "Certificate", "as_model",
+           "apply_result", "parameter_corner_runs", "design_sets", "identified_runs"]
+
+
+def as_model(model: Any, options: Mapping[str, Any] | None = None) -> Any:
+    """A :class:`~idkit.model.Model` from a name, a plant-file path or a Model (returned as is)."""
+    from idkit.model import Model
+    from idkit.models import resolve_model
+
+    if isinstance(model, Model):
+        return model
+    return resolve_model(str(model), dict(options or {}))
+
+
+def _as_report(result: Any, model: Any = None) -> IdentificationReport:
+    rep = result if isinstance(result, IdentificationReport) else load_result(result)
+    if model is not None:
+        rep.check_model(model)
+        rep = rep.with_units(model)
+    return rep
+
+
+def identify(model: Any, data: Any, *, options: Mapping[str, Any] | None = None,
+             map: Mapping[str, str] | None = None, free: Sequence[str] | None = None,
+             fixed: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
+             hold: str | None = None, time_column: str = "t", fit_x0: bool = True, max_iter: int = 100,
+             allow_unidentifiable: bool = False, out: str | Path | None = None) -> IdentificationReport:
+    """Grey-box identification from a CSV log (``idkit identify``), like MATLAB's ``nlgreyest``.
+
+    Parameters
+    ----------
+    model : str or Model
+        Built-in name, plug-in name, plant file ``path/to/plant.py[:factory]``, or a Model.
+    data : str or Log
+        The CSV log (path) or a log read by :func:`idkit.identification.logs.read_log`.
+    options : mapping, optional
+        Build options of the model factory.
+    map : mapping, optional
+        ``{column: signal}`` when the columns are not named after the model's inputs and outputs.
+    free, fixed, start : optional
+        Parameters to fit (default: every one not fixed), values to hold, start values.
+    hold : {"zoh", "foh", "bandlimited"}, optional
+        Inter-sample behaviour of the inputs (default: chosen from the data).
+    time_column : str
+        Name of the time column.
+    fit_x0 : bool
+        Fit the initial state as well.
+    max_iter : int
+        Levenberg-Marquardt iterations.
+    allow_unidentifiable : bool
+        Fit even when the identifiability check fails.
+    out : path, optional
+        Also write ``result.json`` there (atomically).
+
+    Returns
+    -------
+    IdentificationReport
+        Estimates with standard deviations and 95 % intervals (``.summary()``, ``.to_pandas()``, ``.plot()``).
+
+    Raises
+    ------
+    UnidentifiableError
+        The free parameters cannot be identified from the logged signals.
+    DataError, DesignError
+        Bad log, mapping or model.
+    """
+    from idkit.identification.estimator import identify as _identify
+    from idkit.identification.estimator import make_dataset
+    from idkit.identification.logs import read_log
+
+    m = as_model(model, options)
+    log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else data
+    ds = make_dataset(m, log, dict(map) if map else None, hold)
+    res = _identify(m, ds, free=list(free) if free else None, fixed=dict(fixed or {}), start=dict(start or {}),
+                    fit_x0=fit_x0, max_iter=max_iter, allow_unidentifiable=allow_unidentifiable)
+    doc = res.to_json()
+    doc.setdefault("info", {})["options"] = dict(options or {})
+    if out is not None:
+        from idkit.jsonio import write_json_atomic
+
+        write_json_atomic(out, doc, indent=2)
+    return report_from_json(doc, str(out) if out is not None else None).with_units(m)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """A simulation of identified parameters on a log (``idkit predict``), like MATLAB's ``compare``.
+
+    Attributes
+    ----------
+    time : ndarray
+        Sample times.
+    measured, predicted : dict
+        ``{output: ndarray}`` for the measured outputs.
+    rmse, nrmse_percent : dict
+        Fit per output.
+    x0 : ndarray
+        Initial state used.
+    """
+
+    time: np.ndarray
+    measured: dict[str, np.ndarray]
+    predicted: dict[str, np.ndarray]
+    rmse: dict[str, float]
+    nrmse_percent: dict[str, float]
+    x0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def summary(self) -> str:
+        """One line per output: RMSE and NRMSE."""
+        return "\n".join(f"predict {n}: RMSE {v:.4g}, NRMSE {self.nrmse_percent[n]:.3g} %" for n, v in self.rmse.items())
+
+    def to_pandas(self) -> Any:
+        """Time-indexed DataFrame of measured and predicted outputs."""
+        import pandas as pd
+
+        cols: dict[str, np.ndarray] = {}
+        for n in self.measured:
+            cols[f"{n}_measured"] = self.measured[n]
+            cols[f"{n}_predicted"] = self.predicted[n]
+        return pd.DataFrame(cols, index=pd.Index(self.time, name="t"))
+
+    def plot(self) -> Any:
+        """Measured against predicted, one axis per output; returns the matplotlib Figure."""
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(7, 2.2 * max(1, len(self.measured))))
+        for i, n in enumerate(self.measured):
+            ax = fig.add_subplot(len(self.measured), 1, i + 1)
+            ax.plot(self.time, self.measured[n], lw=0.8, label="measured")
+            ax.plot(self.time, self.predicted[n], lw=0.8, label=f"predicted (NRMSE {self.nrmse_percent[n]:.3g} %)")
+            ax.set_ylabel(n)
+            ax.legend(fontsize=8)
+        fig.axes[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        return fig
+
+
+def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | None = None,
+            map: Mapping[str, str] | None = None, hold: str | None = None, time_column: str = "t",
+            fit_x0: bool = True) -> Prediction:
+    """Simulate identified parameters on a (validation) log.
+
+    Parameters
+    ----------
+    model : str or Model
+        The model the result is for.
+    result : str or IdentificationReport
+        ``result.json`` or a loaded result (refused when it is for another model).
+    data : str or Log
+        The log.
+    options : mapping, optional
+        Build options of the model factory (default: those recorded in the result).
+    map : mapping, optional
+        ``{column: signal}``.
+    hold : str, optional
+        Input hold.
+    time_column : str
+        Time column.
+    fit_x0 : bool
+        Fit the initial state to the log (default) or start at the model's initial state.
+    """
+    from idkit.identification.estimator import fit_initial_state, make_dataset
+    from idkit.identification.logs import read_log
+    from idkit.identification.openloop import OpenLoop, choose_substeps
+
+    rep0 = result if isinstance(result, IdentificationReport) else load_result(result)
+    opts = options if options is not None else dict(rep0.info.get("options") or {})
+    m = as_model(model, opts)
+    rep = _as_report(rep0, m)
+    p = m.parameters.vector(rep.values)
+    log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else data
+    ds = make_dataset(m, log, dict(map) if map else None, hold)
+    ns = choose_substeps(m, ds.time, ds.inputs, ds.hold, p)
+    x0 = fit_initial_state(m, ds, p, substeps=ns) if fit_x0 else m.x0
+    ol = OpenLoop(m, ds.time, ds.inputs, ds.hold, ns)
+    Y = ol.outputs(p, x0)
+    meas, pred, rmse, nrmse = {}, {}, {}, {}
+    for j, n in enumerate(m.output_names):
+        if n in ds.outputs:
+            y = np.asarray(ds.outputs[n], float)[: Y.shape[0]]
+            meas[n], pred[n] = y, Y[:, j]
+            rmse[n] = float(np.sqrt(np.mean((y - Y[:, j]) ** 2)))
+            sd = float(np.std(y))
+            nrmse[n] = float(100 * rmse[n] / sd) if sd > 0 else math.nan
+    return Prediction(np.asarray(ds.time, float)[: Y.shape[0]], meas, pred, rmse, nrmse, np.asarray(x0, float))
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The content of ``cert.json`` with a verdict and a summary.
+
+    Attributes
+    ----------
+    data : dict
+        The certificate (JSON-ready).
+    path : str or None
+        Where it was written.
+    """
+
+    data: dict[str, Any]
+    path: str | None = None
+
+    @property
+    def verdict(self) -> str:
+        """``certified``, ``refuted`` or ``inconclusive``."""
+        return str(self.data["verdict"])
+
+    def summary(self) -> str:
+        """The same report as ``idkit certify`` prints."""
+        from idkit.cli.certify import _summary
+
+        return _summary(self.data, self.path or "(not written)")
+
+    def to_pandas(self) -> Any:
+        """One row per condition and per Riccati/Lyapunov equation, with its verdict."""
+        import pandas as pd
+
+        rows = [{"kind": "condition", "id": c["id"], "holds": c["holds"], "value": c.get("value")}
+                for c in self.data["conditions"]]
+        for r in self.data["riccati"]:
+            gcl = r.get("gain_closed_loop") or {}
+            rows.append({"kind": "riccati", "id": r["equation"], "holds": bool(r.get("solution_exists") and
+                                                                                r.get("positive_definite") and
+                                                                                gcl.get("hurwitz", True)),
+                         "value": r.get("residual")})
+        return pd.DataFrame(rows)
+
+    def verify(self) -> list[str]:
+        """Re-check from the contents alone (:func:`idkit.certification.certify.verify_certificate`)."""
+        from idkit.certification.certify import verify_certificate
+
+        return verify_certificate(self.data)
+
+
+def design_sets(design: str, overrides: Sequence[str], params: Any) -> list[str]:
+    """Overrides plus ``PARAMS_KEY=path`` when the design's scenario reads an identification result itself.
+
+    Parameters
+    ----------
+    design : str
+        The design file.
+    overrides : sequence of str
+        ``table.key=value`` items.
+    params : path or None
+        The identification result (``--params``).
+    """
+    import json
+
+    from idkit.design import apply_overrides, read_toml
+    from idkit.scenario import load_scenario
+
+    sets = list(overrides)
+    if params is None:
+        return sets
+    data = apply_overrides(read_toml(design), sets, file=str(design))
+    name = data.get("scenario")
+    if isinstance(name, str):
+        key = getattr(load_scenario(name, file=str(design)), "PARAMS_KEY", None)
+        if key:
+            sets.append(f"{key}={json.dumps(str(Path(params).resolve()))}")
+    return sets
+
+
+def certify(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),
+            box: bool = True, lmi: bool = True, out: str | Path | None = None) -> Certificate:
+    """Certify a design file (``idkit certify``).
+
+    Parameters
+    ----------
+    design : path
+        Design file (TOML).
+    params : path, optional
+        Identification result: its 95 % intervals go to the scenario (and its values, for scenarios
+        that read a result, such as ``generic``).
+    overrides : sequence of str
+        ``table.key=value`` items.
+    box : bool
+        Search a certified gain box.
+    lmi : bool
+        Also solve the LMI forms.
+    out : path, optional
+        Write ``cert.json`` there.
+    """
+    from idkit.certification.certify import certify as _certify
+    from idkit.cli.certify import load_identified, problem_from_design
+
+    design = str(design)
+    sets = design_sets(design, overrides, params)
+    identified = load_identified(params) if params is not None else None
+    _, problem = problem_from_design(design, sets, identified)
+    cert = _certify(problem, box=box, lmi=lmi)
+    if out is not None:
+        from idkit.jsonio import write_json_atomic
+
+        write_json_atomic(out, cert)
+    return Certificate(cert, str(out) if out is not None else None)
+
+
+def verify(cert: str | Path | Mapping[str, Any] | Certificate) -> list[str]:
+    """Re-check a certificate from its contents alone; returns the problems found (empty: it verifies)."""
+    import json
+
+    from idkit.certification.certify import verify_certificate
+
+    if isinstance(cert, Certificate):
+        return cert.verify()
+    if isinstance(cert, Mapping):
+        return verify_certificate(cert)
+    p = str(cert)
+    try:
+        data = json.loads(Path(p).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError("file not found", file=p) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"not valid JSON: {exc}", file=p) from None
+    return verify_certificate(data)
+
+
+def apply_result(run: Any, report: IdentificationReport) -> Any:
+    """``run`` with the plant's parameters taken from an identification result (mapped by name).
+
+    Parameters
+    ----------
+    run : Run
+        A closed-loop run.
+    report : IdentificationReport
+        The result; refused (:class:`~idkit.errors.DataError`) when it is for another model.
+    """
+    report.check_model(run.plant)
+    params = dict(run.params)
+    params.update(report.values)
+    return replace(run, params=params)
+
+
+def parameter_corner_runs(run: Any, report: IdentificationReport, names: Sequence[str] | None = None) -> list[Any]:
+    """Runs of ``run`` with the plant at every corner of the result's 95 % intervals (the controller unchanged).
+
+    Parameters
+    ----------
+    run : Run
+        The run at the identified values.
+    report : IdentificationReport
+        The identification result (checked against the run's plant).
+    names : sequence of str, optional
+        Parameters to vary (default: every free one with an interval; at most 10).
+    """
+    report.check_model(run.plant)
+    iv = report.intervals
+    use = [n for n in (names or iv) if iv[n][0] < iv[n][1]]
+    if len(use) > 10:
+        raise DataError(f"{len(use)} parameters: 2^{len(use)} corners are too many to run (at most 10); name them",
+                        file=report.path)
+    out = []
+    for i, vals in enumerate(report.corners(use)):
+        params = dict(run.params)
+        params.update(vals)
+        out.append(replace(run, label=f"{run.label}_pcorner{i}", params=params))
+    return out
+
+
+def simulate(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),
+             corners: bool = False, compile: bool | None = None) -> list[Any]:
+    """Simulate a design's closed loops (``idkit simulate``).
+
+    Parameters
+    ----------
+    design : path
+        Design file (TOML).
+    params : path, optional
+        Identification result: the plant's parameters are taken from it (by name; refused for another model).
+    overrides : sequence of str
+        ``table.key=value`` items.
+    corners : bool
+        Also run the first controller with the plant at every corner of the result's 95 % intervals.
+    compile : bool or None
+        Compile the closed loop with the C compiler (None: when one is present).
+
+    Returns
+    -------
+    list of (Run, SimulationResult)
+        ``SimulationResult`` has ``.metrics``, ``.to_pandas()``, ``.plot()``.
+    """
+    from idkit.scenario import load_design
+    from idkit.simulation.runner import simulate_run
+
+    design = str(design)
+    sets = design_sets(design, overrides, params)
+    mod, d = load_design(design, sets)
+    runs = identified_runs(mod, list(mod.runs(d)), params, corners=corners)
+    return [(r, simulate_run(r, compile=compile)) for r in runs]
+
+
+def identified_runs(mod: Any, runs: list[Any], params: str | Path | None, *, corners: bool = False) -> list[Any]:
+    """A scenario's runs with the plant at an identification's values, plus the interval corners if asked.
+
+    Scenarios that read the result themselves (``PARAMS_KEY``, e.g. ``generic``, whose controller is
+    designed on the identified values) are only checked; for the others the values replace the
+    plant's parameters by name in every run.
+
+    Parameters
+    ----------
+    mod : module
+        The scenario module.
+    runs : list of Run
+        Its runs.
+    params : path or None
+        The identification result (None: ``runs`` unchanged).
+    corners : bool
+        Append runs of the first controller at every corner of the 95 % intervals.
+
+    Raises
+    ------
+    DataError
+        A result for another model, or corners asked without a result.
+    """
+    if params is None:
+        if corners:
+            raise DataError("the parameter corners need an identification result (--params result.json)")
+        return runs
+    rep = load_result(params)
+    if getattr(mod, "PARAMS_KEY", None):
+        rep.check_model(runs[0].plant)
+    else:
+        runs = [apply_result(r, rep) for r in runs]
+    if corners:
+        runs = runs + parameter_corner_runs(runs[0], rep)
+    return runs
