@@ -1,121 +1,124 @@
-"""Benchmark of the closed-loop runner on the sun2018 scenario (002, Section 4).
+"""Benchmark of the closed-loop simulator against two baselines of the same scheme, in one run.
 
-1. The compiled block runner against a plain-Python RK4 loop of the same scheme (the same
-   closed-loop vector field, evaluated per stage from Python, with the same Hermite history for
-   the delays), 20 s at 1 ms, in the same run.  Both must agree to rounding.
-2. 1,000 gain samples (k1, k2 ~ U[1, 3]) in one mapped call per block, as runs per second.
+1. sun2018 (002, Section 4), 20 s at 1 ms, whole-run wall time against whole-run wall time:
 
-Run: ``.venv/bin/python benchmarks/bench_simulate.py [--samples N]``.
+   * ``simulate_run`` (``wall_s``: assembling the closed loop, the cached setup, the compiled
+     driver call, the result object);
+   * a plain-C transcription of the same scheme (``baselines/sun2018_rk4.c``, compiled here with
+     ``cc -O2``; the call includes allocating its record buffer);
+   * a plain-Python loop of the same scheme (``baselines/sun2018_rk4.py``: floats, ``math``,
+     lists, no CasADi).
+
+   All three record the trajectory and accumulate the metrics; their states must agree.
+   Targets: ``simulate_run`` at most 1.5x the C transcription and at least 25x faster than
+   the Python loop.
+2. 1,000 gain samples (k1, k2 ~ U[1, 3]) with ``simulate_samples`` (one compiled call, OpenMP
+   over the samples) against the C floor ``t_C x 1000 / cores``.  Target: at most 1.5x.
+3. Per-step cost of the first run (the paper's controller) of every design file in design/,
+   horizon capped at ``--max-steps`` steps: cold compile (in a temporary cache, so no shared
+   cache is touched), the warm whole run and the cost per step.
+
+Run: ``.venv/bin/python benchmarks/bench_simulate.py [--samples N] [--max-steps N]``.
+The machine is shared: figures are noisy, ratios are measured in the same run.
 """
 from __future__ import annotations
 
 import argparse
-import math
+import os
+import sys
+import tempfile
 import time
+from dataclasses import replace
+from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
-from idkit.simulation.closedloop import assemble
-from idkit.scenario import load_design
-from idkit.simulation.runner import initial_state, parameter_vector, simulate_run, simulate_samples
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "baselines"))
+
+import cbaseline  # noqa: E402
+import sun2018_rk4  # noqa: E402
 
 
-def python_rk4(run) -> np.ndarray:
-    """Plain-Python RK4 with a Python list history and cubic Hermite reads."""
-    cl = assemble(run)
-    f = ca.Function("f", [cl.t, cl.z, cl.P, cl.dval, cl.drate], [cl.zdot])
-    dex = ca.Function("e", [cl.t, cl.z, cl.P], [ca.vertcat(*[d.expr for d in cl.delays])])
-    zd = ca.SX.sym("zd", cl.z.numel())
-    dexpr = ca.vertcat(*[d.expr for d in cl.delays])
-    rate = ca.Function("r", [cl.t, cl.z, cl.P, zd], [ca.jacobian(dexpr, cl.t) + ca.mtimes(ca.jacobian(dexpr, cl.z), zd)])
-    P = parameter_vector(run)
-    z = initial_state(run)
-    h = run.dt
-    taus = [float(d.tau) for d in cl.delays]
-    e0 = np.array(dex(0.0, z, P)).ravel()
-    hv: list[np.ndarray] = []
-    hr: list[np.ndarray] = []
-
-    def read(s: float) -> tuple[np.ndarray, np.ndarray]:
-        vals = np.empty(len(taus))
-        rates = np.empty(len(taus))
-        for j, tau in enumerate(taus):
-            q = (s - tau) / h
-            if q <= 0:
-                vals[j], rates[j] = e0[j], 0.0
-                continue
-            i = math.floor(q - 1e-9)
-            th = q - i
-            if i < 0:  # interval [-h, 0]: constant history on the left, left-limit rate 0 at t = 0
-                y0, m0, y1, m1 = e0[j], 0.0, hv[0][j], 0.0
-                i = -1
-            else:
-                y0, m0, y1, m1 = hv[i][j], hr[i][j], hv[i + 1][j], hr[i + 1][j]
-            th2, th3 = th * th, th * th * th
-            vals[j] = (2 * th3 - 3 * th2 + 1) * y0 + (th3 - 2 * th2 + th) * h * m0 + (-2 * th3 + 3 * th2) * y1 \
-                + (th3 - th2) * h * m1
-            rates[j] = ((6 * th2 - 6 * th) * y0 + (3 * th2 - 4 * th + 1) * h * m0 + (-6 * th2 + 6 * th) * y1
-                        + (3 * th2 - 2 * th) * h * m1) / h
-        return vals, rates
-
-    n = int(round(run.t_final / h))
-    out = np.empty((n, len(z)))
-    for k in range(n):
-        t = k * h
-        out[k] = z
-        dv, dr = read(t)
-        k1 = np.array(f(t, z, P, dv, dr)).ravel()
-        hv.append(np.array(dex(t, z, P)).ravel())
-        hr.append(np.array(rate(t, z, P, k1)).ravel())
-        dv, dr = read(t + h / 2)
-        k2 = np.array(f(t + h / 2, z + h / 2 * k1, P, dv, dr)).ravel()
-        k3 = np.array(f(t + h / 2, z + h / 2 * k2, P, dv, dr)).ravel()
-        dv, dr = read(t + h)
-        k4 = np.array(f(t + h, z + h * k3, P, dv, dr)).ravel()
-        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return out
+def best(fn, repeat: int) -> tuple[float, object]:
+    """Smallest wall time of ``repeat`` calls, and the last result."""
+    out = None
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return min(ts), out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=1000)
+    ap.add_argument("--max-steps", type=int, default=100_000, help="horizon cap of the per-design table")
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    _, design = load_design("design/sun2018_blf.toml")
-    from idkit.scenarios.sun2018 import runs
+    tmp = tempfile.TemporaryDirectory(prefix="idkit-bench-")
+    os.environ["IDKIT_CACHE"] = str(Path(tmp.name) / "cache")  # cold compiles, no shared cache touched
+    cores = os.cpu_count() or 1
 
-    run = runs(design)[0]
-    simulate_run(run)  # warm the compile cache (compile time reported below)
-    import shutil
+    from idkit.scenario import load_design
+    from idkit.simulation.runner import simulate_run, simulate_samples
 
-    from idkit.simulation.compile import cache_dir
+    mod, design = load_design("design/sun2018_blf.toml")
+    run = mod.runs(design)[0]
+    n = int(round(run.t_final / run.dt))
+    first = simulate_run(run)  # cold: builds and compiles the driver
+    t_id, res = best(lambda: simulate_run(run), args.repeat)
+    integ = min(simulate_run(run).metrics["integration_s"] for _ in range(args.repeat))
+    lib = cbaseline.compile_c(Path(tmp.name))
+    t_c, (rec_c, met_c) = best(lambda: cbaseline.run_c(lib, n, run.dt), args.repeat)
+    t_py, (rows_py, met_py) = best(lambda: sun2018_rk4.run(n, run.dt, cbaseline.SUN2018_PAR, cbaseline.SUN2018_Z0), 2)
+    vm = simulate_run(run, compile=False).metrics["wall_s"]
+    d_c = float(np.max(np.abs(rec_c[:, :3] - res.states)))
+    d_py = float(np.max(np.abs(np.array(rows_py)[:, :3] - res.states)))
+    print(f"sun2018, 20 s at 1 ms ({n} steps), best of {args.repeat}; cores: {cores}")
+    print(f"  simulate_run, first call (driver compiled, -O2): {first.metrics['wall_s']:8.3f} s "
+          f"(compile {first.metrics['compile_s']:.2f} s; cached on disk and in memory afterwards)")
+    print(f"  simulate_run, whole run (wall_s):       {t_id * 1e3:8.2f} ms  (compiled call alone {integ * 1e3:.2f} ms)")
+    print(f"  plain-C transcription (cc -O2), whole:  {t_c * 1e3:8.2f} ms")
+    print(f"  plain-Python loop (floats, math):       {t_py * 1e3:8.1f} ms")
+    print(f"  CasADi VM block runner (no compiler):   {vm * 1e3:8.1f} ms")
+    r_c, r_py = t_id / t_c, t_py / t_id
+    print(f"  idkit / C:       {r_c:6.2f} x   (target <= 1.5 x: {'met' if r_c <= 1.5 else 'MISSED'})")
+    print(f"  Python / idkit:  {r_py:6.1f} x   (target >= 25 x: {'met' if r_py >= 25 else 'MISSED'})")
+    print(f"  max |state difference|: vs C {d_c:.1e}, vs Python {d_py:.1e}; "
+          f"sum e^2: idkit {res.metrics['tracking_rmse']['e'] ** 2 * n:.12g}, C {met_c[0]:.12g}, "
+          f"Python {met_py['sse']:.12g}")
 
-    shutil.rmtree(cache_dir(), ignore_errors=True)
-    first = simulate_run(run)
-    comp = first.metrics["compile_s"]
-    best = min(simulate_run(run).metrics["integration_s"] for _ in range(3))
-    t0 = time.perf_counter()
-    ref = python_rk4(run)
-    t_py = time.perf_counter() - t0
-    vm = min(simulate_run(run, compile=False).metrics["integration_s"] for _ in range(2))
-    agree = float(np.max(np.abs(ref - first.states)))
-    print(f"sun2018, 20 s at 1 ms ({first.metrics['steps']} steps)")
-    print(f"  compile (C, -O2):             {comp:8.3f} s (once; cached afterwards)")
-    print(f"  compiled blocks:              {best:8.4f} s")
-    print(f"  CasADi VM blocks:             {vm:8.4f} s")
-    print(f"  plain-Python RK4 loop:        {t_py:8.3f} s")
-    print(f"  speed-up compiled vs Python:  {t_py / best:8.1f} x   (target >= 50 x)")
-    print(f"  max |difference| of states:   {agree:.2e}")
     rng = np.random.default_rng(0)
     ns = args.samples
-    k1 = rng.uniform(1, 3, ns)
-    k2 = rng.uniform(1, 3, ns)
+    k1, k2 = rng.uniform(1, 3, ns), rng.uniform(1, 3, ns)
+    simulate_samples(run, gains={"k1": k1[:2], "k2": k2[:2]})  # compile the metrics-only driver
     t0 = time.perf_counter()
-    mc = simulate_samples(run, gains={"k1": k1, "k2": k2})
+    mc = simulate_samples(run, gains={"k1": k1, "k2": k2}, threads=cores)
     wall = time.perf_counter() - t0
-    print(f"{ns} gain samples (k1, k2 ~ U[1, 3]) in mapped calls (2 threads): {wall:.2f} s, "
-          f"{ns / wall:.1f} runs/s; x2 constraint violated in "
-          f"{np.mean(mc['constraint_max']['x2'] > 1.5) * 100:.1f} % of samples")
+    floor = t_c * ns / cores
+    print(f"{ns} gain samples (k1, k2 ~ U[1, 3]), one compiled call, {cores} threads: {wall:.2f} s "
+          f"({ns / wall:.0f} runs/s); C floor t_C x {ns} / {cores} = {floor:.2f} s: {wall / floor:.2f} x "
+          f"(target <= 1.5 x: {'met' if wall / floor <= 1.5 else 'MISSED'}); "
+          f"x2 <= 1.5 violated in {np.mean(mc['constraint_max']['x2'] > 1.5) * 100:.1f} % of samples")
+
+    print(f"\nper-step cost, first run of every design file (horizon capped at {args.max_steps} steps):")
+    print(f"  {'design':32s} {'run':>10s} {'dt':>8s} {'steps':>8s} {'compile':>8s} {'whole run':>10s} "
+          f"{'us/step':>8s} {'call us/step':>12s}")
+    for path in sorted(Path("design").glob("*.toml")):
+        if path.name.startswith("pipeline"):
+            continue
+        mod, design = load_design(str(path))
+        r = mod.runs(design)[0]
+        steps = min(int(round(r.t_final / r.dt)), args.max_steps)
+        r = replace(r, t_final=steps * r.dt, transient=min(r.transient, steps * r.dt))
+        cold = simulate_run(r)
+        tw, warm = best(lambda: simulate_run(r), 3)
+        ic = warm.metrics["integration_s"]
+        print(f"  {path.name:32s} {r.label:>10s} {r.dt:8.0e} {steps:8d} {cold.metrics['compile_s']:7.2f}s "
+              f"{tw * 1e3:8.1f}ms {tw / steps * 1e6:8.3f} {ic / steps * 1e6:12.3f}")
+    tmp.cleanup()
 
 
 if __name__ == "__main__":

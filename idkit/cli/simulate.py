@@ -11,6 +11,7 @@ import argparse
 import itertools
 import json
 import os
+import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -57,9 +58,6 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", help="override a design value")
     ap.add_argument("--gains", metavar="CERT.JSON", help="also run at the corners of a certified gain box")
-    ap.add_argument("--params", metavar="RESULT.JSON", help="take the plant's parameters from an identification")
-    ap.add_argument("--param-corners", action="store_true",
-                    help="with --params: also run at every corner of the identified 95 %% intervals")
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     args = ap.parse_args(argv)
@@ -67,10 +65,8 @@ def main(argv: list[str]) -> int:
     from idkit.scenario import load_design
     from idkit.simulation.runner import simulate_run
 
-    from idkit.api import design_sets, identified_runs
-
-    mod, design = load_design(args.design, design_sets(args.design, args.set, args.params))
-    runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners)
+    mod, design = load_design(args.design, args.set)
+    runs = list(mod.runs(design))
     if args.gains:
         runs += box_corner_runs(runs[0], args.gains)
     results = []
@@ -91,9 +87,10 @@ def main(argv: list[str]) -> int:
         metrics = {"design": os.path.abspath(args.design), "scenario": mod.NAME, "overrides": args.set,
                    "runs": {run.label: res.metrics for run, res in results}}
         write_json_atomic(tmp / "metrics.json", metrics, indent=2)
-        results[0][1].to_csv(tmp / "trajectory.csv")
         for run, res in results:
             res.to_csv(tmp / f"trajectory_{run.label}.csv")
+        # the first run's table is formatted once; trajectory.csv is a byte copy of it
+        shutil.copyfile(tmp / f"trajectory_{results[0][0].label}.csv", tmp / "trajectory.csv")
         if not args.no_plots:
             from idkit.reporting.plots import plot_runs
 

@@ -15,10 +15,10 @@ the next carry and a recorded vector.  The driver here owns everything around it
 
 Setups are cached twice.  In memory, per process: the key is structural (a hash of the
 serialized closed-loop expressions, the delay geometry, the step and the recording options),
-so rebuilding the same run (a new ``Run`` object, a Monte Carlo chunk on a worker) does not
-rebuild the step function.  On disk: the shared library is keyed on the serialized step and
-delay functions, the driver source, the flags and CasADi's version, so a cache hit generates
-no C code at all.  Without a C compiler :func:`setup` returns a setup with ``library = None``
+so rebuilding the same run (a new ``Run`` object, a Monte Carlo chunk on a worker, another
+horizon or transient window) does not rebuild the step function.  On disk: the shared library
+is keyed on the serialized step and delay functions, the driver source, the flags and CasADi's
+version, so a cache hit generates no C code at all.  Without a C compiler :func:`setup` returns a setup with ``library = None``
 and the caller runs the block runner in CasADi's virtual machine.
 """
 from __future__ import annotations
@@ -311,7 +311,7 @@ class DriverSetup:
         return Cout.T, (rec if keep else None)
 
 
-def _structural_key(cl: ClosedLoopSystem, h: float, transient: float, record: bool) -> str:
+def _structural_key(cl: ClosedLoopSystem, h: float, record: bool) -> str:
     """Hash of everything the step function and the driver are built from."""
     sig_names = list(cl.signals)
     sig = ca.vertcat(*[cl.signals[n] for n in sig_names]) if sig_names else ca.SX(0, 1)
@@ -320,7 +320,7 @@ def _structural_key(cl: ClosedLoopSystem, h: float, transient: float, record: bo
     inv = ca.vertcat(*[e for _, e in cl.invariants]) if cl.invariants else ca.SX(0, 1)
     f = ca.Function("key", [cl.t, cl.z, cl.P, cl.dval, cl.drate],
                     [cl.zdot, cl.u, cl.u_applied, cl.outputs, sig, dexpr, taus, inv])
-    meta = repr((h, transient, record, [(d.name, d.constant, d.tau_min, d.tau_max) for d in cl.delays],
+    meta = repr((h, record, [(d.name, d.constant, d.tau_min, d.tau_max) for d in cl.delays],
                  sig_names, cl.errors, cl.state_names, list(cl.input_names), list(cl.output_names),
                  sorted(cl.limits.items()), [n for n, _ in cl.invariants], _compile.compiler_available()))
     return hashlib.sha256(f.serialize().encode() + meta.encode()).hexdigest()
@@ -367,8 +367,7 @@ def _library(step: ca.Function, tau: ca.Function) -> tuple[_Library | None, dict
 _SETUPS: "OrderedDict[str, DriverSetup]" = OrderedDict()
 
 
-def setup(cl: ClosedLoopSystem, h: float, transient: float, *, record: bool = True,
-          compile: bool | None = None) -> DriverSetup:
+def setup(cl: ClosedLoopSystem, h: float, *, record: bool = True, compile: bool | None = None) -> DriverSetup:
     """The (cached) step function, layout and compiled driver of a closed loop.
 
     Parameters
@@ -377,8 +376,6 @@ def setup(cl: ClosedLoopSystem, h: float, transient: float, *, record: bool = Tr
         The assembled closed loop.
     h : float
         Step [s].
-    transient : float
-        Start of the ``tracking_max_after_transient`` window [s].
     record : bool
         Whether the step records states, inputs, outputs and signals.
     compile : bool or None
@@ -392,7 +389,7 @@ def setup(cl: ClosedLoopSystem, h: float, transient: float, *, record: bool = Tr
         ``info["compile_s"]`` is the time spent on the library in this call (about 0 when the
         setup was cached in memory or on disk).
     """
-    key = _structural_key(cl, h, transient, record)
+    key = _structural_key(cl, h, record)
     hit = _SETUPS.get(key)
     want_lib = compile is not False and _compile.compiler_available() is not None
     if hit is not None and (hit.library is not None or not want_lib):
@@ -400,7 +397,7 @@ def setup(cl: ClosedLoopSystem, h: float, transient: float, *, record: bool = Tr
         lib_info = {"compiled": want_lib and hit.library is not None, "compile_s": 0.0, "cache_hit": True}
         return DriverSetup(hit.step, hit.layout, hit.e0, hit.library if want_lib else None, hit.pre,
                            hit.tau_const, lib_info)
-    step, layout = build_step(cl, h, transient, record=record)
+    step, layout = build_step(cl, h, 0.0, record=record)
     e0 = None
     if cl.delays:
         e0 = ca.Function("e0", [cl.t, cl.z, cl.P], [ca.vertcat(*[d.expr for d in cl.delays])])

@@ -2,7 +2,7 @@
 
 One step maps ``(carry, window, P)`` to the next carry and a recorded vector:
 
-``carry = [k, z, short histories (values, rates), metrics]``
+``carry = [k, z, short histories (values, rates), metrics, transient]``
 
 * ``k`` is the step counter (time ``t = k h`` is exact in floating point);
 * every delayed argument ``j`` reads the delayed expression ``e_j`` and its
@@ -19,7 +19,10 @@ One step maps ``(carry, window, P)`` to the next carry and a recorded vector:
 * ``metrics`` accumulate, on the grid points, the sum of squared tracking
   errors, their maximum after the transient, the control energy, the
   maximum absolute value of every state and of every constrained signal,
-  and the count of non-finite steps.
+  and the count of non-finite steps;
+* ``transient`` (the start of the window of ``tracking_max_after_transient``) is carried
+  unchanged, a value rather than a constant of the step, so runs that differ only in it share
+  one compiled step.
 
 Stage times ``t + c h`` read delayed values at ``t + c h - tau``: the first
 stage (``c = 0``) reads the history before the current point is pushed,
@@ -167,7 +170,8 @@ def build_step(cl: ClosedLoopSystem, h: float, transient: float, record: bool = 
     h : float
         Step size.
     transient : float
-        Start time of the ``tracking_max_after_transient`` window.
+        Start time of the ``tracking_max_after_transient`` window: not a constant of the step
+        (it is the last carry entry, set by the caller's initial carry); kept for the signature.
     record : bool
         Whether the recorded vector holds states, applied inputs and signals
         at the current grid point; it always ends with the long delays'
@@ -194,6 +198,7 @@ def build_step(cl: ClosedLoopSystem, h: float, transient: float, record: bool = 
     ni = len(cl.invariants)
     n_met = 2 * ne + nu + nz + nl + ni + 2
     met = ca.SX.sym("met", n_met)
+    tr = ca.SX.sym("transient")
 
     zdot_f = ca.Function("zdot", [t, z, P, cl.dval, cl.drate], [cl.zdot])
     dexpr = ca.vertcat(*[d.expr for d in cl.delays]) if nd else ca.SX(0, 1)
@@ -255,7 +260,7 @@ def build_step(cl: ClosedLoopSystem, h: float, transient: float, record: bool = 
     for i in range(ne):
         new_met.append(met[o + i] + evals[i] ** 2)
     o += ne
-    after = tk >= transient - 1e-12
+    after = tk >= tr - 1e-12
     for i in range(ne):
         new_met.append(ca.if_else(after, ca.fmax(met[o + i], ca.fabs(evals[i])), met[o + i]))
     o += ne
@@ -287,8 +292,8 @@ def build_step(cl: ClosedLoopSystem, h: float, transient: float, record: bool = 
     # 1 + index of the first step whose result is not finite (0: none so far)
     new_met.append(ca.if_else(ca.logic_and(bad, met[o + 1] == 0), k + 2, met[o + 1]))
 
-    carry = ca.vertcat(k, zk, *[ca.vertcat(*sbuf[j]) for j in short], met)
-    carry_next = ca.vertcat(k + 1, znext, *[ca.vertcat(*new_sbuf[j]) for j in short], ca.vertcat(*new_met))
+    carry = ca.vertcat(k, zk, *[ca.vertcat(*sbuf[j]) for j in short], met, tr)
+    carry_next = ca.vertcat(k + 1, znext, *[ca.vertcat(*new_sbuf[j]) for j in short], ca.vertcat(*new_met), tr)
     window = ca.vertcat(*[wbuf[j] for j in long_]) if long_ else ca.SX(0, 1)
     rec_names = (cl.state_names + list(cl.input_names) + list(cl.output_names) + sig_names) if record else []
     hist_out = ca.vertcat(*[ca.vertcat(ev[j], er[j]) for j in long_]) if long_ else ca.SX(0, 1)
@@ -298,9 +303,9 @@ def build_step(cl: ClosedLoopSystem, h: float, transient: float, record: bool = 
     n_c = int(carry_next.numel())
     step = ca.Function("cl_step", [carry, window, P], [both[:n_c], both[n_c:]])
     slices = {}
-    o = int(carry.numel()) - n_met
+    o = int(carry.numel()) - n_met - 1
     for name, n in (("sse", ne), ("emax", ne), ("energy", nu), ("zmax", nz), ("limmax", nl), ("invariant", ni),
-                    ("nonfinite", 1), ("first_bad", 1)):
+                    ("nonfinite", 1), ("first_bad", 1), ("transient", 1)):
         slices[name] = (o, o + n)
         o += n
     layout = StepLayout(nz=nz, geometry=tuple(geo), short=tuple(short), long=tuple(long_),

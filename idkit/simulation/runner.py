@@ -79,27 +79,54 @@ class SimulationResult:
         """Trajectory of state ``name``."""
         return self.states[:, self.state_names.index(name)]
 
+    def columns(self) -> tuple[list[str], list[np.ndarray]]:
+        """Column names and arrays of the trajectory table: ``t``, states, inputs, outputs, signals.
+
+        A name already taken (an output equal to a state, a signal equal to an input) appears once.
+        """
+        names: list[str] = ["t"]
+        cols: list[np.ndarray] = [self.time]
+        seen = {"t"}
+
+        def add(n: str, v: np.ndarray) -> None:
+            if n not in seen:
+                seen.add(n)
+                names.append(n)
+                cols.append(v)
+
+        for i, n in enumerate(self.state_names):
+            add(n, self.states[:, i])
+        for i, n in enumerate(self.input_names):
+            add(n, self.inputs[:, i])
+        for i, n in enumerate(self.output_names):
+            add(n, self.outputs[:, i])
+        for n, v in self.signals.items():
+            add(n, v)
+        return names, cols
+
     def to_pandas(self) -> Any:
         """The trajectory as a :class:`pandas.DataFrame` indexed by time."""
         import pandas as pd
 
-        data: dict[str, np.ndarray] = {"t": self.time}
-        for i, n in enumerate(self.state_names):
-            data[n] = self.states[:, i]
-        for i, n in enumerate(self.input_names):
-            data[n] = self.inputs[:, i]
-        for i, n in enumerate(self.output_names):
-            data.setdefault(n, self.outputs[:, i])
-        for n, v in self.signals.items():
-            if n not in data:
-                data[n] = v
-        return pd.DataFrame(data).set_index("t")
+        names, cols = self.columns()
+        return pd.DataFrame(dict(zip(names, cols))).set_index("t")
 
     def to_csv(self, path: str | Path) -> None:
-        """Write the trajectory as CSV (atomically)."""
+        """Write the trajectory as CSV (atomically; ``%.10g``, an empty field for NaN).
+
+        One string-formatting call for the whole table (no pandas): the columns of :meth:`columns`.
+        """
+        names, cols = self.columns()
+        M = np.column_stack([np.asarray(c, dtype=float) for c in cols]) if cols else np.zeros((0, 0))
+        row = ",".join(["%.10g"] * M.shape[1]) + "\n"
+        body = (row * M.shape[0]) % tuple(M.ravel().tolist()) if M.size else ""
+        if not np.all(np.isfinite(M)):
+            body = body.replace("nan", "")
         p = Path(path)
         tmp = p.with_suffix(p.suffix + ".part")
-        self.to_pandas().to_csv(tmp, float_format="%.10g")
+        with open(tmp, "w", newline="") as fh:
+            fh.write(",".join(names) + "\n")
+            fh.write(body)
         tmp.replace(p)
 
     def plot(self, names: Sequence[str] | None = None, ax: Any = None) -> Any:
@@ -146,10 +173,11 @@ def initial_state(run: Run) -> np.ndarray:
 
 
 def _initial_carries(cl: ClosedLoopSystem, layout: StepLayout, z0: np.ndarray, Pm: np.ndarray,
-                     su: DriverSetup | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     su: DriverSetup | None = None, transient: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Initial carries (one column per sample) and the delayed expressions' values at ``t = 0``.
 
-    ``Pm`` holds one parameter vector per column; the history is constant at ``e(0, z0)``.
+    ``Pm`` holds one parameter vector per column; the history is constant at ``e(0, z0)``;
+    metrics start at 0 and the carried ``transient`` at its value.
     """
     ns = Pm.shape[1]
     E0 = np.zeros((len(cl.delays), ns))
@@ -165,7 +193,9 @@ def _initial_carries(cl: ClosedLoopSystem, layout: StepLayout, z0: np.ndarray, P
         parts += [np.repeat(E0[j][None, :], n, axis=0), np.zeros((n, ns))]
     n_met = layout.n_carry - sum(p.shape[0] for p in parts)
     parts.append(np.zeros((n_met, ns)))
-    return np.vstack(parts), E0
+    C = np.vstack(parts)
+    C[layout.metric_slices["transient"][0], :] = float(transient)
+    return C, E0
 
 
 def _block_length(layout: StepLayout, n_steps: int, dt: float, cl: ClosedLoopSystem) -> int:
@@ -380,11 +410,11 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
     if abs(n_steps * run.dt - run.t_final) > 1e-9 * max(1.0, run.t_final):
         raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}")
     cl = assemble(run)
-    su = driver_setup(cl, run.dt, run.transient, record=True, compile=compile)
+    su = driver_setup(cl, run.dt, record=True, compile=compile)
     layout = su.layout
     P = parameter_vector(run)
     z0 = initial_state(run)
-    C0, E0 = _initial_carries(cl, layout, z0, P[:, None], su)
+    C0, E0 = _initial_carries(cl, layout, z0, P[:, None], su, run.transient)
     t_sim = time.perf_counter()
     every = max(1, int(run.record_every))
     if su.library is not None:
@@ -458,7 +488,7 @@ def simulate_samples(
     ns = lens.pop() if lens else 1
     n_steps = int(round(run.t_final / run.dt))
     cl = assemble(run)
-    su = driver_setup(cl, run.dt, run.transient, record=False, compile=compile)
+    su = driver_setup(cl, run.dt, record=False, compile=compile)
     layout = su.layout
     base = parameter_vector(run)
     pnames = run.plant.parameters.names + run.controller.gains.names
@@ -469,7 +499,7 @@ def simulate_samples(
                 raise DesignError(f"unknown parameter or gain {k!r} in samples")
             Pm[pnames.index(k), :] = np.asarray(v, dtype=float)
     z0 = initial_state(run)
-    C, E0 = _initial_carries(cl, layout, z0, Pm, su)
+    C, E0 = _initial_carries(cl, layout, z0, Pm, su, run.transient)
     info = {"compile_s": float(su.info.get("compile_s", 0.0))}
     if su.library is not None:
         # one compiled call: OpenMP threads over the samples, each with its own history buffers
