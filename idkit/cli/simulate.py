@@ -58,6 +58,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", help="override a design value")
     ap.add_argument("--gains", metavar="CERT.JSON", help="also run at the corners of a certified gain box")
+    ap.add_argument("--params", metavar="RESULT.JSON", help="take the plant's parameters from an identification")
+    ap.add_argument("--param-corners", action="store_true",
+                    help="with --params: also run at every corner of the identified 95 %% intervals")
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     args = ap.parse_args(argv)
@@ -65,8 +68,10 @@ def main(argv: list[str]) -> int:
     from idkit.scenario import load_design
     from idkit.simulation.runner import simulate_run
 
-    mod, design = load_design(args.design, args.set)
-    runs = list(mod.runs(design))
+    from idkit.api import design_sets, identified_runs
+
+    mod, design = load_design(args.design, design_sets(args.design, args.set, args.params))
+    runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners)
     if args.gains:
         runs += box_corner_runs(runs[0], args.gains)
     results = []
