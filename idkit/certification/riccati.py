@@ -52,7 +52,9 @@ class RiccatiSolution:
         True only when a real symmetric stabilising solution was found and
         passed every check (residual, symmetry, closed-loop spectrum).
     symmetric : bool
-        ``||P - P^T|| <= 1e-8 ||P||`` before symmetrisation.
+        The returned ``P`` is exactly symmetric (it is symmetrised, and every
+        Newton step is symmetric); False when no ``P`` is returned.  The
+        asymmetry of the unrefined Schur solution is ``schur_asymmetry``.
     positive_definite : bool
         Smallest eigenvalue of ``P`` positive (floating point; see
         :func:`idkit.certification.exact.exact_positive_definite` for the proof).
@@ -61,7 +63,10 @@ class RiccatiSolution:
     residual : float
         Frobenius norm of ``A^T P + P A + P M P + Q`` (nan without ``P``).
     relative_residual : float
-        ``residual / (||Q|| + 2 ||A|| ||P|| + ||M|| ||P||^2)``.
+        ``||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F)`` with
+        ``R = A^T P + P A + P M P + Q``: the residual against the size of the
+        terms that cancel in it (about ``eps`` for an exact solution rounded to
+        floats, whatever the scaling of the data).
     hamiltonian_eigenvalues : ndarray
         Eigenvalues of ``H``.
     closed_loop_eigenvalues : ndarray or None
@@ -71,7 +76,29 @@ class RiccatiSolution:
     min_eigenvalue : float
         Smallest eigenvalue of ``P`` (nan without ``P``).
     x1_condition : float
-        Condition number of ``X1`` (inf when singular).
+        Condition number of ``X1`` in the scaled, balanced coordinates (inf when singular).
+    status : str
+        ``"solved"`` (``exists`` True), ``"no_solution"`` (proved exactly: the
+        Hamiltonian has an eigenvalue on the imaginary axis) or
+        ``"inconclusive"`` (a float check failed; nothing is claimed).
+    axis_proof : dict or None
+        Summary of :func:`idkit.certification.exact.hamiltonian_axis_proof`
+        (``on_axis``, ``roots_nonpositive``, ``method``) when the solver ran it.
+    closed_loop_margin : float
+        ``min -Re(lam) / |lam|`` over the eigenvalues of ``A + M P``
+        (scale-invariant; nan without ``P``).
+    newton_steps : int
+        Newton steps kept after the Schur solution.
+    schur_asymmetry : float
+        ``||P - P^T||_F / ||P||_F`` of the Schur solution before symmetrisation
+        (scaled coordinates).
+    scaling : dict
+        ``s`` and the range of ``D`` used (see :func:`solve_riccati`).
+    forward_error_estimate : float
+        ``||dP||_F / ||P||_F`` of one further Newton correction
+        ``(A + M P)^T dP + dP (A + M P) = -R`` (not applied): the first-order
+        forward error.  It is large when the closed loop is close to the axis
+        even if the residual is tiny (nan without ``P``).
     """
 
     P: np.ndarray | None
@@ -86,6 +113,13 @@ class RiccatiSolution:
     reason: str
     min_eigenvalue: float = float("nan")
     x1_condition: float = float("inf")
+    status: str = "inconclusive"
+    axis_proof: dict[str, Any] | None = None
+    closed_loop_margin: float = float("nan")
+    newton_steps: int = 0
+    schur_asymmetry: float = float("nan")
+    scaling: dict[str, float] = field(default_factory=dict)
+    forward_error_estimate: float = float("nan")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (complex eigenvalues as ``[re, im]`` pairs)."""
@@ -100,7 +134,12 @@ class RiccatiSolution:
                 "residual": _finite(self.residual), "relative_residual": _finite(self.relative_residual),
                 "min_eigenvalue": _finite(self.min_eigenvalue), "x1_condition": _finite(self.x1_condition),
                 "hamiltonian_eigenvalues": cplx(self.hamiltonian_eigenvalues),
-                "closed_loop_eigenvalues": cplx(self.closed_loop_eigenvalues), "reason": self.reason}
+                "closed_loop_eigenvalues": cplx(self.closed_loop_eigenvalues), "reason": self.reason,
+                "status": self.status, "axis_proof": None if self.axis_proof is None else dict(self.axis_proof),
+                "closed_loop_margin": _finite(self.closed_loop_margin), "newton_steps": int(self.newton_steps),
+                "schur_asymmetry": _finite(self.schur_asymmetry),
+                "scaling": {k: float(v) for k, v in self.scaling.items()},
+                "forward_error_estimate": _finite(self.forward_error_estimate)}
 
 
 def _finite(x: float) -> float | None:
@@ -128,112 +167,262 @@ def riccati_residual(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray)
     return A.T @ P + P @ A + P @ M @ P + Q
 
 
-def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-7, cond_max: float = 1e10,
-                  rtol: float = 1e-9, refine: int = 3) -> RiccatiSolution:
+def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: float = 1e14,
+                  rtol: float = 1e-10, refine: int = 30, exact_max_n: int = 40) -> RiccatiSolution:
     """Solve ``A^T P + P A + P M P + Q = 0`` for the stabilising solution, and check it.
+
+    Route: scale and balance the Hamiltonian, ordered real Schur form, ``P`` from
+    the stable invariant subspace, Newton (Kleinman) refinement with exact line
+    search, then independent checks of the result.
 
     Parameters
     ----------
     problem : RiccatiProblem
         ``A``, ``M`` (symmetric, possibly indefinite) and ``Q`` (symmetric).
     imag_tol : float
-        An eigenvalue ``lam`` of ``H`` counts as on the imaginary axis when
-        ``|Re lam| <= imag_tol * max(1, ||H||)``.  Eigenvalues near the axis are
-        computed with errors of order ``sqrt(eps) ||H||`` when they are
-        defective, hence the default well above ``eps``.
+        A closed-loop eigenvalue ``lam`` of ``A + M P`` with
+        ``-Re lam <= imag_tol * |lam|`` counts as *near* the imaginary axis
+        (a scale-invariant test); the solution is then kept only after the
+        exact imaginary-axis test of :func:`idkit.certification.exact.hamiltonian_axis_proof`
+        (``n <= exact_max_n``), which decides it.  A defective imaginary
+        eigenvalue of ``H`` is computed with errors of order ``sqrt(eps)``,
+        hence the default well above ``sqrt(eps) ~ 1.5e-8``.
     cond_max : float
-        Largest accepted condition number of ``X1``.
+        ``X1`` with a larger condition number (in the balanced coordinates) is
+        treated as singular: the stable subspace is then numerically not a graph.
     rtol : float
-        Largest accepted relative residual.
+        Largest accepted relative residual (defined in :class:`RiccatiSolution`).
     refine : int
-        Newton (Kleinman) refinement steps
-        ``(A + M P)^T dP + dP (A + M P) = -Res``, kept only while they reduce
-        the residual.
+        Largest number of Newton steps
+        ``(A + M P)^T dP + dP (A + M P) = -Res``, ``P <- P + t dP`` with ``t``
+        minimising ``||(1 - t) Res + t^2 dP M dP||_F`` on ``[0, 2]``; a step is
+        kept only if it lowers the recomputed residual.
+    exact_max_n : int
+        Largest ``n`` for which the exact imaginary-axis test is run inside the
+        solver (when the float route fails or the closed loop is near the axis).
 
     Returns
     -------
     RiccatiSolution
-        ``exists`` is True only if every check passes; otherwise ``reason``
-        says which failed.  A solution that passes the checks but is not
-        positive definite is returned with ``exists=True`` and
-        ``positive_definite=False``.
+        ``status`` is ``"solved"`` (``exists`` True) only if every check passes;
+        ``"no_solution"`` only with an exact proof (``H`` has an eigenvalue on the
+        imaginary axis, so no stabilising solution exists); otherwise
+        ``"inconclusive"`` and ``reason`` says which float check failed.  A
+        solution that passes the checks but is not positive definite is
+        returned with ``exists=True`` and ``positive_definite=False``.
 
     Notes
     -----
-    Only the stabilising solution is sought.  Every stabilising solution is
-    the graph of the stable subspace, so it is unique; if ``H`` has
-    imaginary-axis eigenvalues none exists (the closed-loop spectrum is a
-    subset of the spectrum of ``H``), although non-stabilising real
-    solutions may still exist.
+    Scaling (as in SLICOT's SB02 routines and scipy's ``balanced`` option, done
+    here with powers of two so that it is exact): ``P = s D^-1 Pt D^-1`` with
+    ``At = D^-1 A D``, ``Mt = s D^-1 M D^-1``, ``Qt = D Q D / s``; then
+    ``Ric_t(Pt) = D Ric(P) D / s`` and ``At + Mt Pt = D^-1 (A + M P) D``.  The
+    scalar ``s ~ sqrt(||Q|| / ||M||)`` equalises the off-diagonal blocks of
+    ``H``; ``D`` is the symplectic part (``diag(D, D^-1)``) of a diagonal
+    balancing of ``H``.
+
+    Only the stabilising solution is sought.  It is unique; if ``H`` has
+    imaginary-axis eigenvalues none exists (the closed-loop spectrum is the
+    stable half of the spectrum of ``H``), although non-stabilising real
+    solutions may still exist.  A float solution that passes every check
+    solves the equation to working precision; for ill-conditioned problems
+    (closed loop very close to the axis) its forward error can be much
+    larger than the residual.
     """
     A, M, Q = _as_problem_arrays(problem)
     n = A.shape[0]
     H = np.block([[A, M], [-Q, -A.T]])
-    hnorm = max(1.0, float(np.linalg.norm(H, 2)))
-    heig = np.linalg.eigvals(H)
     nan = float("nan")
+    s, d = _scaling(A, M, Q)
+    At = (A * d[None, :]) / d[:, None]
+    Mt = s * M / np.outer(d, d)
+    Qt = Q * np.outer(d, d) / s
+    Ht = np.block([[At, Mt], [-Qt, -At.T]])
+    heig = np.linalg.eigvals(Ht)  # similar to H: same spectrum, computed more accurately
+    scaling = {"s": s, "D_min": float(d.min()), "D_max": float(d.max())}
+    axis: dict[str, Any] | None = None
 
-    def fail(reason: str, **kw: Any) -> RiccatiSolution:
-        return RiccatiSolution(P=kw.get("P"), exists=False, symmetric=kw.get("symmetric", False),
+    def axis_proof() -> dict[str, Any] | None:
+        nonlocal axis
+        if axis is None and n <= exact_max_n:
+            from idkit.certification.exact import hamiltonian_axis_proof
+
+            full = hamiltonian_axis_proof(A, M, Q)
+            axis = {"on_axis": bool(full["on_axis"]), "roots_nonpositive": int(full["roots_nonpositive"]),
+                    "method": full["method"]}
+        return axis
+
+    def refused(why: str, **kw: Any) -> RiccatiSolution:
+        ax = axis_proof()
+        if ax is not None and ax["on_axis"]:
+            z = heig[np.argsort(np.abs(heig.real) / np.maximum(np.abs(heig), 1e-300))][:4]
+            shown = ", ".join(f"{w.real:+.3g}{w.imag:+.3g}j" for w in z)
+            reason = (f"the Hamiltonian has eigenvalues on the imaginary axis (proved exactly: {ax['roots_nonpositive']} "
+                      f"distinct root(s) of q(s^2) = det(sI - H) on s^2 <= 0; nearest computed: {shown}), so no "
+                      f"stabilising solution exists")
+            if kw.get("P") is not None:
+                reason += f" (the float candidate, {why}, solves a nearby problem only)"
+            status, kw = "no_solution", {k: v for k, v in kw.items() if k not in ("P", "cl")}
+        else:
+            tail = ("the Hamiltonian has no eigenvalue on the imaginary axis (proved exactly), so the failure is "
+                    "numerical or the stable subspace is not a graph" if ax is not None else
+                    f"no exact imaginary-axis test run (n = {n} > {exact_max_n})")
+            reason = f"inconclusive: {why}; {tail}"
+            status = "inconclusive"
+        return RiccatiSolution(P=kw.get("P"), exists=False, symmetric=kw.get("P") is not None,
                                positive_definite=kw.get("pd", False), stabilizing=kw.get("stab", False),
                                residual=kw.get("res", nan), relative_residual=kw.get("rres", nan),
                                hamiltonian_eigenvalues=heig, closed_loop_eigenvalues=kw.get("cl"), reason=reason,
-                               min_eigenvalue=kw.get("mineig", nan), x1_condition=kw.get("cond", float("inf")))
+                               min_eigenvalue=kw.get("mineig", nan), x1_condition=kw.get("cond", float("inf")),
+                               status=status, axis_proof=axis, closed_loop_margin=kw.get("margin", nan),
+                               newton_steps=kw.get("steps", 0), schur_asymmetry=kw.get("asym", nan),
+                               scaling=scaling, forward_error_estimate=kw.get("fwd", nan))
 
-    on_axis = np.abs(heig.real) <= imag_tol * hnorm
-    if np.any(on_axis):
-        z = heig[on_axis]
-        shown = ", ".join(f"{w.real:+.3g}{w.imag:+.3g}j" for w in z[:4])
-        return fail(f"the Hamiltonian has eigenvalues on the imaginary axis ({shown}; tolerance "
-                    f"{imag_tol * hnorm:.2g}), so no stabilising solution exists")
-    T, Z, sdim = sla.schur(H, output="real", sort="lhp")
+    # ordered Schur form: the n eigenvalues with the smallest real parts first
+    re = np.sort(heig.real)
+    thr = 0.5 * (re[n - 1] + re[n]) if re[n - 1] < re[n] else 0.0
+    try:
+        T, Z, sdim = sla.schur(Ht, output="real", sort=lambda x, y: x < thr)
+        if sdim != n and thr != 0.0:
+            T, Z, sdim = sla.schur(Ht, output="real", sort="lhp")
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        return refused(f"the ordered Schur form failed ({exc})")
     if sdim != n:
-        return fail(f"the Hamiltonian's stable subspace has dimension {sdim}, not {n}")
+        return refused(f"the computed stable subspace of the Hamiltonian has dimension {sdim}, not {n} "
+                       f"(eigenvalues on or within rounding error of the imaginary axis)")
     X1, X2 = Z[:n, :n], Z[n:, :n]
     sv = np.linalg.svd(X1, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     if not np.isfinite(cond) or cond > cond_max:
-        return fail(f"the stable subspace is not a graph: X1 is singular or ill-conditioned (condition number "
-                    f"{cond:.3g} > {cond_max:.0g})", cond=cond)
-    P = np.linalg.solve(X1.T, X2.T).T
-    pn = max(float(np.linalg.norm(P)), 1e-300)
-    asym = float(np.linalg.norm(P - P.T)) / pn
-    symmetric = asym <= 1e-8
+        return refused(f"the stable subspace is numerically not a graph: X1 is singular or ill-conditioned "
+                       f"(condition number {cond:.3g} > {cond_max:.0g})", cond=cond)
+    Pt = np.linalg.solve(X1.T, X2.T).T
+    asym = float(np.linalg.norm(Pt - Pt.T)) / max(float(np.linalg.norm(Pt)), 1e-300)
+    Pt = (Pt + Pt.T) / 2
+    Pt, steps = _newton(At, Mt, Qt, Pt, refine)
+    fwd = _newton_correction(At, Mt, Qt, Pt)
+    P = s * Pt / np.outer(d, d)
     P = (P + P.T) / 2
-
-    def scale(Pm: np.ndarray) -> float:
-        p = float(np.linalg.norm(Pm))
-        return float(np.linalg.norm(Q) + 2 * np.linalg.norm(A, 2) * p + np.linalg.norm(M, 2) * p * p) or 1.0
-
-    res = float(np.linalg.norm(riccati_residual(A, M, Q, P)))
-    for _ in range(refine):
-        Acl = A + M @ P
-        try:
-            dP = sla.solve_continuous_lyapunov(Acl.T, -riccati_residual(A, M, Q, P))
-        except (np.linalg.LinAlgError, ValueError):
-            break
-        Pn = P + (dP + dP.T) / 2
-        rn = float(np.linalg.norm(riccati_residual(A, M, Q, Pn)))
-        if not rn < res:
-            break
-        P, res = Pn, rn
-    rres = res / scale(P)
-    cl = np.linalg.eigvals(A + M @ P)
-    stab = bool(np.all(cl.real < -imag_tol * hnorm))
+    res, rres = _residuals(A, M, Q, P)
+    Acl_t = At + Mt @ Pt
+    cl = np.linalg.eigvals(Acl_t)  # eigenvalues of A + M P (similar matrix, balanced)
+    floor = 10 * _EPS * float(np.linalg.norm(Acl_t, 2))
+    stab = bool(np.all(cl.real < -floor))
+    margin = float(np.min(-cl.real / np.maximum(np.abs(cl), 1e-300)))
     w = np.linalg.eigvalsh(P)
     mineig = float(w[0])
     pd = bool(mineig > 0)
-    kw = dict(P=P, symmetric=symmetric, pd=pd, stab=stab, res=res, rres=rres, cl=cl, mineig=mineig, cond=cond)
-    if not symmetric:
-        return fail(f"the computed P is not symmetric (relative asymmetry {asym:.2g})", **kw)
+    kw = dict(P=P, pd=pd, stab=stab, res=res, rres=rres, cl=cl, mineig=mineig, cond=cond, margin=margin,
+              steps=steps, asym=asym, fwd=fwd)
+    if not np.all(np.isfinite(P)):
+        return refused("the computed P has non-finite entries", cond=cond, asym=asym, steps=steps)
     if not rres <= rtol:
-        return fail(f"the residual is too large (relative {rres:.2g} > {rtol:.0g}, absolute {res:.3g})", **kw)
+        return refused(f"the residual is too large (relative {rres:.2g} > {rtol:.0g}, absolute {res:.3g}) "
+                       f"after {steps} Newton step(s)", **kw)
     if not stab:
-        return fail(f"A + M P is not Hurwitz (largest real part {cl.real.max():.3g})", **kw)
+        return refused(f"A + M P is not Hurwitz (largest real part {cl.real.max():.3g}, floor {floor:.2g})", **kw)
+    note = ""
+    if margin <= imag_tol:
+        ax = axis_proof()
+        if ax is None:
+            note = (f"; closed loop within {margin:.2g} (relative) of the imaginary axis, no exact axis test run "
+                    f"(n > {exact_max_n})")
+        elif ax["on_axis"]:
+            return refused("A + M P is Hurwitz only to working precision", **kw)
+        else:
+            note = (f"; closed loop within {margin:.2g} (relative) of the imaginary axis, but the Hamiltonian has "
+                    f"no eigenvalue on it (proved exactly)")
     return RiccatiSolution(P=P, exists=True, symmetric=True, positive_definite=pd, stabilizing=True, residual=res,
                            relative_residual=rres, hamiltonian_eigenvalues=heig, closed_loop_eigenvalues=cl,
-                           reason="stabilising solution found" + ("" if pd else " (not positive definite)"),
-                           min_eigenvalue=mineig, x1_condition=cond)
+                           reason="stabilising solution found" + ("" if pd else " (not positive definite)") + note,
+                           min_eigenvalue=mineig, x1_condition=cond, status="solved", axis_proof=axis,
+                           closed_loop_margin=margin, newton_steps=steps, schur_asymmetry=asym, scaling=scaling,
+                           forward_error_estimate=fwd)
+
+
+def _pow2(x: float) -> float:
+    return float(2.0 ** int(np.round(np.log2(x)))) if np.isfinite(x) and x > 0 else 1.0
+
+
+def _scaling(A: np.ndarray, M: np.ndarray, Q: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(s, d)``: scalar ``s`` and symplectic diagonal ``D = diag(d)``, all powers of two (exact scaling)."""
+    n = A.shape[0]
+    nm, nq = float(np.linalg.norm(M, 1)), float(np.linalg.norm(Q, 1))
+    s = _pow2(np.sqrt(nq / nm)) if nm > 0 and nq > 0 else 1.0
+    Hs = np.block([[A, s * M], [-Q / s, -A.T]])
+    try:
+        _, (scale, _) = sla.matrix_balance(np.abs(Hs), permute=False, separate=True)
+    except (np.linalg.LinAlgError, ValueError):
+        return s, np.ones(n)
+    # balancing is H -> S^-1 H S with S = diag(s1, s2); the symplectic part is diag(D, D^-1), D = sqrt(s1 / s2)
+    e = 0.5 * (np.log2(scale[:n]) - np.log2(scale[n:]))
+    d = 2.0 ** np.round(e)
+    return s, d
+
+
+def _residuals(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> tuple[float, float]:
+    """``(||R||_F, ||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F))``."""
+    AtP = A.T @ P
+    PA = P @ A
+    PMP = P @ M @ P
+    R = AtP + PA + PMP + Q
+    r = float(np.linalg.norm(R))
+    den = float(np.linalg.norm(AtP) + np.linalg.norm(PA) + np.linalg.norm(PMP) + np.linalg.norm(Q))
+    return r, (r / den if den > 0 else (0.0 if r == 0 else float("inf")))
+
+
+def _line_search(R: np.ndarray, V: np.ndarray) -> float:
+    """``t`` in ``[0, 2]`` minimising ``f(t) = ||(1 - t) R + t^2 V||_F^2`` (Benner & Byers' exact line search)."""
+    a, b, c = float(np.sum(R * R)), float(np.sum(R * V)), float(np.sum(V * V))
+    # f(t) = a (1-t)^2 + 2 b (1-t) t^2 + c t^4;  f'(t) = -2a(1-t) + 2b(2t - 3t^2) + 4c t^3
+    roots = np.roots([4 * c, -6 * b, 4 * b + 2 * a, -2 * a]) if c > 0 or b != 0 else np.array([1.0])
+    cand = [1.0, 0.0, 2.0] + [float(r.real) for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and 0 <= r.real <= 2]
+
+    def f(t: float) -> float:
+        return a * (1 - t) ** 2 + 2 * b * (1 - t) * t * t + c * t**4
+
+    return min(cand, key=f)
+
+
+def _newton_correction(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> float:
+    """``||dP||_F / ||P||_F`` for the Newton correction at ``P`` (nan if the Lyapunov solve fails)."""
+    try:
+        dP = sla.solve_continuous_lyapunov((A + M @ P).T, -riccati_residual(A, M, Q, P))
+    except (np.linalg.LinAlgError, ValueError):
+        return float("nan")
+    pn = float(np.linalg.norm(P))
+    return float(np.linalg.norm(dP)) / pn if pn > 0 and np.all(np.isfinite(dP)) else float("nan")
+
+
+def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray, steps: int) -> tuple[np.ndarray, int]:
+    """Newton (Kleinman) steps with exact line search; each kept only if it lowers the recomputed residual."""
+    _, best = _residuals(A, M, Q, P)
+    done = 0
+    for _ in range(steps):
+        if best <= 4 * _EPS:
+            break
+        R = riccati_residual(A, M, Q, P)
+        Acl = A + M @ P
+        try:
+            dP = sla.solve_continuous_lyapunov(Acl.T, -R)
+        except (np.linalg.LinAlgError, ValueError):
+            break
+        dP = (dP + dP.T) / 2
+        if not np.all(np.isfinite(dP)):
+            break
+        t = _line_search(R, dP @ M @ dP)
+        if t == 0.0:
+            break
+        Pn = P + t * dP
+        Pn = (Pn + Pn.T) / 2
+        _, rn = _residuals(A, M, Q, Pn)
+        if not rn < best:
+            break
+        improved = rn < 0.9 * best
+        P, best, done = Pn, rn, done + 1
+        if not improved:
+            break
+    return P, done
 
 
 def matrix_sign(X: np.ndarray, tol: float = 1e-12) -> str:
