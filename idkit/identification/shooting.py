@@ -1,43 +1,54 @@
 """Multiple-shooting grey-box identification: a CasADi NLP solved with IPOPT.
 
-Signature (stable; ``idkit identify --method multiple-shooting`` calls it)::
+Signature (stable; ``identify(..., method="multiple-shooting")`` and
+``idkit identify --method multiple-shooting`` call it)::
 
     identify_multiple_shooting(model, data, *, free=None, fixed=None, start=None,
-                               fit_x0=True, x0=None, substeps=None,
-                               allow_unidentifiable=False, max_iter=200,
-                               nodes_every=None, tol=1e-10,
-                               progress=None, compile=None) -> IdentificationResult
+                               fit_x0=True, x0=None, fix_x0=(), free_x0=(),
+                               substeps=None, allow_unidentifiable=False, max_iter=200,
+                               progress=None, compile=None, noise=None,
+                               nodes_every=None, hessian="gauss-newton", tol=1e-10
+                               ) -> IdentificationResult
 
 ``data`` is one :class:`~idkit.identification.estimator.Dataset` or a list of
-them (several experiments: the parameters are shared, each log has its own
-initial state and its own noise levels; logs may measure different outputs).
-The other keywords mean what they mean for
-:func:`~idkit.identification.estimator.identify`.
+them (several experiments: parameters shared, each log with its own initial
+state and noise levels; logs may measure different outputs).  The keywords up
+to ``noise`` mean what they mean for
+:func:`~idkit.identification.estimator.identify` (initial states resolved by
+:func:`~idkit.identification.initial.resolve_initial_state`); the last three
+are this estimator's own.
 
 The NLP (Bock's multiple shooting for ODE parameter estimation):
 
 * decision variables: the free parameters on their declared scale (the
-  ``Parameter.to_scaled`` / ``from_scaled`` maps of the model's
-  :class:`~idkit.parameters.ParameterTable`, bounds mapped the same way), and
-  the state at shooting nodes every ``nodes_every`` samples of each log
-  (node 0 is the initial state; held when ``fit_x0`` is false), each state
-  divided by a scale (the RMS of its initial guess);
-* continuity constraints: the state integrated over a segment from one node
-  minus the next node, divided by the same scale, equals zero;
+  ``Parameter.from_scaled`` map of the model's
+  :class:`~idkit.parameters.ParameterTable`, bounds from
+  :func:`~idkit.identification.problem.parameter_bounds`), and the state at
+  shooting nodes every ``nodes_every`` samples of each log, each state
+  divided by a scale (the RMS of its initial guess at the nodes).  Node 0 is
+  the log's initial state: held entries are fixed, fitted entries obey the
+  model's declared initial-state bounds as constraints in the parameters
+  (e.g. Lemma 1 of 000 for the piezo ``theta(0)``);
+* continuity constraints: the state integrated over a segment from one node,
+  minus the next node, divided by the same scale, is zero;
 * objective: half the mean square of the noise-weighted output error
   ``(y_meas - y) / sigma`` over all samples of all logs, with ``sigma`` as
-  :func:`~idkit.identification.estimator.identify` estimates it (third
-  differences, then re-estimated from the residuals after a first fit when a
-  log has several outputs and a level is off by more than a factor 1.5).
+  :func:`~idkit.identification.estimator.identify` sets it (third differences
+  or ``noise``; re-estimated from the residuals after a first solve when a log
+  has several outputs and a level is off by more than a factor 1.5);
+* Hessian: ``"gauss-newton"`` (default; ``J_r' J_r`` of the weighted
+  residuals, the constraint curvature left out, as in Bock's generalised
+  Gauss-Newton) or ``"exact"`` (CasADi's exact Hessian of the Lagrangian,
+  slower to build and to evaluate on long logs).
 
-The integration is the open-loop simulator's (:class:`OpenLoop.step
+The integration is the open-loop simulator's (:attr:`OpenLoop.step
 <idkit.identification.openloop.OpenLoop>`: the same RK4 step, substeps and
-input reconstruction), so this estimator and the Levenberg-Marquardt one fit
-the same discrete model; the dynamics come from ``Model.f``/``Model.h``.
+input reconstruction), so both estimators fit the same discrete model; the
+dynamics come from ``Model.f``/``Model.h`` through it.
 
-Initial guess of the nodes: a state that an output measures directly (the
-output expression *is* the state) starts at the measured sample; the others
-at a single-shooting simulation at the start parameters.
+Initial guess of the nodes: a state that an output measures directly starts
+at the measured samples, the others at a single-shooting simulation at the
+start parameters from the resolved initial state.
 
 IPOPT's return status is recorded but not trusted.  The fit is called
 ``converged`` only when, at the returned point,
@@ -45,17 +56,19 @@ IPOPT's return status is recorded but not trusted.  The fit is called
 1. the continuity defects are closed: the largest scaled defect is below
    ``1e-6`` and a single-shooting simulation from the fitted initial states
    reproduces the multiple-shooting outputs to within ``1e-3`` of the noise
-   level (defects a chaotic or unstable plant would amplify are caught here);
+   level (defects that an unstable plant would amplify are caught here);
 2. it is stationary for the single-shooting output error: the Gauss-Newton
    decrement ``r'J (J'J)^+ J'r / r'r`` of the single-shooting Jacobian
-   (:class:`idkit.identification.estimator._Problem`, free variables away
-   from active bounds) is below ``1e-8``, the test of the LM estimator.
+   (:class:`~idkit.identification.problem.StackedProblem`, variables held at a
+   bound excluded) is below ``1e-8``, the test of the LM estimator;
 
-Otherwise ``solver["status"]`` is ``"not_converged"`` and
-``solver["reasons"]`` names what failed.  Standard deviations and 95 %
-intervals come from the same Gauss-Newton covariance as the LM estimator
-(``_covariance`` on the single-shooting Jacobian, same clipping and mapping
-to physical units), so the intervals of both estimators are comparable.
+and the acceptance checks of the LM estimator pass (lack of fit, declared
+constraints, initial-state bounds, intervals; :mod:`idkit.identification.verdict`),
+which are applied by the same code (the estimator's result builder).
+Otherwise ``solver["status"]`` is ``"rejected"`` and ``solver["reasons"]``
+names what failed.  Intervals come from the same Gauss-Newton covariance as
+the LM estimator's (single-shooting Jacobian at the solution), so the
+intervals of both estimators are comparable.
 """
 from __future__ import annotations
 
@@ -67,45 +80,26 @@ import casadi as ca
 import numpy as np
 
 from idkit.errors import DataError, SolverError, UnidentifiableError
-from idkit.identification.estimator import (
-    Dataset, IdentificationResult, _active, _colscale, _covariance, _Problem, _unidentifiable_message,
-    default_fixed, estimate_noise, identifiability,
-)
+from idkit.identification import estimator as _est
+from idkit.identification.estimator import Dataset, IdentificationResult, default_fixed, estimate_noise, identifiability
+from idkit.identification.initial import InitialState, initial_bounds, measured_states, resolve_initial_state
+from idkit.identification.lm import active_set, colscale
 from idkit.identification.openloop import OpenLoop, choose_substeps
+from idkit.identification.problem import ExperimentProblem, StackedProblem, parameter_bounds
 from idkit.model import Model
 
-__all__ = ["identify_multiple_shooting", "measured_state_map"]
+__all__ = ["identify_multiple_shooting", "HESSIANS"]
 
-_Z95 = 1.959963984540054
+#: Accepted ``hessian`` choices.
+HESSIANS: tuple[str, ...] = ("gauss-newton", "exact")
+
 _DEFECT_TOL = 1e-6      # largest continuity defect, in units of each state's scale
 _GAP_TOL = 1e-3         # single- vs multiple-shooting outputs, in noise levels
 _DECREMENT_TOL = 1e-8   # Gauss-Newton decrement (the LM estimator's convergence test)
 
 
-def measured_state_map(model: Model) -> dict[str, str]:
-    """``{output name: state name}`` for outputs whose expression is a state itself.
-
-    Parameters
-    ----------
-    model : Model
-        Plant.
-
-    Returns
-    -------
-    dict
-        Outputs that measure a state directly (e.g. ``x -> x1`` for the piezo).
-    """
-    out = {}
-    for i, on in enumerate(model.output_names):
-        for j, sn in enumerate(model.state_names):
-            if ca.is_equal(model.y[i], model.x[j]):
-                out[on] = sn
-                break
-    return out
-
-
-class _Experiment:
-    """One log in the NLP: its simulator, nodes, measurements and weights."""
+class _Log:
+    """One log in the NLP: simulator, segments, measurements."""
 
     def __init__(self, model: Model, data: Dataset, substeps: int, k: int) -> None:
         self.data = data
@@ -113,56 +107,63 @@ class _Experiment:
         self.out_names = [n for n in model.output_names if n in data.outputs]
         self.out_idx = [model.output_names.index(n) for n in self.out_names]
         self.N = self.ol.n
-        self.Ymeas = np.column_stack([data.outputs[n][:self.N] for n in self.out_names]).T  # (no, N)
-        self.sig = np.array([estimate_noise(data.outputs[n]) for n in self.out_names])
+        self.Ymeas = np.vstack([np.asarray(data.outputs[n][:self.N], dtype=float) for n in self.out_names])
         self.k = max(1, min(int(k), self.N - 1))
         self.K = int(math.ceil((self.N - 1) / self.k))  # segments = nodes
         self.nodes = np.arange(self.K) * self.k
 
+    def padded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Stage columns, times and inputs of samples ``1 .. K k`` (padded with zero-length steps), sample mask."""
+        # OpenLoop.step reads one stage column per sample interval ([t_k, h_k, input values, rates]);
+        # column j integrates sample j -> j+1
+        st = np.asarray(self.ol._stage, dtype=float)
+        n = st.shape[1]
+        pad = self.K * self.k - n
+        tt = self.ol.time[1:]
+        uu = self.ol.inputs[1:]
+        if pad:
+            last = st[:, -1:].copy()
+            last[1] = 0.0  # zero step length: the padded steps leave the state unchanged
+            st = np.hstack([st, np.repeat(last, pad, axis=1)])
+            tt = np.concatenate([tt, np.repeat(tt[-1:], pad)])
+            uu = np.vstack([uu, np.repeat(uu[-1:], pad, axis=0)])
+        return st, tt[None, :], uu.T, np.arange(self.K * self.k) < n
 
-def _segment_function(model: Model, ol: OpenLoop, k: int) -> ca.Function:
-    """``seg(x, W (nin, k), T (1, k), U (nu, k), p) -> (x_end, Y (ny, k))``: ``k`` RK4 sample steps of ``ol``."""
+
+def _segment(model: Model, ol: OpenLoop, k: int) -> ca.Function:
+    """``seg(x, W (nin, k), T (1, k), U (nu, k), p) -> (x_end, Y (ny, k))``: ``k`` sample steps of ``ol.step``."""
     m = model.without_delays()
-    nx, nu, npar = m.nx, m.nu, m.np
-    nin = int(ol._stage.shape[0])  # the stage columns OpenLoop.step reads (same layout by construction)
-    x = ca.SX.sym("x", nx)
+    nin = int(ol._stage.shape[0])
+    x = ca.SX.sym("x", m.nx)
     W = ca.SX.sym("W", nin, k)
     T = ca.SX.sym("T", 1, k)
-    U = ca.SX.sym("U", nu, k)
-    p = ca.SX.sym("p", npar)
-    xi = x
-    ys = []
+    U = ca.SX.sym("U", m.nu, k)
+    p = ca.SX.sym("p", m.np)
+    xi, ys = x, []
     for i in range(k):
         xi = ol.step(xi, W[:, i], p)
         ys.append(m.h(T[0, i], xi, U[:, i], p))
     return ca.Function("ms_segment", [x, W, T, U, p], [xi, ca.horzcat(*ys)])
 
 
-def _padded(e: _Experiment) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Stage columns, times, inputs of samples ``1 .. K k`` (padded with zero-length steps) and a sample mask."""
-    st = np.asarray(e.ol._stage, dtype=float)  # (nin, N-1): column j integrates sample j -> j+1
-    n = st.shape[1]
-    tot = e.K * e.k
-    pad = tot - n
-    tt = e.ol.time[1:]
-    uu = e.ol.inputs[1:]
-    if pad:
-        last = st[:, -1:].copy()
-        last[1] = 0.0  # zero step length leaves the state unchanged
-        st = np.hstack([st, np.repeat(last, pad, axis=1)])
-        tt = np.concatenate([tt, np.repeat(tt[-1:], pad)])
-        uu = np.vstack([uu, np.repeat(uu[-1:], pad, axis=0)])
-    mask = np.arange(tot) < n
-    return st, tt[None, :], uu.T, mask
+def _decrement(J: np.ndarray, r: np.ndarray, active: np.ndarray) -> float:
+    """Gauss-Newton decrement ``r'J (J'J)^+ J'r / r'r`` over the variables not held at a bound."""
+    fr = ~active
+    if not np.any(fr):
+        return 0.0
+    d = colscale(J)
+    Js = J[:, fr] / d[fr]
+    gn = np.linalg.lstsq(Js, r, rcond=1e-12)[0]
+    return float(r @ (Js @ gn)) / max(float(r @ r), 1e-300)
 
 
-def _check_names(model: Model, free: Sequence[str] | None, fixed: dict[str, float],
-                 start: dict[str, float]) -> tuple[list[str], dict[str, float]]:
-    """Free set and fixed values exactly as :func:`identify` resolves them."""
+def _resolve_free(model: Model, free: Sequence[str] | None, fixed: dict[str, float],
+                  start: dict[str, float]) -> tuple[list[str], dict[str, float]]:
+    """Free set and fixed values, resolved and checked exactly as :func:`identify` does."""
     table = model.parameters
-    for n in list(fixed) + list(start) + list(free or []):
-        if n not in table:
-            raise DataError(f"unknown parameter {n!r} of model {model.name} (known: {', '.join(table.names)})")
+    _est._check_names(model, fixed, "--fix")
+    _est._check_names(model, start, "--start")
+    _est._check_names(model, list(free or []), "--free")
     if free is None:
         fixed = {**default_fixed(model), **fixed}
         free_l = [n for n in table.names if n not in fixed]
@@ -181,58 +182,14 @@ def _check_names(model: Model, free: Sequence[str] | None, fixed: dict[str, floa
     return free_l, fixed
 
 
-def _x0_list(model: Model, x0: Sequence[float] | Sequence[Sequence[float]] | None, n: int) -> list[np.ndarray]:
-    """One initial state (start value) per log: ``x0`` shared, or one row per log, or the model default."""
-    if x0 is None:
-        return [model.x0.copy() for _ in range(n)]
-    a = np.asarray(x0, dtype=float)
-    if a.ndim == 1:
-        if a.size != model.nx:
-            raise DataError(f"x0 has {a.size} entries, model {model.name} has {model.nx} states")
-        return [a.copy() for _ in range(n)]
-    if a.shape != (n, model.nx):
-        raise DataError(f"x0 must have {model.nx} entries or one row of {model.nx} per log ({n} logs)")
-    return [row.copy() for row in a]
-
-
-def _stacked(probs: list[_Problem], theta: np.ndarray, x0s: list[np.ndarray], nf: int,
-             with_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """Single-shooting residual and Jacobian of all logs, columns ``[params | x0 of log 1 | x0 of log 2 ...]``."""
-    rs, Js = [], []
-    nx = x0s[0].size
-    fit_x0 = probs[0].fit_x0
-    ncol = nf + (nx * len(probs) if fit_x0 else 0)
-    for i, (pr, x0) in enumerate(zip(probs, x0s)):
-        th = np.concatenate([theta, x0]) if fit_x0 else theta
-        r, J = pr.eval(th, with_jac)
-        rs.append(r)
-        if with_jac:
-            Jf = np.zeros((r.size, ncol))
-            Jf[:, :nf] = J[:, :nf]
-            if fit_x0:
-                Jf[:, nf + i * nx: nf + (i + 1) * nx] = J[:, nf:]
-            Js.append(Jf)
-    return np.concatenate(rs), (np.vstack(Js) if with_jac else None)
-
-
-def _decrement(J: np.ndarray, r: np.ndarray, active: np.ndarray) -> float:
-    """Gauss-Newton decrement ``r'J (J'J)^+ J'r / r'r`` over the variables not held at a bound."""
-    fr = ~active
-    if not np.any(fr):
-        return 0.0
-    d = _colscale(J)
-    Js = J[:, fr] / d[fr]
-    gn = np.linalg.lstsq(Js, r, rcond=1e-12)[0]
-    return float(r @ (Js @ gn)) / max(float(r @ r), 1e-300)
-
-
 def identify_multiple_shooting(
     model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[str] | None = None,
     fixed: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
-    fit_x0: bool = True, x0: Sequence[float] | Sequence[Sequence[float]] | None = None,
+    fit_x0: bool = True, x0: Any = None, fix_x0: Sequence[str] = (), free_x0: Sequence[str] = (),
     substeps: int | None = None, allow_unidentifiable: bool = False, max_iter: int = 200,
-    nodes_every: int | None = None, tol: float = 1e-10, progress: Callable[[str], None] | None = None,
-    compile: bool | None = None,
+    progress: Callable[[str], None] | None = None, compile: bool | None = None,
+    noise: Mapping[str, float] | None = None, nodes_every: int | None = None, hessian: str = "gauss-newton",
+    tol: float = 1e-10,
 ) -> IdentificationResult:
     """Fit the free parameters of ``model`` to one or several logs by multiple shooting (IPOPT).
 
@@ -240,7 +197,7 @@ def identify_multiple_shooting(
     ----------
     model : Model
         Plant model (nominal values are the start point unless ``start``).
-    data : Dataset or list of Dataset
+    data : Dataset or sequence of Dataset
         From :func:`~idkit.identification.estimator.make_dataset`; several logs
         share the parameters and each has its own initial state.
     free : sequence of str, optional
@@ -251,42 +208,44 @@ def identify_multiple_shooting(
     start : dict, optional
         Start values of free parameters (default: nominal).
     fit_x0 : bool
-        Estimate each log's initial state (default true); else it is held at ``x0``.
-    x0 : sequence, optional
-        Initial state (one for all logs, or one row per log): the held value
-        when not ``fit_x0``; model default when omitted.  With ``fit_x0`` the
-        node-0 guess is the log's first samples for measured states and
-        ``x0`` (or the default) for the others.
+        Fit the initial states (default true; entries in ``fix_x0`` held).
+    x0 : mapping or sequence, optional
+        ``{state: value}`` or a full vector; for several logs one for all or a
+        list with one per log (as :func:`identify`).
+    fix_x0, free_x0 : sequence of str
+        States held at their value / fitted even when ``fit_x0`` is false.
     substeps : int, optional
-        RK4 steps per sample (automatic choice on the first log, as ``identify``).
+        RK4 steps per sample (chosen per log as :func:`identify` does when omitted).
     allow_unidentifiable : bool
         Fit even when the identifiability check at the start point fails.
     max_iter : int
-        IPOPT iterations (per solve; a re-weighting solve may follow).
-    nodes_every : int, optional
-        Samples per shooting segment (default: about 100 segments per log,
-        at least 10 samples each).
-    tol : float
-        IPOPT's ``tol`` (scaled NLP error) and ``constr_viol_tol``.
+        IPOPT iterations per solve (a re-weighting solve may follow).
     progress : callable, optional
         Called with a line before and after each IPOPT solve.
     compile : bool, optional
-        Compile the single-shooting sensitivities used by the checks and the
-        covariance (as ``identify``).
+        Compile the single-shooting sensitivities used by the checks and the covariance.
+    noise : mapping, optional
+        ``{output: sigma}`` instead of the estimate from the data.
+    nodes_every : int, optional
+        Samples per shooting segment (default: about 100 segments per log, at
+        least 10 samples each).
+    hessian : {"gauss-newton", "exact"}
+        Hessian of the Lagrangian given to IPOPT.
+    tol : float
+        IPOPT's ``tol`` and ``constr_viol_tol``.
 
     Returns
     -------
     IdentificationResult
-        ``solver`` holds ``status`` (``converged`` only when the checks of
-        the module docstring pass), ``success``, ``reasons``, ``iterations``,
-        ``ipopt_status``, ``max_defect``, ``ss_gap``, ``gn_decrement``.
+        As :func:`identify` returns it; ``solver`` also holds ``ipopt_status``,
+        ``max_defect``, ``ss_gap`` and ``nodes``.
 
     Raises
     ------
     UnidentifiableError
         When the identifiability check fails and not ``allow_unidentifiable``.
     DataError
-        Unknown parameter names, start values outside bounds, bad ``x0``, no data.
+        Unknown parameter or state names, values outside bounds, bad options.
     SolverError
         Non-finite simulation at the start point.
     """
@@ -294,287 +253,254 @@ def identify_multiple_shooting(
     datasets = [data] if isinstance(data, Dataset) else list(data)
     if not datasets:
         raise DataError("no data: give at least one log")
+    if hessian not in HESSIANS:
+        raise DataError(f"unknown hessian {hessian!r} (choose from {', '.join(HESSIANS)})")
+    if nodes_every is not None and int(nodes_every) < 1:
+        raise DataError(f"nodes_every must be >= 1, got {nodes_every}")
     table = model.parameters
     m = model.without_delays()
-    free_l, fixed_d = _check_names(model, free, dict(fixed or {}), dict(start or {}))
+    nx = m.nx
     start_d = dict(start or {})
+    free_l, fixed_d = _resolve_free(model, free, dict(fixed or {}), start_d)
     nf = len(free_l)
-    x0_start = _x0_list(model, x0, len(datasets))
+    noise = dict(noise or {})
+    for k, v in noise.items():
+        if k not in model.output_names:
+            raise DataError(f"--noise {k}: model {model.name} has no output {k!r}")
+        if not (math.isfinite(v) and v > 0):
+            raise DataError(f"--noise {k}={v}: must be positive")
+    inits: list[InitialState] = [
+        resolve_initial_state(model, d.outputs, values=v, fit_x0=fit_x0, fix=fix_x0, free=free_x0, where=d.path)
+        for d, v in zip(datasets, _est._per_log(x0, len(datasets), "x0"))]
     p_start = table.vector({**fixed_d, **start_d})
-    if substeps is None:
-        d0 = datasets[0]
-        substeps = choose_substeps(model, d0.time, d0.inputs, d0.hold, p_start, x0_start[0])
-    substeps = int(substeps)
-    exps = []
-    for ds in datasets:
-        n = ds.time.size
-        k = nodes_every if nodes_every is not None else max(10, int(math.ceil((n - 1) / 100)))
-        if int(k) < 1:
-            raise DataError(f"nodes_every must be >= 1, got {k}")
-        exps.append(_Experiment(model, ds, substeps, int(k)))
-    meas_map = measured_state_map(model)
+    lo0, hi0 = initial_bounds(model, p_start)
+    subs = [int(substeps) if substeps is not None else
+            choose_substeps(model, d.time, d.inputs, d.hold, p_start, np.clip(i.value, lo0, hi0))
+            for d, i in zip(datasets, inits)]
+    measured = [[n for n in model.output_names if n in d.outputs] for d in datasets]
+    sig0 = [np.array([noise[n] if n in noise else estimate_noise(d.outputs[n]) for n in ms])
+            for d, ms in zip(datasets, measured)]
+    logs = []
+    for d, s in zip(datasets, subs):
+        k = nodes_every if nodes_every is not None else max(10, int(math.ceil((d.time.size - 1) / 100)))
+        logs.append(_Log(model, d, s, int(k)))
 
-    # --- initial guesses: measured states from the log, the rest from a simulation at the start ---------
-    x0_guess, X_guess = [], []
-    for e, xs in zip(exps, x0_start):
-        xg = xs.copy()
-        if fit_x0:
-            for on, sn in meas_map.items():
-                if on in e.data.outputs:
-                    xg[model.state_names.index(sn)] = float(e.data.outputs[on][0])
-        X = e.ol.states(p_start, xg)  # (N, nx)
-        if not np.all(np.isfinite(X)):
-            raise SolverError(f"simulation at the start point is not finite ({e.data.path}; check start values, "
-                              "hold, substeps)")
-        for on, sn in meas_map.items():
-            if on in e.data.outputs:
-                X[:, model.state_names.index(sn)] = e.data.outputs[on][:e.N]
-        x0_guess.append(xg)
-        X_guess.append(X)
-
-    # --- single-shooting problems (identifiability before the fit, checks and covariance after) -----------
-    probs = [_Problem(model, e.data, free_l, fixed_d, substeps, fit_x0, xg, 1.0 / e.sig, compile=compile)
-             for e, xg in zip(exps, x0_guess)]
-    theta0 = probs[0].theta0(start_d, x0_guess[0])[:nf]
-    lb, ub = probs[0].lb[:nf], probs[0].ub[:nf]
-    r, J = _stacked(probs, theta0, x0_guess, nf, True)
+    # --- single shooting: identifiability before the fit, checks and covariance after -----------------------
+    prob = StackedProblem([ExperimentProblem(model, d, free_l, fixed_d, s, i, 1.0 / sg, compile=compile)
+                           for d, s, i, sg in zip(datasets, subs, inits, sig0)])
+    prob.set_x0_bounds(p_start)
+    theta_ss = prob.theta0(start_d)
+    r, J = prob.eval(theta_ss, True)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
-        raise SolverError("simulation at the start point is not finite (check start values, hold, substeps)")
-    measured_all = sorted({n for e in exps for n in e.out_names}, key=model.output_names.index)
+        raise SolverError("simulation at the start point is not finite (check start values, initial states, "
+                          "hold, substeps)")
     ident = identifiability(J, free_l, nf)
     if ident["unidentifiable"] and not allow_unidentifiable:
-        raise UnidentifiableError(_unidentifiable_message(model, ident, measured_all), ident["unidentifiable"])
+        raise UnidentifiableError(_est._unidentifiable_message(model, ident, sorted({n for q in measured for n in q})),
+                                  ident["unidentifiable"])
     t_check = _time.perf_counter()
 
-    # --- the NLP ------------------------------------------------------------------------------------------
+    # --- initial guess of the nodes -------------------------------------------------------------------------
+    meas = measured_states(model)  # {state: output}
+    X_guess = []
+    for lg, q, th in zip(logs, prob.parts, prob.split(theta_ss)):
+        X = lg.ol.states(p_start, q.x0(th))  # (N, nx)
+        if not np.all(np.isfinite(X)):
+            raise SolverError(f"simulation at the start point is not finite ({lg.data.path})")
+        for s, o in meas.items():
+            if o in lg.data.outputs:
+                X[:, model.state_names.index(s)] = np.asarray(lg.data.outputs[o][:lg.N], dtype=float)
+        X[0] = q.x0(th)  # node 0 starts at the resolved initial state (held entries are held)
+        X_guess.append(X)
+
+    # --- the NLP --------------------------------------------------------------------------------------------
     th = ca.MX.sym("theta", nf)
-    pe = []
-    for i, par in enumerate(table):
-        pe.append(par.from_scaled(th[free_l.index(par.name)]) if par.name in free_l else ca.MX(fixed_d[par.name]))
-    pvec = ca.vertcat(*pe)
-    zs, g_parts, lbz, ubz, z0 = [th], [], [lb], [ub], [theta0]
-    res_parts, wsyms, wvals, scales = [], [], [], []
-    m_total = sum(e.N * len(e.out_idx) for e in exps)
-    for ie, (e, X) in enumerate(zip(exps, X_guess)):
-        nx = m.nx
-        sx = np.sqrt(np.mean(X[e.nodes] ** 2, axis=0))
+    pvec = ca.vertcat(*[par.from_scaled(th[free_l.index(par.name)]) if par.name in free_l
+                        else ca.MX(fixed_d[par.name]) for par in table])
+    plb, pub = parameter_bounds(model, free_l)
+    theta0 = theta_ss[:nf]
+    zs, lbz, ubz, z0 = [th], [plb], [pub], [theta0]
+    g_cont, g_bnd, res_parts, w_syms, scales, node_off = [], [], [], [], [], []
+    # declared initial-state bounds: constants become variable bounds of node 0, expressions of the
+    # parameters become constraints; infinite sides are dropped
+    const_b: list[tuple[int, int, float]] = []   # (state index, side 0 lower / 1 upper, value)
+    expr_b: list[tuple[int, int, ca.Function]] = []
+    for s_name, sides in model.initial_bounds.items():
+        i = model.state_names.index(s_name)
+        for side, e in enumerate(sides):
+            fn = ca.Function("x0_bound", [model.p], [e])
+            v0 = float(fn(p_start))
+            if not math.isfinite(v0):
+                continue
+            if ca.depends_on(e, model.p):
+                expr_b.append((i, side, fn))
+            else:
+                const_b.append((i, side, v0))
+    off = nf
+    for ie, (lg, q, X) in enumerate(zip(logs, prob.parts, X_guess)):
+        sx = np.sqrt(np.mean(X[lg.nodes] ** 2, axis=0))
         sx = np.where(np.isfinite(sx) & (sx > 0), sx, 1.0)
-        sx = np.maximum(sx, 1e-9 * max(float(np.max(sx)), 1e-300))
+        sx = np.maximum(sx, 1e-9 * float(np.max(sx)))
         scales.append(sx)
-        Z = ca.MX.sym(f"z{ie}", nx, e.K)
+        Z = ca.MX.sym(f"z{ie}", nx, lg.K)
         S = ca.diag(ca.DM(sx)) @ Z
         zs.append(ca.vec(Z))
-        zg = (X[e.nodes] / sx).T
-        if fit_x0:
-            lbz.append(np.full(nx * e.K, -np.inf))
-            ubz.append(np.full(nx * e.K, np.inf))
-        else:
-            zg[:, 0] = x0_guess[ie] / sx
-            lo = np.full((nx, e.K), -np.inf)
-            hi = np.full((nx, e.K), np.inf)
-            lo[:, 0] = hi[:, 0] = zg[:, 0]
-            lbz.append(lo.T.ravel())
-            ubz.append(hi.T.ravel())
+        zg = (X[lg.nodes] / sx).T  # (nx, K)
+        lo = np.full((nx, lg.K), -np.inf)
+        hi = np.full((nx, lg.K), np.inf)
+        held = ~q.x0_free
+        for i, side, v in const_b:
+            if q.x0_free[i]:
+                (lo if side == 0 else hi)[i, 0] = v / sx[i]
+        zg[q.x0_free, 0] = np.clip(zg[:, 0], lo[:, 0], hi[:, 0])[q.x0_free]
+        lo[held, 0] = hi[held, 0] = zg[held, 0]
+        lbz.append(lo.T.ravel())
+        ubz.append(hi.T.ravel())
         z0.append(zg.T.ravel())  # column-major vec of (nx, K)
-        seg = _segment_function(model, e.ol, e.k).map(e.K)
-        st, tt, uu, mask = _padded(e)
-        Xend, Y = seg(S, ca.DM(st), ca.DM(tt), ca.DM(uu), ca.repmat(pvec, 1, e.K))
-        if e.K > 1:
-            g_parts.append(ca.vec((Xend[:, :e.K - 1] - S[:, 1:]) / ca.repmat(ca.DM(sx), 1, e.K - 1)))
-        y0 = m.h(float(e.ol.time[0]), S[:, 0], ca.DM(e.ol.inputs[0]), pvec)
-        keep = np.flatnonzero(mask)
-        Ysim = ca.horzcat(y0[e.out_idx], Y[e.out_idx, :][:, keep.tolist()])
-        w = ca.MX.sym(f"w{ie}", len(e.out_idx))
-        wsyms.append(w)
-        wvals.append(1.0 / e.sig)
-        res_parts.append(ca.vec(ca.repmat(w, 1, e.N) * (ca.DM(e.Ymeas) - Ysim)))
+        node_off.append(off)
+        off += nx * lg.K
+        seg = _segment(model, lg.ol, lg.k).map(lg.K)
+        st, tt, uu, mask = lg.padded()
+        Xend, Y = seg(S, ca.DM(st), ca.DM(tt), ca.DM(uu), ca.repmat(pvec, 1, lg.K))
+        if lg.K > 1:
+            g_cont.append(ca.vec((Xend[:, :lg.K - 1] - S[:, 1:]) / ca.repmat(ca.DM(sx), 1, lg.K - 1)))
+        for i, side, fn in expr_b:
+            if q.x0_free[i]:
+                b = fn(pvec)
+                g_bnd.append((S[i, 0] - b) / sx[i] if side == 0 else (b - S[i, 0]) / sx[i])
+        y0 = m.h(float(lg.ol.time[0]), S[:, 0], ca.DM(lg.ol.inputs[0]), pvec)
+        keep = np.flatnonzero(mask).tolist()
+        Ysim = ca.horzcat(y0[lg.out_idx], Y[lg.out_idx, :][:, keep])
+        w = ca.MX.sym(f"w{ie}", len(lg.out_idx))
+        w_syms.append(w)
+        # output-major, as ExperimentProblem.eval orders its residual
+        res_parts.append(ca.vec(((ca.DM(lg.Ymeas) - Ysim) * ca.repmat(w, 1, lg.N)).T))
     z = ca.vertcat(*zs)
-    g = ca.vertcat(*g_parts) if g_parts else ca.MX(0, 1)
-    wall_sym = ca.vertcat(*wsyms)
-    res = ca.vertcat(*res_parts)
-    f = 0.5 * ca.sumsqr(res) / m_total
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": tol, "ipopt.constr_viol_tol": tol,
-            "ipopt.max_iter": int(max_iter), "ipopt.mu_strategy": "adaptive", "ipopt.sb": "yes"}
-    solver = ca.nlpsol("ms_nlp", "ipopt", {"x": z, "f": f, "g": g, "p": wall_sym}, opts)
-    defect_fn = ca.Function("ms_defect", [z], [g])
-    split_nodes = []
-    off = nf
-    for e in exps:
-        split_nodes.append((off, e.K))
-        off += m.nx * e.K
-    lbz_v = np.concatenate(lbz)
-    ubz_v = np.concatenate(ubz)
-    zk = np.concatenate(z0)
+    n_cont = int(sum(int(gc.numel()) for gc in g_cont))
+    g = ca.vertcat(*(g_cont + g_bnd)) if (g_cont or g_bnd) else ca.MX(0, 1)
     ng = int(g.numel())
+    lbg = np.zeros(ng)
+    ubg = np.concatenate([np.zeros(n_cont), np.full(ng - n_cont, np.inf)])
+    wsym = ca.vertcat(*w_syms)
+    res = ca.vertcat(*res_parts)
+    m_total = int(res.numel())
+    f = 0.5 * ca.sumsqr(res) / m_total
+    opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": float(tol),
+                            "ipopt.constr_viol_tol": float(tol), "ipopt.max_iter": int(max_iter),
+                            "ipopt.mu_strategy": "adaptive"}
+    t_build = _time.perf_counter()
+    if hessian == "gauss-newton":
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", ng)
+        Jr = ca.jacobian(res, z)
+        H = lam_f * ca.mtimes(Jr.T, Jr) / m_total
+        opts["hess_lag"] = ca.Function("nlp_hess_l", [z, wsym, lam_f, lam_g], [ca.triu(H)],
+                                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    solver = ca.nlpsol("ms_nlp", "ipopt", {"x": z, "f": f, "g": g, "p": wsym}, opts)
+    t_build = _time.perf_counter() - t_build
+    aux_fn = ca.Function("ms_aux", [z, wsym], [g, res])
+    lbz_v, ubz_v = np.concatenate(lbz), np.concatenate(ubz)
 
-    def solve(zinit: np.ndarray, wv: list[np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
+    def solve(zinit: np.ndarray, wv: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         if progress is not None:
-            progress(f"identify: multiple shooting, IPOPT on {zinit.size} variables, {ng} continuity constraints")
-        sol = solver(x0=zinit, lbx=lbz_v, ubx=ubz_v, lbg=np.zeros(ng), ubg=np.zeros(ng),
-                     p=np.concatenate(wv))
+            progress(f"identify: multiple shooting, IPOPT on {zinit.size} variables, {n_cont} continuity "
+                     f"constraints ({sum(lg.K for lg in logs)} nodes), {hessian} Hessian")
+        sol = solver(x0=zinit, lbx=lbz_v, ubx=ubz_v, lbg=lbg, ubg=ubg, p=wv)
         st = solver.stats()
-        out = np.asarray(sol["x"]).ravel()
         if progress is not None:
             progress(f"  IPOPT: {st.get('return_status')} after {st.get('iter_count')} iterations")
-        return out, {"ipopt_status": str(st.get("return_status")), "ipopt_success": bool(st.get("success")),
-                     "iterations": int(st.get("iter_count", 0))}
+        return np.asarray(sol["x"]).ravel(), {
+            "ipopt_status": str(st.get("return_status")), "ipopt_success": bool(st.get("success")),
+            "iterations": int(st.get("iter_count", 0)),
+            "timing": {k[7:]: float(v) for k, v in st.items() if k.startswith("t_wall_")}}
 
-    def x0_of(zv: np.ndarray) -> list[np.ndarray]:
-        return [zv[o:o + m.nx] * sx for (o, _), sx in zip(split_nodes, scales)]
+    def theta_of(zv: np.ndarray) -> np.ndarray:
+        """Single-shooting decision vector: parameters, then the fitted node-0 entries of each log."""
+        parts = [zv[:nf]]
+        for o, sx, q in zip(node_off, scales, prob.parts):
+            parts.append((zv[o:o + nx] * sx)[q.x0_free])
+        return np.concatenate(parts)
 
-    zk, sinfo = solve(zk, wvals)
+    zk, sinfo = solve(np.concatenate(z0), np.concatenate([1.0 / s for s in sig0]))
     iters = sinfo["iterations"]
-    sig_list = [e.sig.copy() for e in exps]
-    # re-weight by each output's residual level when a log has several outputs (as identify)
-    if any(len(e.out_idx) > 1 for e in exps) and np.all(np.isfinite(zk)):
-        rr, _ = _stacked(probs, zk[:nf], x0_of(zk), nf, False)
+    solves = [sinfo]
+    sig = [s.copy() for s in sig0]
+    if any(len(q) > 1 for q in measured) and np.all(np.isfinite(zk)):
+        # re-weight each log's outputs by their residual level, then solve again (as identify does)
+        rr, _ = prob.eval(theta_of(zk), False)
         changed = False
-        off_r = 0
-        for i, e in enumerate(exps):
-            no = len(e.out_idx)
-            blk = rr[off_r:off_r + no * e.N].reshape(no, e.N) * e.sig[:, None]
-            off_r += no * e.N
-            if no > 1:
-                s2o = np.maximum(np.sqrt(np.mean(blk**2, axis=1)), 1e-12 * e.sig)
-                if np.any(np.abs(np.log(s2o / e.sig)) > math.log(1.5)):
-                    sig_list[i] = s2o
-                    changed = True
+        for k, (q, B) in enumerate(zip(prob.parts, prob.residual_blocks(rr))):
+            if len(measured[k]) < 2 or not np.all(np.isfinite(B)):
+                continue
+            s2k = np.maximum(np.sqrt(np.mean((B / q.weights[:, None]) ** 2, axis=1)), 1e-12 * sig0[k])
+            s2k = np.where([n in noise for n in measured[k]], sig0[k], s2k)
+            if np.any(np.abs(np.log(s2k / sig0[k])) > math.log(1.5)):
+                q.weights = 1.0 / s2k
+                sig[k] = s2k
+                changed = True
         if changed:
-            for pr, sg in zip(probs, sig_list):
-                pr.weights = 1.0 / sg
-            wvals = [1.0 / sg for sg in sig_list]
-            zk, sinfo = solve(zk, wvals)
+            zk, sinfo = solve(zk, np.concatenate([1.0 / s for s in sig]))
             iters += sinfo["iterations"]
+            solves.append(sinfo)
 
-    # --- independent checks at the returned point ----------------------------------------------------------
-    theta = zk[:nf]
-    x0_hat = x0_of(zk)
-    reasons = []
+    # --- independent checks at the returned point -------------------------------------------------------------
+    wv = np.concatenate([1.0 / s for s in sig])
     finite = bool(np.all(np.isfinite(zk)))
-    max_defect = math.inf
-    gap = math.inf
-    dec = math.inf
-    if finite:
-        gv = np.asarray(defect_fn(zk)).ravel()
-        max_defect = float(np.max(np.abs(gv))) if gv.size else 0.0
-    r, J = _stacked(probs, theta, x0_hat, nf, True) if finite else (None, None)
-    if r is not None and np.all(np.isfinite(r)) and np.all(np.isfinite(J)):
-        # multiple-shooting residual at the same point (evaluated from the NLP's own expression)
-        res_fn = ca.Function("ms_res", [z, wall_sym], [res])
-        r_ms = np.asarray(res_fn(zk, np.concatenate(wvals))).ravel()
-        # the single-shooting residual is output-major per log; the NLP's is sample-major: compare per log
-        gap = 0.0
-        off_s = off_m = 0
-        for e in exps:
-            no = len(e.out_idx)
-            a = r[off_s:off_s + no * e.N].reshape(no, e.N)
-            b = r_ms[off_m:off_m + no * e.N].reshape(e.N, no).T
-            gap = max(gap, float(np.max(np.abs(a - b))))
-            off_s += no * e.N
-            off_m += no * e.N
-        thfull = np.concatenate([theta] + (x0_hat if fit_x0 else []))
-        lbf = np.concatenate([lb] + ([np.full(m.nx, -np.inf)] * len(exps) if fit_x0 else []))
-        ubf = np.concatenate([ub] + ([np.full(m.nx, np.inf)] * len(exps) if fit_x0 else []))
-        active = _active(thfull, J.T @ r, lbf, ubf)
+    theta = theta_of(zk) if finite else theta_ss.copy()
+    p_hat = prob.params(theta)
+    prob.set_x0_bounds(p_hat)
+    ms_reasons: list[str] = []
+    max_defect = gap = dec = math.inf
+    r, J = prob.eval(theta, True)
+    if finite and np.all(np.isfinite(r)) and np.all(np.isfinite(J)):
+        gv, r_ms = (np.asarray(a).ravel() for a in aux_fn(zk, wv))
+        cont = gv[:n_cont]
+        max_defect = float(np.max(np.abs(cont))) if cont.size else 0.0
+        gap = float(np.max(np.abs(r - r_ms)))  # both weighted, output-major per log: in noise levels
+        active = active_set(theta, J.T @ r, prob.lb, prob.ub)
         try:
             dec = _decrement(J, r, active)
         except np.linalg.LinAlgError:
             dec = math.inf
     else:
-        active = np.zeros(nf + (m.nx * len(exps) if fit_x0 else 0), dtype=bool)
-        reasons.append("non-finite point or simulation at the returned point")
+        active = np.zeros(theta.size, dtype=bool)
+        ms_reasons.append("non-finite point or simulation at the point IPOPT returned")
     if not max_defect < _DEFECT_TOL:
-        reasons.append(f"continuity defects not closed (largest {max_defect:.2e} of the state scale, "
-                       f"tolerance {_DEFECT_TOL:g})")
+        ms_reasons.append(f"continuity defects not closed (largest {max_defect:.2e} of the state scale, "
+                          f"tolerance {_DEFECT_TOL:g})")
     if not gap < _GAP_TOL:
-        reasons.append(f"single-shooting simulation from the fitted initial state departs from the shooting "
-                       f"trajectory by {gap:.2e} noise levels (tolerance {_GAP_TOL:g})")
+        ms_reasons.append(f"a single-shooting simulation from the fitted initial state departs from the "
+                          f"shooting trajectory by {gap:.2e} noise levels (tolerance {_GAP_TOL:g})")
     if not dec < _DECREMENT_TOL:
-        reasons.append(f"not stationary: Gauss-Newton decrement {dec:.2e} (tolerance {_DECREMENT_TOL:g})")
-    if not sinfo["ipopt_success"]:
-        reasons.append(f"IPOPT stopped with {sinfo['ipopt_status']}")
-    status = "converged" if not reasons else "not_converged"
-
-    # --- covariance and intervals: the LM estimator's Gauss-Newton covariance ---------------------------------
-    p_hat = probs[0].params(theta) if finite else p_start.copy()
-    std = np.full(len(table), np.nan)
-    lo = p_hat.copy()
-    hi = p_hat.copy()
-    at_bound, undet = [], []
-    cov_json = None
-    s2 = math.nan
-    if r is not None and np.all(np.isfinite(r)) and np.all(np.isfinite(J)):
-        mres, nth = J.shape
-        s2 = float(r @ r) / max(mres - nth, 1)
-        cov, undetermined = _covariance(J, s2, active)
-        for i, n in enumerate(free_l):
-            kk = table.index(n)
-            par = table[n]
-            if active[i]:
-                at_bound.append(n)
-                std[kk], lo[kk], hi[kk] = math.nan, math.nan, math.nan
-                continue
-            if undetermined[i]:
-                undet.append(n)
-                std[kk], lo[kk], hi[kk] = math.inf, par.lower, par.upper
-                continue
-            ss = math.sqrt(max(cov[i, i], 0.0))
-            std[kk] = p_hat[kk] * math.log(10.0) * ss if par.scale == "log" else par.typical * ss
-            with np.errstate(over="ignore"):
-                lo[kk] = max(par.from_scaled(theta[i] - _Z95 * ss), par.lower)
-                hi[kk] = min(par.from_scaled(theta[i] + _Z95 * ss), par.upper)
-        det = [i for i in range(nf) if not active[i] and not undetermined[i]]
-        if det:
-            dpdth = np.array([p_hat[table.index(free_l[i])] * math.log(10.0) if table[free_l[i]].scale == "log"
-                              else table[free_l[i]].typical for i in det])
-            C = cov[np.ix_(det, det)] * np.outer(dpdth, dpdth)
-            cov_json = {"names": [free_l[i] for i in det], "matrix": (0.5 * (C + C.T)).tolist()}
-    if at_bound:
-        reasons.append(f"held at a bound: {', '.join(at_bound)}")
-    if undet:
-        reasons.append(f"undetermined: {', '.join(undet)}")
-    success = status == "converged" and not at_bound and not undet and bool(
-        np.all(np.isfinite(std[[table.index(n) for n in free_l]])))
-
-    # --- fit quality (single-shooting outputs from the fitted initial states, unweighted) ---------------------
-    rmse, nrmse, per = {}, {}, []
-    sq = {n: [0.0, 0, []] for n in measured_all}
-    for e, xh in zip(exps, x0_hat):
-        Ysim = e.ol.outputs(p_hat, xh)[:, e.out_idx].T if finite else np.full_like(e.Ymeas, np.nan)
-        d = {}
-        for j, n in enumerate(e.out_names):
-            err = e.Ymeas[j] - Ysim[j]
-            d[n] = float(np.sqrt(np.mean(err**2)))
-            sq[n][0] += float(np.sum(err**2))
-            sq[n][1] += err.size
-            sq[n][2].append(e.Ymeas[j])
-        per.append({"data": e.data.path, "rmse": d})
-    for n, (s, c, ys) in sq.items():
-        rmse[n] = math.sqrt(s / c) if c else math.nan
-        sd = float(np.std(np.concatenate(ys)))
-        nrmse[n] = 100.0 * rmse[n] / sd if sd > 0 else math.nan
-    fit = {"rmse": rmse, "nrmse_percent": nrmse}
-    if len(exps) > 1:
-        fit["per_dataset"] = per
-    wall = _time.perf_counter() - t_start
-    solver_json = {"status": status, "success": bool(success), "reasons": reasons, "iterations": int(iters),
-                   "wall_s": float(wall), "gn_decrement": float(dec), "max_defect": float(max_defect),
-                   "ss_gap": float(gap), "ipopt_status": sinfo["ipopt_status"],
-                   "method": "multiple shooting (CasADi NLP, IPOPT, exact Hessian)"}
-    ident_json = {k: ident[k] for k in ("singular_values", "condition_number", "unidentifiable", "directions",
-                                        "kinds")}
-    info_json = {"data": [e.data.path for e in exps] if len(exps) > 1 else exps[0].data.path,
-                 "hold": exps[0].data.hold if len(exps) == 1 else [e.data.hold for e in exps],
-                 "hold_reason": exps[0].data.hold_reason if len(exps) == 1 else [e.data.hold_reason for e in exps],
-                 "substeps": substeps, "samples": int(sum(e.N for e in exps)),
-                 "noise_std": ({n: float(s) for n, s in zip(exps[0].out_names, sig_list[0])} if len(exps) == 1
-                               else [{n: float(s) for n, s in zip(e.out_names, sg)} for e, sg in zip(exps, sig_list)]),
-                 "fit_x0": bool(fit_x0), "state_names": model.state_names, "s2": s2,
-                 "allow_unidentifiable": bool(allow_unidentifiable), "at_bound": at_bound, "undetermined": undet,
-                 "nodes_every": [e.k for e in exps] if len(exps) > 1 else exps[0].k,
-                 "shooting_nodes": int(sum(e.K for e in exps)),
-                 "x0_per_dataset": [[float(v) for v in xh] for xh in x0_hat],
-                 "compile": probs[0].compile_info,
-                 "timing_s": {"setup": float(t_check - t_start), "fit": float(_time.perf_counter() - t_check)}}
-    return IdentificationResult(model.name, table.names, p_hat, list(free_l), std, lo, hi, x0_hat[0], ident_json,
-                                fit, solver_json, info_json, cov_json)
+        ms_reasons.append(f"not stationary: Gauss-Newton decrement {dec:.2e} of the single-shooting error "
+                          f"(tolerance {_DECREMENT_TOL:g})")
+    status = "converged" if not ms_reasons else "not_converged"
+    info = {"status": status, "J": J, "r": r, "active": active, "gn_decrement": dec, "last_step": math.nan,
+            "rejected_nonfinite": 0}
+    ms = {"reached_best": 1, "tried": 1, "stopped_early": False, "best": 0,
+          "runs": [{"start": 0, "cost": float(r @ r) if np.all(np.isfinite(r)) else None, "status": status,
+                    "iterations": int(iters), "same_minimum": True}]}
+    # the LM estimator's result builder: covariance, intervals, initial states, residual analysis, verdict
+    result = _est._result(model, datasets, prob, theta, info, free_l, ident, measured, sig0, sig, subs, inits, ms,
+                          iters, t_start, t_check, fit_x0, allow_unidentifiable, noise)
+    reasons = [x for x in result.verdict.get("reasons", []) if not x.startswith("not stationary (solver status")]
+    reasons = ms_reasons + reasons
+    result.verdict["accepted"] = not reasons
+    result.verdict["reasons"] = reasons
+    result.verdict["checks"]["stationary"] = bool(dec < _DECREMENT_TOL)
+    result.verdict["checks"]["multiple_shooting"] = {"max_defect": max_defect, "ss_gap": gap, "gn_decrement": dec,
+                                                     "defect_tol": _DEFECT_TOL, "gap_tol": _GAP_TOL,
+                                                     "ipopt_status": sinfo["ipopt_status"]}
+    result.verdict.pop("multistart", None)
+    result.solver.update({
+        "status": "converged" if not reasons else "rejected", "success": not reasons, "local_status": status,
+        "reasons": reasons, "iterations": int(iters), "gn_decrement": float(dec), "max_defect": float(max_defect),
+        "ss_gap": float(gap), "ipopt_status": sinfo["ipopt_status"], "ipopt_success": sinfo["ipopt_success"],
+        "nodes": int(sum(lg.K for lg in logs)), "nodes_every": [lg.k for lg in logs],
+        "wall_s": float(_time.perf_counter() - t_start),
+        "method": f"multiple shooting (CasADi NLP, IPOPT, {hessian} Hessian)"})
+    for key in ("starts_tried", "starts_reached_best", "last_step"):
+        result.solver.pop(key, None)
+    result.info["timing_s"]["nlp_build"] = float(t_build)
+    result.info["timing_s"]["ipopt"] = [s_["timing"] for s_ in solves]
+    return result
