@@ -251,6 +251,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     """
     from idkit.certification.certify import certify
     from idkit.simulation.montecarlo import RunSpec, draw_samples, parameter_distribution, run_dask, run_local, summarize
+    from idkit.simulation.montecarlo import write_samples_csv
     from idkit.reporting.report import write_report
     from idkit.simulation.runner import simulate_run
 
@@ -364,15 +365,8 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
         write_json_atomic(tmp / "nominal_metrics.json", nm)
         write_json_atomic(tmp / "montecarlo.json", mc_doc)
         nominal.to_csv(tmp / "nominal_trajectory.csv")
-        cols = {**{f"param:{k}": v for k, v in smp.params.items()}, **{f"gain:{k}": v for k, v in smp.gains.items()}}
         m = mc.metrics
-        cols.update({f"rmse:{k}": v for k, v in m["tracking_rmse"].items()})
-        cols.update({f"max_after_transient:{k}": v for k, v in m["tracking_max_after_transient"].items()})
-        cols.update({f"constraint_max:{k}": v for k, v in m["constraint_max"].items()})
-        cols["finite"] = m["finite"].astype(float)
-        import pandas as pd
-
-        pd.DataFrame(cols).to_csv(tmp / "montecarlo_samples.csv", index_label="sample", float_format="%.10g")
+        write_samples_csv(tmp / "montecarlo_samples.csv", smp, m)  # the table of `idkit montecarlo`
         report = write_report(tmp, title=cfg.report.title, description=cfg.description, pipeline_file=str(path),
                               identification=ident, certificate=cert, run=run, nominal=nominal, montecarlo=mc_doc,
                               mc_metrics=m, samples=smp, fmt=cfg.report.format, plots=cfg.report.plots,

@@ -169,3 +169,142 @@ def test_sampling_keeps_tiny_variances_beside_huge_ones():
     X = np.column_stack([s.params[n] for n in ("a", "b", "c")])
     assert np.allclose(X.std(axis=0) / sd, 1.0, atol=0.05)
     assert np.allclose(np.corrcoef(X.T), R, atol=0.05)
+
+
+def test_montecarlo_command(tmp_path):
+    """`idkit montecarlo`: samples.csv holds the seeded draws and each sample's metrics (checked against
+    single runs in CasADi's virtual machine), summary.json the quantiles and pass rates of that table."""
+    import csv
+    import json
+    from dataclasses import replace
+
+    from idkit.cli.main import main
+    from idkit.simulation.montecarlo import draw_varied, parse_vary
+    from idkit.simulation.runner import simulate_run
+
+    cert = tmp_path / "cert.json"
+    cert.write_text(json.dumps({"gain_set": {"box": {"k2": [1.8, 2.2]}}}))
+    out = tmp_path / "mc"
+    argv = ["montecarlo", SUN, "--samples", "12", "--seed", "5", "--vary", "plant.theta1=normal:0.1:0.02",
+            "--vary", "gains.k1=uniform:1.5:2.5", "--gains", str(cert), "--t-final", "1.0", "--bound", "e=0.2",
+            "--rmse-bound", "e=0.15", "--chunk", "5", "--no-progress", "--out", str(out)]
+    assert main(argv) == 0
+    rows = list(csv.DictReader(open(out / "samples.csv")))
+    summ = json.loads((out / "summary.json").read_text())
+    assert len(rows) == 12 and summ["samples"] == 12 and summ["chunks"] == 3 and summ["wall_s"] > 0
+    assert summ["vary"]["plant.theta1"]["sets"] == "theta1" and summ["vary"]["gains.k1"]["sets"] == "k1"
+    # the draws: the seed's generator, keys in sorted order, then the box
+    spec = RunSpec.from_file(SUN, t_final=1.0)
+    smp, _ = draw_varied(12, 5, spec, [parse_vary("gains.k1=uniform:1.5:2.5"),
+                                       parse_vary("plant.theta1=normal:0.1:0.02")], {"k2": [1.8, 2.2]})
+    rng = np.random.default_rng(5)
+    k1 = rng.uniform(1.5, 2.5, 12)
+    th1 = rng.normal(0.1, 0.02, 12)
+    k2 = rng.uniform(1.8, 2.2, 12)
+    np.testing.assert_array_equal(smp.gains["k1"], k1)
+    np.testing.assert_array_equal(smp.params["theta1"], th1)
+    col = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
+    np.testing.assert_allclose(col["gain:k1"], k1, rtol=1e-9)
+    np.testing.assert_allclose(col["param:theta1"], th1, rtol=1e-9)
+    np.testing.assert_allclose(col["gain:k2"], k2, rtol=1e-9)
+    # each sample's metrics against a single run at its values (virtual machine, no C)
+    run = spec.build()
+    for i in (0, 7):
+        r = replace(run, params={**run.params, "theta1": float(th1[i])},
+                    gains={**run.gains, "k1": float(k1[i]), "k2": float(k2[i])})
+        m = simulate_run(r, compile=False).metrics
+        assert col["rmse:e"][i] == pytest.approx(m["tracking_rmse"]["e"], rel=1e-8)
+        assert col["max_after_transient:e"][i] == pytest.approx(m["tracking_max_after_transient"]["e"], rel=1e-8)
+        cons = {c["name"]: c["max"] for c in m["constraints"]}
+        assert col["constraint_max:x2"][i] == pytest.approx(cons["x2"], rel=1e-8)
+    # summary: quantiles and pass rates of the table itself
+    q = summ["quantiles"]["tracking_rmse"]["e"]
+    for p in (0, 5, 50, 95, 100):
+        assert q[f"q{p}"] == pytest.approx(np.percentile(col["rmse:e"], p), rel=1e-8)
+    fin = col["finite"] == 1
+    assert summ["tracking_bounds"]["e"]["fraction_met"] == pytest.approx(
+        np.mean(fin & (col["max_after_transient:e"] <= 0.2)))
+    assert summ["rmse_bounds"]["e"]["fraction_met"] == pytest.approx(np.mean(fin & (col["rmse:e"] <= 0.15)))
+    assert summ["constraints"]["x2"]["fraction_met"] == pytest.approx(np.mean(fin & (col["constraint_max:x2"] <= 1.5)))
+
+
+@pytest.mark.parametrize("vary,match", [
+    ("plant.tau1=uniform:0.9:1.1", "structure"),
+    ("initial.x1=normal:0.6:0.01", "initial state"),
+    ("gains.k1=uniform:2:1", "LO < HI"),
+    ("gains.k1=beta:1:2", "uniform:LO:HI"),
+])
+def test_montecarlo_command_refuses_bad_vary(tmp_path, capsys, vary, match):
+    from idkit.cli.main import main
+
+    out = tmp_path / "mc"
+    rc = main(["montecarlo", SUN, "--samples", "3", "--seed", "1", "--vary", vary, "--t-final", "0.5",
+               "--no-progress", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and match in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def _start(cmd: list[str], log) -> "subprocess.Popen":
+    import subprocess
+
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+
+@pytest.mark.slow
+def test_real_cluster_matches_local(sun_study, tmp_path):
+    """A real multi-process Dask cluster (scheduler and 2 workers as subprocesses, 127.0.0.1 only)
+    returns exactly the local numbers."""
+    import json
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    pytest.importorskip("dask.distributed")
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.exists():
+        dask_cli = Path(shutil.which("dask") or "")
+    if not dask_cli.is_file():
+        pytest.skip("no dask command line")
+    spec, samples, local = sun_study
+    sched_file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "cluster.log", "w")
+    procs = [_start([str(dask_cli), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                     "--scheduler-file", str(sched_file)], log)]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            assert procs[0].poll() is None, (tmp_path / "cluster.log").read_text()
+            assert time.monotonic() < deadline, "scheduler did not start"
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for _ in range(2):
+            procs.append(_start([str(dask_cli), "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                 "--host", "127.0.0.1", "--no-dashboard", "--death-timeout", "60"], log))
+        from dask.distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(2, timeout=90)
+            assert len(client.scheduler_info()["workers"]) == 2
+            dk = run_dask(spec, samples, scheduler=client, chunk_size=5, progress=False)
+        assert dk.chunks == 5
+        for key in ("tracking_rmse", "tracking_max_after_transient", "control_energy", "state_max_abs",
+                    "constraint_max"):
+            for name, v in local.metrics[key].items():
+                np.testing.assert_array_equal(dk.metrics[key][name], v, err_msg=f"{key}.{name}")
+        np.testing.assert_array_equal(dk.metrics["finite"], local.metrics["finite"])
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+        log.close()

@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "certify": ("idkit.cli.certify", "certify_main", "check a design's gain conditions and certify gains"),
     "verify": ("idkit.cli.certify", "verify_main", "re-check a certificate from its contents alone"),
     "run": ("idkit.cli.run", "main", "run an identify -> certify -> simulate pipeline"),
+    "montecarlo": ("idkit.cli.montecarlo", "main", "run a design's closed loop over sampled parameters and gains"),
     "models": ("idkit.cli.describe", "models_main", "list the declared plant models"),
     "describe": ("idkit.cli.describe", "describe_main", "show a model's states, inputs, delays and parameters"),
     "linearize": ("idkit.cli.linearize", "linearize_main", "write a model's A, B, C, D at an operating point (JSON)"),

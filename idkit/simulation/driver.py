@@ -40,7 +40,7 @@ from idkit.simulation import compile as _compile
 from idkit.simulation.closedloop import ClosedLoopSystem
 from idkit.simulation.integrator import LONG_WINDOW, StepLayout, build_step
 
-__all__ = ["DriverSetup", "setup", "DRIVER_SOURCE"]
+__all__ = ["DriverSetup", "setup", "structural_key", "DRIVER_SOURCE"]
 
 _MAX_SETUPS = 16  # setups kept in memory per process (least recently used dropped)
 
@@ -311,8 +311,18 @@ class DriverSetup:
         return Cout.T, (rec if keep else None)
 
 
-def _structural_key(cl: ClosedLoopSystem, h: float, record: bool) -> str:
-    """Hash of everything the step function and the driver are built from."""
+def structural_key(cl: ClosedLoopSystem, h: float, *, record: bool = True) -> str:
+    """Hash of everything the step function and the driver are built from (not the parameter values).
+
+    Parameters
+    ----------
+    cl : ClosedLoopSystem
+        The assembled closed loop.
+    h : float
+        Step [s].
+    record : bool
+        Whether the step records the trajectory.
+    """
     sig_names = list(cl.signals)
     sig = ca.vertcat(*[cl.signals[n] for n in sig_names]) if sig_names else ca.SX(0, 1)
     dexpr = ca.vertcat(*[d.expr for d in cl.delays]) if cl.delays else ca.SX(0, 1)
@@ -389,7 +399,7 @@ def setup(cl: ClosedLoopSystem, h: float, *, record: bool = True, compile: bool 
         ``info["compile_s"]`` is the time spent on the library in this call (about 0 when the
         setup was cached in memory or on disk).
     """
-    key = _structural_key(cl, h, record)
+    key = structural_key(cl, h, record=record)
     hit = _SETUPS.get(key)
     want_lib = compile is not False and _compile.compiler_available() is not None
     if hit is not None and (hit.library is not None or not want_lib):

@@ -34,6 +34,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Mapping, Sequence, TextIO
 
 import numpy as np
@@ -42,7 +43,9 @@ from idkit.errors import DataError, DesignError
 from idkit.scenario import Run
 
 __all__ = ["RunSpec", "ParameterDistribution", "Samples", "MonteCarloResult", "ProgressBar",
-           "parameter_distribution", "draw_samples", "split_samples", "run_local", "run_dask", "summarize"]
+           "parameter_distribution", "draw_samples", "split_samples", "run_local", "run_dask", "summarize",
+           "QUANTILES", "metric_quantiles", "samples_table", "write_samples_csv", "VarySpec", "parse_vary",
+           "resolve_vary", "draw_varied"]
 
 
 # ------------------------------------------------------------------------------------------------ run spec
@@ -588,7 +591,8 @@ def summarize(result: MonteCarloResult | Mapping[str, Any], *,
         fraction_met, worst}), ``state_bounds`` (name -> {bound, fraction_met,
         worst}), ``tracking`` (name -> {bound, fraction_met,
         worst, median}), ``rmse`` (same), ``percentiles`` of the tracking
-        RMSE and max error (5, 50, 95).  ``worst``, medians and percentiles
+        RMSE and max error (5, 50, 95), ``quantiles`` of every metric
+        (:func:`metric_quantiles`).  ``worst``, medians and percentiles
         are taken over the finite runs; a non-finite run counts as a miss.
 
     Raises
@@ -635,4 +639,292 @@ def summarize(result: MonteCarloResult | Mapping[str, Any], *,
             y = y[np.isfinite(y)]
             pc[name] = [float(v) for v in np.percentile(y, [5, 50, 95])] if y.size else [math.nan] * 3
         out["percentiles"][src] = pc
+    out["quantiles"] = metric_quantiles(m)
     return out
+
+
+# ------------------------------------------------------------------------------------------- quantiles
+#: Quantiles reported for every metric (per cent).
+QUANTILES = (0, 5, 25, 50, 75, 95, 100)
+
+_METRIC_GROUPS = ("tracking_rmse", "tracking_max_after_transient", "control_energy", "state_max_abs",
+                  "constraint_max")
+
+
+def metric_quantiles(metrics: Mapping[str, Any]) -> dict[str, dict[str, dict[str, float]]]:
+    """Quantiles (:data:`QUANTILES`) and the mean of every metric over the finite runs.
+
+    Parameters
+    ----------
+    metrics : mapping
+        Monte Carlo metrics (``MonteCarloResult.metrics``).
+
+    Returns
+    -------
+    dict
+        ``group -> name -> {"q0": ..., "q5": ..., ..., "q100": ..., "mean": ..., "n": finite count}``;
+        NaN entries when no run is finite.
+    """
+    fin = np.asarray(metrics["finite"], dtype=bool)
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for group in _METRIC_GROUPS:
+        out[group] = {}
+        for name, x in metrics.get(group, {}).items():
+            y = np.asarray(x, dtype=float)[fin]
+            y = y[np.isfinite(y)]
+            if y.size:
+                q = np.percentile(y, QUANTILES)
+                entry = {f"q{p}": float(v) for p, v in zip(QUANTILES, q)}
+                entry["mean"] = float(np.mean(y))
+            else:
+                entry = {f"q{p}": math.nan for p in QUANTILES}
+                entry["mean"] = math.nan
+            entry["n"] = int(y.size)
+            out[group][name] = entry
+    return out
+
+
+# ------------------------------------------------------------------------------------- samples table
+_CSV_PREFIX = {"tracking_rmse": "rmse", "tracking_max_after_transient": "max_after_transient",
+               "control_energy": "energy", "state_max_abs": "state_max", "constraint_max": "constraint_max"}
+
+
+def samples_table(samples: Samples, metrics: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray]]:
+    """Columns of the per-sample table: the sampled inputs, then every metric.
+
+    Parameters
+    ----------
+    samples : Samples
+        The samples that were run (``param:<name>``, ``gain:<name>`` columns).
+    metrics : mapping
+        Their metrics, in sample order (``rmse:``, ``max_after_transient:``, ``energy:``,
+        ``state_max:``, ``constraint_max:`` columns and ``finite`` as 1/0).
+
+    Returns
+    -------
+    (names, columns)
+        Column names and arrays of length ``samples.n``.
+    """
+    names: list[str] = []
+    cols: list[np.ndarray] = []
+    for prefix, src in (("param", samples.params), ("gain", samples.gains)):
+        for k, v in src.items():
+            names.append(f"{prefix}:{k}")
+            cols.append(np.asarray(v, dtype=float))
+    for group in ("tracking_rmse", "tracking_max_after_transient", "constraint_max", "control_energy",
+                  "state_max_abs"):
+        for k, v in metrics.get(group, {}).items():
+            names.append(f"{_CSV_PREFIX[group]}:{k}")
+            cols.append(np.asarray(v, dtype=float))
+    names.append("finite")
+    cols.append(np.asarray(metrics["finite"], dtype=float))
+    return names, cols
+
+
+def write_samples_csv(path: str | Path, samples: Samples, metrics: Mapping[str, Any]) -> None:
+    """Write :func:`samples_table` as CSV with a ``sample`` index column (atomically).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file.
+    samples : Samples
+        The samples that were run.
+    metrics : mapping
+        Their metrics, in sample order.
+    """
+    from idkit.simulation.runner import write_csv
+
+    names, cols = samples_table(samples, metrics)
+    write_csv(path, ["sample", *names], [np.arange(samples.n), *cols])
+
+
+# ---------------------------------------------------------------------------------- varied design keys
+@dataclass(frozen=True)
+class VarySpec:
+    """A design value drawn per sample: ``table.key=uniform:LO:HI`` or ``table.key=normal:MU:SD``.
+
+    Attributes
+    ----------
+    key : str
+        Dotted design key (e.g. ``plant.theta1``, ``gains.k1``).
+    kind : str
+        ``"uniform"`` or ``"normal"``.
+    a, b : float
+        ``LO, HI`` (uniform) or ``MU, SD`` (normal).
+    """
+
+    key: str
+    kind: str
+    a: float
+    b: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` draws from ``rng``."""
+        if self.kind == "uniform":
+            return rng.uniform(self.a, self.b, n)
+        return rng.normal(self.a, self.b, n)
+
+    def probe_values(self) -> tuple[float, float]:
+        """Two distinct values inside the distribution's bulk (to find where the key goes)."""
+        if self.kind == "uniform":
+            return (0.75 * self.a + 0.25 * self.b, 0.25 * self.a + 0.75 * self.b)
+        return (self.a - 0.5 * self.b, self.a + 0.5 * self.b)
+
+
+def parse_vary(item: str, *, option: str = "--vary") -> VarySpec:
+    """Parse ``table.key=uniform:LO:HI`` or ``table.key=normal:MU:SD``.
+
+    Parameters
+    ----------
+    item : str
+        The option's value.
+    option : str
+        Option name for error messages.
+
+    Raises
+    ------
+    DesignError
+        Malformed item, non-finite numbers, ``LO >= HI`` or ``SD <= 0``.
+    """
+    key, eq, dist = item.partition("=")
+    key = key.strip()
+    if not eq or not key or "." not in key:
+        raise DesignError(f"{option} {item!r}: expected table.key=uniform:LO:HI or table.key=normal:MU:SD")
+    parts = dist.strip().split(":")
+    if len(parts) != 3 or parts[0] not in ("uniform", "normal"):
+        raise DesignError(f"{option} {item!r}: expected uniform:LO:HI or normal:MU:SD", key=key)
+    try:
+        a, b = float(parts[1]), float(parts[2])
+    except ValueError:
+        raise DesignError(f"{option} {item!r}: {parts[1]!r} and {parts[2]!r} must be numbers", key=key) from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise DesignError(f"{option} {item!r}: the numbers must be finite", key=key)
+    if parts[0] == "uniform" and not a < b:
+        raise DesignError(f"{option} {item!r}: needs LO < HI", key=key)
+    if parts[0] == "normal" and not b > 0:
+        raise DesignError(f"{option} {item!r}: needs SD > 0", key=key)
+    return VarySpec(key, parts[0], a, b)
+
+
+def resolve_vary(spec: RunSpec, vary: Sequence[VarySpec]) -> dict[str, str]:
+    """Which plant parameter or gain of the compiled closed loop each varied design key sets.
+
+    Each key is probed: the run is built with two values of the key, and the key is accepted
+    only when the closed loop's structure (its compiled form) and initial state stay the same
+    and exactly one entry of the parameter vector changes, to the value set (so a sampled value
+    is passed to the loop as it is).
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The closed loop.
+    vary : sequence of VarySpec
+        The varied keys.
+
+    Returns
+    -------
+    dict
+        ``design key -> parameter or gain name``.
+
+    Raises
+    ------
+    DesignError
+        A key that changes the structure (e.g. a delay, the step, a reference frequency), the
+        initial state, several parameters or a parameter through a formula; two keys that set
+        the same parameter.
+    """
+    from idkit.design import apply_overrides
+    from idkit.simulation.closedloop import assemble
+    from idkit.simulation.driver import structural_key
+    from idkit.simulation.runner import initial_state, parameter_vector
+
+    def probe(key: str | None, value: float = 0.0) -> tuple[np.ndarray, np.ndarray, str, list[str]]:
+        data = dict(spec.design_data) if key is None else apply_overrides(dict(spec.design_data),
+                                                                          [f"{key}={value!r}"], file=spec.file)
+        run = replace(spec, design_data=data).build()
+        names = list(run.plant.parameters.names) + list(run.controller.gains.names)
+        return (parameter_vector(run), initial_state(run), structural_key(assemble(run), run.dt, record=False),
+                names)
+
+    P0, z0, key0, names = probe(None)
+    out: dict[str, str] = {}
+    for v in vary:
+        a, b = v.probe_values()
+        Pa, za, ka, _ = probe(v.key, a)
+        Pb, zb, kb, _ = probe(v.key, b)
+        if ka != key0 or kb != key0:
+            raise DesignError("changes the structure of the closed loop, not only a parameter value (sample plant "
+                              "parameters or gains)", file=spec.file, key=v.key)
+        if not (np.array_equal(za, z0) and np.array_equal(zb, z0)):
+            raise DesignError("sets an initial state; initial states are not sampled", file=spec.file, key=v.key)
+        idx = np.flatnonzero(Pa != Pb)
+        if len(idx) != 1 or Pa[idx[0]] != a or Pb[idx[0]] != b:
+            raise DesignError("does not set exactly one plant parameter or gain to its value", file=spec.file,
+                              key=v.key)
+        name = names[idx[0]]
+        if names.count(name) != 1:
+            raise DesignError(f"sets {name!r}, which names both a plant parameter and a gain", file=spec.file,
+                              key=v.key)
+        if name in out.values():
+            raise DesignError(f"sets {name!r}, like another varied key", file=spec.file, key=v.key)
+        out[v.key] = name
+    return out
+
+
+def draw_varied(n: int, seed: int, spec: RunSpec, vary: Sequence[VarySpec],
+                gain_box: Mapping[str, Sequence[float]] | None = None) -> tuple[Samples, dict[str, str]]:
+    """Draw ``n`` samples of the varied design keys and of a certified gain box.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    seed : int
+        Seed of :func:`numpy.random.default_rng`; the keys are drawn in sorted order, then the
+        box's gains in sorted order, so a seed gives the same samples whatever the order of
+        the options.
+    spec : RunSpec
+        The closed loop (see :func:`resolve_vary`).
+    vary : sequence of VarySpec
+        Varied design keys.
+    gain_box : mapping, optional
+        ``gain -> (lo, hi)`` (a certificate's ``gain_set.box``): uniform in the box.
+
+    Returns
+    -------
+    (Samples, dict)
+        The samples (plant parameters in ``params``, gains in ``gains``) and the map
+        ``design key -> parameter or gain``.
+
+    Raises
+    ------
+    DesignError
+        ``n < 1``, a key given twice, a key that :func:`resolve_vary` refuses, a box gain the
+        closed loop does not have or one that is also varied, or a bad box side.
+    """
+    if n < 1:
+        raise DesignError(f"number of samples must be positive, got {n}")
+    keys = [v.key for v in vary]
+    dup = sorted({k for k in keys if keys.count(k) > 1})
+    if dup:
+        raise DesignError("varied twice", file=spec.file, key=dup[0])
+    mapping = resolve_vary(spec, vary)
+    run = spec.build()
+    pnames, gnames = set(run.plant.parameters.names), set(run.controller.gains.names)
+    rng = np.random.default_rng(seed)
+    params: dict[str, np.ndarray] = {}
+    gains: dict[str, np.ndarray] = {}
+    for v in sorted(vary, key=lambda s: s.key):
+        name = mapping[v.key]
+        (params if name in pnames else gains)[name] = v.draw(rng, n)
+    for g in sorted(gain_box or {}):
+        if g not in gnames and g not in pnames:
+            raise DesignError(f"gain {g!r} of the certificate's box is not a gain of {run.controller.name}")
+        if g in params or g in gains:
+            raise DesignError(f"gain {g!r} is both varied and sampled from the certificate's box")
+        lo, hi = (float(x) for x in gain_box[g])  # type: ignore[index]
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise DesignError(f"gain box side of {g} must be finite with lo <= hi, got [{lo}, {hi}]")
+        (gains if g in gnames else params)[g] = rng.uniform(lo, hi, n)
+    return Samples(n, params, gains, seed, 0), mapping

@@ -29,7 +29,7 @@ from idkit.errors import DesignError, ModelError
 from idkit.simulation.integrator import StepLayout, build_step
 from idkit.scenario import Run
 
-__all__ = ["SimulationResult", "simulate_run", "simulate_samples", "parameter_vector", "initial_state"]
+__all__ = ["SimulationResult", "simulate_run", "simulate_samples", "parameter_vector", "initial_state", "write_csv"]
 
 _CARRY_BUDGET = 300_000
 INVARIANT_TOL = 1e-6
@@ -112,22 +112,9 @@ class SimulationResult:
         return pd.DataFrame(dict(zip(names, cols))).set_index("t")
 
     def to_csv(self, path: str | Path) -> None:
-        """Write the trajectory as CSV (atomically; ``%.10g``, an empty field for NaN).
-
-        One string-formatting call for the whole table (no pandas): the columns of :meth:`columns`.
-        """
+        """Write the trajectory as CSV (atomically, :func:`write_csv`): the columns of :meth:`columns`."""
         names, cols = self.columns()
-        M = np.column_stack([np.asarray(c, dtype=float) for c in cols]) if cols else np.zeros((0, 0))
-        row = ",".join(["%.10g"] * M.shape[1]) + "\n"
-        body = (row * M.shape[0]) % tuple(M.ravel().tolist()) if M.size else ""
-        if not np.all(np.isfinite(M)):
-            body = body.replace("nan", "")
-        p = Path(path)
-        tmp = p.with_suffix(p.suffix + ".part")
-        with open(tmp, "w", newline="") as fh:
-            fh.write(",".join(names) + "\n")
-            fh.write(body)
-        tmp.replace(p)
+        write_csv(path, names, cols)
 
     def plot(self, names: Sequence[str] | None = None, ax: Any = None) -> Any:
         """Plot signals or states against time; returns the matplotlib Axes."""
@@ -142,6 +129,42 @@ class SimulationResult:
         ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
         return ax
+
+
+def write_csv(path: str | Path, names: Sequence[str], columns: Sequence[np.ndarray]) -> None:
+    """Write equal-length columns as CSV, atomically, in one string-formatting call (no pandas).
+
+    Numbers are written with ``%.10g`` and NaN as an empty field, as pandas'
+    ``to_csv(float_format="%.10g")`` writes them; integer columns as integers.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (written as ``<path>.part``, then renamed).
+    names : sequence of str
+        Header.
+    columns : sequence of ndarray
+        One array per name.
+    """
+    cols = [np.asarray(c) for c in columns]
+    n = len(cols[0]) if cols else 0
+    fmts = ["%d" if np.issubdtype(c.dtype, np.integer) else "%.10g" for c in cols]
+    row = ",".join(fmts) + "\n"
+    if n and cols:
+        M = np.empty((n, len(cols)), dtype=object)
+        for j, c in enumerate(cols):
+            M[:, j] = c.tolist() if np.issubdtype(c.dtype, np.integer) else c.astype(float).tolist()
+        body = (row * n) % tuple(M.ravel().tolist())
+        if any(not np.issubdtype(c.dtype, np.integer) and not np.all(np.isfinite(c.astype(float))) for c in cols):
+            body = body.replace("nan", "")
+    else:
+        body = ""
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".part")
+    with open(tmp, "w", newline="") as fh:
+        fh.write(",".join(names) + "\n")
+        fh.write(body)
+    tmp.replace(p)
 
 
 def parameter_vector(run: Run) -> np.ndarray:

@@ -1,0 +1,151 @@
+"""``idkit montecarlo DESIGN.toml --samples N --seed S [--vary table.key=uniform:LO:HI | normal:MU:SD ...] [--gains cert.json] [--scheduler ADDR] --out DIR``.
+
+Runs one closed loop of a design file (the first run, the paper's controller, or ``--run
+LABEL``) over ``N`` samples: every ``--vary`` design key is drawn from its distribution (it must
+set one plant parameter or gain of the compiled loop), and with ``--gains cert.json`` the gains
+of the certificate's verified box are drawn uniformly in it.  The samples run in one compiled
+call per chunk (OpenMP threads over the samples) on this machine, or as chunks on a Dask
+cluster with ``--scheduler ADDR``; the numbers are the same.
+
+Writes ``DIR/summary.json`` (``wall_s``, quantiles of every metric, pass rates of the
+constraints and of the ``--bound``/``--rmse-bound`` tracking bounds) and ``DIR/samples.csv``
+(each sample's inputs and metrics), with a progress bar on stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from typing import Any
+
+__all__ = ["main", "parse_bounds"]
+
+
+def parse_bounds(items: list[str], option: str) -> dict[str, float]:
+    """``NAME=VALUE`` items as a dict of positive finite bounds.
+
+    Parameters
+    ----------
+    items : list of str
+        The option's values.
+    option : str
+        Option name for error messages.
+
+    Raises
+    ------
+    DesignError
+        A malformed item or a value that is not a positive finite number.
+    """
+    from idkit.errors import DesignError
+
+    out: dict[str, float] = {}
+    for item in items:
+        name, eq, val = item.partition("=")
+        try:
+            v = float(val)
+        except ValueError:
+            v = math.nan
+        if not eq or not name.strip() or not (math.isfinite(v) and v > 0):
+            raise DesignError(f"{option} {item!r}: expected NAME=VALUE with a positive number")
+        out[name.strip()] = v
+    return out
+
+
+def main(argv: list[str]) -> int:
+    """Run the command; returns the exit code."""
+    ap = argparse.ArgumentParser(prog="idkit montecarlo", description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("design", help="design file (TOML)")
+    ap.add_argument("--samples", type=int, required=True, help="number of samples")
+    ap.add_argument("--seed", type=int, required=True, help="seed of the sample draws")
+    ap.add_argument("--vary", action="append", default=[], metavar="TABLE.KEY=uniform:LO:HI|normal:MU:SD",
+                    help="draw a design value per sample (a plant parameter or gain)")
+    ap.add_argument("--gains", metavar="CERT.JSON", help="draw the gains uniformly in a certificate's gain box")
+    ap.add_argument("--scheduler", metavar="ADDR", help="run the chunks on a Dask cluster (tcp://host:port)")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", help="override a design value")
+    ap.add_argument("--run", metavar="LABEL", help="the design's run to sample (default: the first)")
+    ap.add_argument("--t-final", type=float, metavar="S", help="horizon of each sample [s] (default: the design's)")
+    ap.add_argument("--bound", action="append", default=[], metavar="ERROR=VALUE",
+                    help="tracking bound on max |error| after the transient (pass rate in summary.json)")
+    ap.add_argument("--rmse-bound", action="append", default=[], metavar="ERROR=VALUE",
+                    help="bound on the RMSE of a tracking error (pass rate in summary.json)")
+    ap.add_argument("--chunk", type=int, metavar="N", help="samples per compiled call (default: about N / 10)")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="threads per call (default: all cores)")
+    ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+    args = ap.parse_args(argv)
+
+    from idkit.errors import DesignError
+    from idkit.jsonio import check_output_dir, read_json, staged_directory, write_json_atomic
+    from idkit.simulation.montecarlo import (RunSpec, draw_varied, parse_vary, run_dask, run_local, summarize,
+                                             write_samples_csv)
+
+    if args.samples < 1:
+        raise DesignError(f"--samples must be at least 1, got {args.samples}")
+    if args.chunk is not None and args.chunk < 1:
+        raise DesignError(f"--chunk must be at least 1, got {args.chunk}")
+    if args.threads < 1:
+        raise DesignError(f"--threads must be at least 1, got {args.threads}")
+    vary = [parse_vary(v) for v in args.vary]
+    bounds = parse_bounds(args.bound, "--bound")
+    rmse_bounds = parse_bounds(args.rmse_bound, "--rmse-bound")
+    check_output_dir(args.out, force=args.force)  # before any work
+    box: dict[str, Any] = {}
+    if args.gains:
+        from idkit.errors import DataError
+
+        cert = read_json(args.gains, what="certificate")
+        try:
+            box = dict(cert["gain_set"]["box"] or {})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"not a certificate with gain_set.box ({exc})", file=args.gains) from None
+        for n, iv in box.items():
+            if not (isinstance(iv, list) and len(iv) == 2
+                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in iv)
+                    and iv[0] <= iv[1]):
+                raise DataError("needs [lo, hi] with finite numbers lo <= hi", file=args.gains,
+                                column=f"gain_set.box.{n}")
+        if not box:
+            raise DataError("the certificate has no verified gain box to sample", file=args.gains,
+                            column="gain_set.box")
+    spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
+    run = spec.build()
+    errors = set(run.errors)
+    for opt, bd in (("--bound", bounds), ("--rmse-bound", rmse_bounds)):
+        unknown = sorted(set(bd) - errors)
+        if unknown:
+            raise DesignError(f"{opt}: no tracking error {unknown[0]!r} (errors: {sorted(errors)})")
+    samples, mapping = draw_varied(args.samples, args.seed, spec, vary, box)
+    compile_opt = False if args.no_compile else None
+    t0 = time.perf_counter()
+    if args.scheduler:
+        res = run_dask(spec, samples, scheduler=args.scheduler, chunk_size=args.chunk,
+                       progress=not args.no_progress, compile=compile_opt, threads=args.threads)
+    else:
+        res = run_local(spec, samples, chunk_size=args.chunk, progress=not args.no_progress, compile=compile_opt,
+                        threads=args.threads)
+    wall = time.perf_counter() - t0
+    summ = summarize(res, tracking_bounds=bounds, rmse_bounds=rmse_bounds)
+    doc = {
+        "design": os.path.abspath(args.design), "overrides": args.set, "run": run.label,
+        "t_final": run.t_final, "dt": run.dt, "samples": samples.n, "seed": args.seed,
+        "vary": {v.key: {"distribution": v.kind, **({"lo": v.a, "hi": v.b} if v.kind == "uniform"
+                                                     else {"mean": v.a, "std": v.b}),
+                         "sets": mapping[v.key]} for v in vary},
+        "gain_box": box, "certificate": os.path.abspath(args.gains) if args.gains else None,
+        "backend": res.backend, "chunks": res.chunks, "wall_s": wall, "compile_s": res.metrics.get("compile_s", 0.0),
+        "finite": summ["finite"], "constraints": summ["constraints"], "tracking_bounds": summ["tracking"],
+        "rmse_bounds": summ["rmse"], "quantiles": summ["quantiles"],
+    }
+    with staged_directory(args.out, ".idkit-mc-", force=args.force) as tmp:
+        write_json_atomic(tmp / "summary.json", doc, indent=2)
+        write_samples_csv(tmp / "samples.csv", samples, res.metrics)
+    line = f"{samples.n} samples of {run.label} in {wall:.2f} s ({res.backend}); finite {summ['finite']:.1%}"
+    line += "".join(f"; {k} <= {v['limit']:g} met {v['fraction_met']:.1%}" for k, v in summ["constraints"].items())
+    line += "".join(f"; max|{k}| <= {v['bound']:g} met {v['fraction_met']:.1%}" for k, v in summ["tracking"].items())
+    line += "".join(f"; rmse {k} <= {v['bound']:g} met {v['fraction_met']:.1%}" for k, v in summ["rmse"].items())
+    print(line)
+    print(f"wrote {args.out}/summary.json and {args.out}/samples.csv")
+    return 0
