@@ -3,16 +3,23 @@
 * LMI form (cvxpy + CLARABEL) for chain-of-integrator plants n = 2..32
   (A = shift - I, B = e_n, M = -B B^T, Q = I: an LQR-type Riccati inequality;
   the undamped chain of integrators makes CLARABEL fail from n = 16 on, P being too ill-conditioned);
-* the Hamiltonian Riccati solve for the same data;
+* the Hamiltonian Riccati solve for the same data, against scipy.linalg.solve_continuous_are
+  (same data, same run: the ratio is the fair figure);
 * the exact certificate (rational P > 0, exact residual, Routh-Hurwitz of A + M P) for n <= 16.
 
-Run: ``.venv/bin/python benchmarks/bench_certify.py``
+* the CAREX collection (tests/carex_cases.py, examples 1-19; 20 with ``--carex20``):
+  solve_riccati against scipy.linalg.solve_continuous_are, per example and in total.
+
+Run: ``.venv/bin/python benchmarks/bench_certify.py [--carex20]``
 """
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+import scipy.linalg as sla
 
 from idkit.certification.problem import RiccatiProblem
 from idkit.errors import SolverError
@@ -28,15 +35,46 @@ def chain(n: int) -> RiccatiProblem:
     return RiccatiProblem(f"chain{n}", A, -B @ B.T, np.eye(n))
 
 
+def _best(f, reps: int = 3) -> float:
+    t = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        f()
+        t = min(t, time.perf_counter() - t0)
+    return t
+
+
+def carex_table(with20: bool) -> None:
+    """solve_riccati vs scipy.linalg.solve_continuous_are on the CAREX examples (best of 3, 1 for n > 64)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from carex_cases import carex
+
+    print(f"\n{'carex':>5} {'n':>4} {'ours [s]':>9} {'scipy [s]':>10} {'ours/scipy':>11} {'status':>13} {'rel.res':>8}")
+    tot_o = tot_s = 0.0
+    for k in range(1, 21 if with20 else 20):
+        c = carex(k)
+        if c is None:
+            continue
+        p = RiccatiProblem(f"carex{k}", c.A, c.M, c.Q)
+        reps = 1 if c.n > 64 else 3
+        to = _best(lambda: solve_riccati(p), reps)
+        ts = _best(lambda: sla.solve_continuous_are(c.A, c.B, c.Q, c.R), reps)
+        s = solve_riccati(p)
+        tot_o, tot_s = tot_o + to, tot_s + ts
+        print(f"{k:>5} {c.n:>4} {to:>9.4f} {ts:>10.4f} {to / ts:>11.1f} {s.status:>13} {s.relative_residual:>8.1e}")
+    print(f"{'total':>5} {'':>4} {tot_o:>9.3f} {tot_s:>10.3f} {tot_o / tot_s:>11.1f}")
+
+
 def main() -> None:
-    print(f"{'n':>3} {'riccati [s]':>12} {'lmi [s]':>9} {'lmi ok':>7} {'exact [s]':>10} {'exact ok':>9} "
-          f"{'lmi/riccati':>12}")
+    print(f"{'n':>3} {'riccati [s]':>12} {'scipy care [s]':>15} {'ric/scipy':>10} {'lmi [s]':>9} {'lmi ok':>7} "
+          f"{'exact [s]':>10} {'exact ok':>9} {'lmi/riccati':>12}")
     solve_lmi(chain(2), exact=False)  # warm-up (imports, canonicalisation caches)
     for n in (2, 4, 8, 12, 16, 24, 32):
         p = chain(n)
-        t0 = time.perf_counter()
+        tr = _best(lambda: solve_riccati(p))
         s = solve_riccati(p)
-        tr = time.perf_counter() - t0
+        B = -p.M[:, -1:]  # M = -B B^T with B = e_n
+        ts = _best(lambda: sla.solve_continuous_are(p.A, B, p.Q, np.eye(1)))
         t0 = time.perf_counter()
         try:
             ok = str(solve_lmi(p, exact=False).feasible)
@@ -49,7 +87,9 @@ def main() -> None:
             c = riccati_certificate(p.A, p.M, p.Q, s.P)
             te = time.perf_counter() - t0
             eok = str(bool(c["P_positive_definite"] and c["closed_loop"]["hurwitz"]))
-        print(f"{n:>3} {tr:>12.4f} {tl:>9.3f} {ok:>7} {te:>10.3f} {eok:>9} {tl / tr:>12.0f}")
+        print(f"{n:>3} {tr:>12.4f} {ts:>15.4f} {tr / ts:>10.1f} {tl:>9.3f} {ok:>7} {te:>10.3f} {eok:>9} "
+              f"{tl / tr:>12.0f}")
+    carex_table("--carex20" in sys.argv[1:])
 
 
 if __name__ == "__main__":

@@ -172,3 +172,31 @@ def test_carex20_large_badly_scaled():
     X = _scipy_reference(c)  # scipy's residual is about 4e-5 here, so it is not a reference
     if X is not None:
         assert np.linalg.norm(s.P - X) / np.linalg.norm(X) <= AGREE[20]
+
+
+def test_not_a_graph_is_inconclusive_not_no_solution():
+    # A = 1, M = 0, Q = 0: H = diag(1, -1) has no imaginary eigenvalue, its stable subspace span(e2) is not a
+    # graph; A + M P = 1 for every P, so indeed nothing stabilises, but the solver has no proof of that: it must
+    # say inconclusive, and must not claim "no stabilising solution exists"
+    s = solve_riccati(RiccatiProblem("graph", np.array([[1.0]]), np.array([[0.0]]), np.array([[0.0]])))
+    assert not s.exists and s.status == "inconclusive" and s.P is None
+    assert "no stabilising solution exists" not in s.reason
+    assert s.axis_proof is not None and not s.axis_proof["on_axis"]
+
+
+def test_large_on_axis_case_is_flagged_and_refuted_exactly():
+    # carex 11 next to a 41-state LQR chain (n = 43 > exact_max_n): floats alone cannot tell it from a solvable
+    # neighbour; the solver flags it (near_axis, no exact test), and the exact test (the certifier runs it for
+    # every equation) refutes it.  With exact_max_n raised the solver refutes it itself.
+    from idkit.certification.exact import hamiltonian_axis_proof
+
+    c = carex(11)
+    m = 41
+    A2 = np.diag(np.ones(m - 1), 1) - np.eye(m)
+    B2 = np.eye(m)[:, -1:]
+    A, M, Q = sla.block_diag(c.A, A2), sla.block_diag(c.M, -B2 @ B2.T), sla.block_diag(c.Q, np.eye(m))
+    s = solve_riccati(RiccatiProblem("emb", A, M, Q))
+    assert s.near_axis and s.axis_proof is None and "not excluded" in s.reason
+    assert hamiltonian_axis_proof(A, M, Q)["on_axis"]
+    s2 = solve_riccati(RiccatiProblem("emb", A, M, Q), exact_max_n=50)
+    assert s2.status == "no_solution" and not s2.exists

@@ -64,6 +64,24 @@ def test_scipy_returns_a_non_solution_that_our_checks_catch():
     s = solve_riccati(prob)
     assert not s.exists and s.P is None
     assert "imaginary axis" in s.reason
+    assert s.status == "no_solution" and s.axis_proof is not None and s.axis_proof["on_axis"]
+
+
+def test_table1_axis_proof_matches_hand_derivation():
+    # H v = s v with v = (x1, x2, y1, y2), A = [[0,1],[0,0]], M = diag(0, c), Q = -2 I gives x2 = s x1,
+    # c y2 = s x2, 2 x1 = s y1, 2 x2 - y1 = s y2, hence s^4 - 2 c s^2 + 2 c = 0: q(t) = t^2 - 2 c t + 2 c.
+    # For c < 0, q(0) = 2 c < 0 and q(t) -> +inf as t -> -inf, so q has a root t < 0: eigenvalues +-i sqrt(-t).
+    # This holds for every c < 0, so the verdict does not hinge on the rounding of c = 2/rho^2 - beta_min/R.
+    from fractions import Fraction
+
+    from idkit.certification.exact import hamiltonian_axis_proof
+
+    prob = _table1_like()
+    c = Fraction(repr(float(prob.M[1, 1])))
+    assert c < 0
+    ax = hamiltonian_axis_proof(prob.A, prob.M, prob.Q)
+    assert [Fraction(v) for v in ax["q"]] == [2 * c, -2 * c, Fraction(1)]
+    assert ax["on_axis"] and ax["roots_nonpositive"] == 1
 
 
 def test_structured_conditions_table1_no_pd_solution():

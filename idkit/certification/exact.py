@@ -359,6 +359,14 @@ def hamiltonian_axis_proof(A: Any, M: Any, Q: Any) -> dict[str, Any]:
     closed-loop spectrum of a stabilising solution is the stable half of the
     spectrum of ``H``, which then has fewer than ``n`` stable eigenvalues).
 
+    What it proves, and what not: the statement is about the rational data
+    (floats are taken at their shortest round-trip decimals), so a float
+    ``A, M, Q`` that only approximates a real problem is proved, not the real
+    problem.  ``on_axis = True`` proves that no stabilising solution exists.
+    ``on_axis = False`` does not prove that one exists: the stable subspace of
+    ``H`` may still fail to be a graph (``X1`` singular); for semidefinite
+    ``M`` with ``(A, M)`` stabilisable it does (Zhou, Doyle & Glover, Thm 13.7).
+
     Returns
     -------
     dict

@@ -9,16 +9,28 @@ The solver works on the Hamiltonian
 
 for which ``H [I; P] = [I; P] (A + M P)`` holds exactly when ``P`` solves the
 equation.  The stabilising solution (``A + M P`` Hurwitz) is ``P = X2 X1^-1``
-where the columns of ``[X1; X2]`` span the stable invariant subspace of ``H``
-(ordered real Schur form, ``scipy.linalg.schur(sort='lhp')``).
+where the columns of ``[X1; X2]`` span the stable invariant subspace of ``H``.
 
-Nothing the factorisation returns is trusted: the result is reported as a
-solution only if the Hamiltonian has no eigenvalue on the imaginary axis
-(tolerance relative to ``||H||``), ``X1`` is well conditioned (the stable
-subspace is a graph), the residual is small in absolute terms and relative to
-the size of the terms (which grow like ``||P||^2``), ``P`` is symmetric and
-``A + M P`` is Hurwitz.  Definiteness of ``P`` is reported separately
-(:mod:`idkit.certification.exact` proves it in rational arithmetic).
+Route (:func:`solve_riccati`): exact power-of-two scaling and symplectic
+balancing of ``H`` (as SLICOT's SB02 routines do), ordered real Schur form
+(the ``n`` eigenvalues with the smallest real parts first), ``P`` from the
+stable subspace, then Newton (Kleinman) refinement with exact line search.
+
+Nothing the factorisation returns is trusted.  The result is reported as a
+solution only if the relative residual
+``||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F)`` is at most
+``rtol`` (1e-10) and ``A + M P`` is Hurwitz.  "No stabilising solution exists"
+is claimed only with an exact proof (an eigenvalue of ``H`` on the imaginary
+axis, :func:`idkit.certification.exact.hamiltonian_axis_proof`); any other
+failure is reported as inconclusive.  The imaginary-axis suspicion is
+scale-invariant: a closed-loop eigenvalue with ``-Re lam <= imag_tol |lam|``
+sends the case to the exact test.  Definiteness of ``P`` is reported
+separately (:mod:`idkit.certification.exact` proves it in rational arithmetic).
+
+The CAREX collection (Benner, Laub & Mehrmann 1995) is a test
+(``tests/test_carex.py``): 19 of 20 examples are solved to a relative
+residual <= 1e-10; carex 11 (``eps = 0``) is refused with the exact proof
+(its symmetric solution gives a closed loop with eigenvalues ``+-i``).
 
 :func:`structured_conditions` states, for ``M = B (a I - b R^-1) B^T``, what
 can be proved about existence from the signs of ``M`` and ``Q``.
@@ -38,6 +50,7 @@ __all__ = ["RiccatiSolution", "solve_riccati", "riccati_residual", "StructuredCo
            "hinf_norm", "matrix_sign"]
 
 _EPS = float(np.finfo(float).eps)
+_EXACT_ALWAYS_N = 12  # solve_riccati runs the exact imaginary-axis test unconditionally up to this n
 
 
 @dataclass(frozen=True)
@@ -94,6 +107,10 @@ class RiccatiSolution:
         (scaled coordinates).
     scaling : dict
         ``s`` and the range of ``D`` used (see :func:`solve_riccati`).
+    near_axis : bool
+        ``closed_loop_margin <= imag_tol``: a float computation cannot tell this
+        closed loop from one with an eigenvalue on the axis; ``axis_proof``
+        (None when ``n`` exceeded ``exact_max_n``) then decides.
     forward_error_estimate : float
         ``||dP||_F / ||P||_F`` of one further Newton correction
         ``(A + M P)^T dP + dP (A + M P) = -R`` (not applied): the first-order
@@ -120,6 +137,7 @@ class RiccatiSolution:
     schur_asymmetry: float = float("nan")
     scaling: dict[str, float] = field(default_factory=dict)
     forward_error_estimate: float = float("nan")
+    near_axis: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (complex eigenvalues as ``[re, im]`` pairs)."""
@@ -139,7 +157,7 @@ class RiccatiSolution:
                 "closed_loop_margin": _finite(self.closed_loop_margin), "newton_steps": int(self.newton_steps),
                 "schur_asymmetry": _finite(self.schur_asymmetry),
                 "scaling": {k: float(v) for k, v in self.scaling.items()},
-                "forward_error_estimate": _finite(self.forward_error_estimate)}
+                "forward_error_estimate": _finite(self.forward_error_estimate), "near_axis": bool(self.near_axis)}
 
 
 def _finite(x: float) -> float | None:
@@ -199,7 +217,8 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
         kept only if it lowers the recomputed residual.
     exact_max_n : int
         Largest ``n`` for which the exact imaginary-axis test is run inside the
-        solver (when the float route fails or the closed loop is near the axis).
+        solver when the float route fails or the closed loop is near the axis
+        (it is always run for ``n <= 12``, where it costs milliseconds).
 
     Returns
     -------
@@ -276,8 +295,11 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
                                min_eigenvalue=kw.get("mineig", nan), x1_condition=kw.get("cond", float("inf")),
                                status=status, axis_proof=axis, closed_loop_margin=kw.get("margin", nan),
                                newton_steps=kw.get("steps", 0), schur_asymmetry=kw.get("asym", nan),
-                               scaling=scaling, forward_error_estimate=kw.get("fwd", nan))
+                               scaling=scaling, forward_error_estimate=kw.get("fwd", nan),
+                               near_axis=bool(kw.get("margin", 1.0) <= imag_tol))
 
+    if n <= min(_EXACT_ALWAYS_N, exact_max_n):
+        axis_proof()
     # ordered Schur form: the n eigenvalues with the smallest real parts first
     re = np.sort(heig.real)
     thr = 0.5 * (re[n - 1] + re[n]) if re[n - 1] < re[n] else 0.0
@@ -288,8 +310,10 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     except (np.linalg.LinAlgError, ValueError) as exc:
         return refused(f"the ordered Schur form failed ({exc})")
     if sdim != n:
+        rel = float(np.min(np.abs(heig.real) / np.maximum(np.abs(heig), 1e-300)))
         return refused(f"the computed stable subspace of the Hamiltonian has dimension {sdim}, not {n} "
-                       f"(eigenvalues on or within rounding error of the imaginary axis)")
+                       f"(smallest |Re lam| / |lam| over its eigenvalues: {rel:.2g}; eigenvalues on or within "
+                       f"rounding error of the imaginary axis)")
     X1, X2 = Z[:n, :n], Z[n:, :n]
     sv = np.linalg.svd(X1, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
@@ -325,8 +349,9 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     if margin <= imag_tol:
         ax = axis_proof()
         if ax is None:
-            note = (f"; closed loop within {margin:.2g} (relative) of the imaginary axis, no exact axis test run "
-                    f"(n > {exact_max_n})")
+            note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis and "
+                    f"no exact axis test run (n > {exact_max_n}), so an imaginary-axis eigenvalue of H (and then no "
+                    f"stabilising solution) is not excluded")
         elif ax["on_axis"]:
             return refused("A + M P is Hurwitz only to working precision", **kw)
         else:
@@ -337,7 +362,7 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
                            reason="stabilising solution found" + ("" if pd else " (not positive definite)") + note,
                            min_eigenvalue=mineig, x1_condition=cond, status="solved", axis_proof=axis,
                            closed_loop_margin=margin, newton_steps=steps, schur_asymmetry=asym, scaling=scaling,
-                           forward_error_estimate=fwd)
+                           forward_error_estimate=fwd, near_axis=bool(margin <= imag_tol))
 
 
 def _pow2(x: float) -> float:
