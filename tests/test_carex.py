@@ -169,6 +169,8 @@ def test_carex20_large_badly_scaled():
     s = solve_riccati(_problem(c))
     assert s.exists and s.status == "solved", s.reason
     _check_solution(c, s.P)
+    # lightly damped modes of A (-0.034 +- 42749i) stay in the closed loop: near the axis in relative terms
+    assert s.near_axis and s.axis_proof is None and "opposite semidefinite signs" in s.reason
     X = _scipy_reference(c)  # scipy's residual is about 4e-5 here, so it is not a reference
     if X is not None:
         assert np.linalg.norm(s.P - X) / np.linalg.norm(X) <= AGREE[20]

@@ -348,7 +348,10 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     note = ""
     if margin <= imag_tol:
         ax = axis_proof()
-        if ax is None:
+        if ax is None and (why_not := _sign_axis_exclusion(A, M, Q)) is not None:
+            note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis; no "
+                    f"exact axis test run (n > {exact_max_n}), but {why_not}")
+        elif ax is None:
             note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis and "
                     f"no exact axis test run (n > {exact_max_n}), so an imaginary-axis eigenvalue of H (and then no "
                     f"stabilising solution) is not excluded")
@@ -363,6 +366,38 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
                            min_eigenvalue=mineig, x1_condition=cond, status="solved", axis_proof=axis,
                            closed_loop_margin=margin, newton_steps=steps, schur_asymmetry=asym, scaling=scaling,
                            forward_error_estimate=fwd, near_axis=bool(margin <= imag_tol))
+
+
+def _sign_axis_exclusion(A: np.ndarray, M: np.ndarray, Q: np.ndarray) -> str | None:
+    """Float evidence that ``H`` has no imaginary eigenvalue, from the signs of ``M`` and ``Q``; None if it fails.
+
+    If ``H (x, y) = i w (x, y)`` then ``y* M y = x* Q x`` (from the two block rows).
+    With ``M <= 0 <= Q`` (or ``M >= 0 >= Q``) both sides vanish, so ``M y = 0``,
+    ``Q x = 0``, ``A x = i w x`` and ``A^T y = -i w y``: every imaginary
+    eigenvalue of ``H`` is an eigenvalue of ``A``.  It is excluded when every
+    eigenvalue of (balanced) ``A`` has ``|Re lam|`` above its first-order error
+    bound ``10 n eps kappa(lam) ||A||``.  The signs of ``M`` and ``Q`` are float
+    tests, so this is evidence, not a proof.
+    """
+    n = A.shape[0]
+
+    def sign(X: np.ndarray) -> int:
+        w = np.linalg.eigvalsh(X)
+        t = 10 * n * _EPS * max(float(np.max(np.abs(w))), 1e-300)
+        return 0 if np.all(np.abs(w) <= t) else (1 if w[0] >= -t else (-1 if w[-1] <= t else 2))
+
+    sm, sq = sign(M), sign(Q)
+    if 2 in (sm, sq) or sm * sq > 0:
+        return None
+    Ab = sla.matrix_balance(A, permute=False)[0]
+    w, vl, vr = sla.eig(Ab, left=True, right=True)
+    dots = np.abs(np.sum(vl.conj() * vr, axis=0))
+    kappa = np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0) / np.maximum(dots, 1e-300)
+    bound = 10 * n * _EPS * kappa * float(np.linalg.norm(Ab, 2))
+    if not np.all(np.abs(w.real) > bound):
+        return None
+    return ("with M and Q of opposite semidefinite signs every imaginary eigenvalue of H would be one of A, and "
+            f"every eigenvalue of A is off the axis by more than its error bound (float evidence, not a proof)")
 
 
 def _pow2(x: float) -> float:
