@@ -42,7 +42,7 @@ def test_recovers_independent_logs_jointly(model, logs):
     3 %; every parameter and initial-state error must also stay within 4
     standard deviations.
     """
-    res = identify_multiple_shooting(model, [d for d, _ in logs], fixed=FIXED)
+    res = identify_multiple_shooting(model, [d for d, _ in logs], fixed=FIXED, compile=False)
     assert res.solver["status"] == "converged" and res.solver["success"], res.solver["reasons"]
     assert res.solver["max_defect"] < 1e-6 and res.solver["gn_decrement"] < 1e-8
     misses = 0
@@ -64,7 +64,7 @@ def test_recovers_independent_logs_jointly(model, logs):
 def test_agrees_with_levenberg_marquardt(model, logs):
     """Same discrete model, same minimum: values within 1 % of a standard deviation, same intervals."""
     ds = logs[0][0]
-    ms = identify_multiple_shooting(model, ds, fixed=FIXED)
+    ms = identify_multiple_shooting(model, ds, fixed=FIXED, compile=False)
     lm = identify(model, ds, fixed=FIXED, starts=1)
     assert ms.solver["success"] and lm.solver["success"]
     for n in FREE:
@@ -77,12 +77,26 @@ def test_agrees_with_levenberg_marquardt(model, logs):
 def test_early_stop_is_not_converged(model, logs):
     """An NLP stopped early, or one IPOPT calls solved at a loose tolerance, is not reported converged."""
     ds = logs[0][0]
-    res = identify_multiple_shooting(model, ds, fixed=FIXED, max_iter=2)
+    res = identify_multiple_shooting(model, ds, fixed=FIXED, max_iter=2, compile=False)
     assert res.solver["ipopt_status"] == "Maximum_Iterations_Exceeded"
     assert res.solver["status"] != "converged" and not res.solver["success"] and not res.accepted
     text = " ".join(res.solver["reasons"])
     assert "defects not closed" in text and "not stationary" in text
-    loose = identify_multiple_shooting(model, ds, fixed=FIXED, tol=1e-2)
+    loose = identify_multiple_shooting(model, ds, fixed=FIXED, tol=1e-2, compile=False)
     assert loose.solver["ipopt_success"]  # IPOPT's own flag says solved ...
     assert not loose.solver["success"]     # ... the independent checks do not
     assert any("defects" in r or "stationary" in r for r in loose.solver["reasons"])
+
+
+@pytest.mark.slow
+def test_compiled_nlp_matches_virtual_machine(model, logs):
+    """The compiled (cached) NLP derivatives give the same fit as CasADi's virtual machine."""
+    ds = logs[0][0]
+    vm = identify_multiple_shooting(model, ds, fixed=FIXED, compile=False)
+    cc = identify_multiple_shooting(model, ds, fixed=FIXED)
+    if not cc.info["compile_nlp"]["compiled"]:
+        pytest.skip("no C compiler")
+    assert cc.solver["success"] and vm.solver["success"]
+    for n in FREE:
+        k = cc.names.index(n)
+        assert abs(cc.values[k] - vm.values[k]) < 1e-3 * vm.std[k], n

@@ -74,6 +74,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import casadi as ca
@@ -87,6 +88,7 @@ from idkit.identification.lm import active_set, colscale
 from idkit.identification.openloop import OpenLoop, choose_substeps
 from idkit.identification.problem import ExperimentProblem, StackedProblem, parameter_bounds
 from idkit.model import Model
+from idkit.simulation.compile import cached_library_from_sources
 
 __all__ = ["identify_multiple_shooting", "HESSIANS"]
 
@@ -96,6 +98,7 @@ HESSIANS: tuple[str, ...] = ("gauss-newton", "exact")
 _DEFECT_TOL = 1e-6      # largest continuity defect, in units of each state's scale
 _GAP_TOL = 1e-3         # single- vs multiple-shooting outputs, in noise levels
 _DECREMENT_TOL = 1e-8   # Gauss-Newton decrement (the LM estimator's convergence test)
+_CODE_VERSION = "ms-nlp-1"  # bump when the NLP's formulation changes (part of the compiled-code cache key)
 
 
 class _Log:
@@ -134,16 +137,14 @@ def _segment(model: Model, ol: OpenLoop, k: int) -> ca.Function:
     """``seg(x, W (nin, k), T (1, k), U (nu, k), p) -> (x_end, Y (ny, k))``: ``k`` sample steps of ``ol.step``."""
     m = model.without_delays()
     nin = int(ol._stage.shape[0])
-    x = ca.SX.sym("x", m.nx)
-    W = ca.SX.sym("W", nin, k)
-    T = ca.SX.sym("T", 1, k)
-    U = ca.SX.sym("U", m.nu, k)
-    p = ca.SX.sym("p", m.np)
-    xi, ys = x, []
-    for i in range(k):
-        xi = ol.step(xi, W[:, i], p)
-        ys.append(m.h(T[0, i], xi, U[:, i], p))
-    return ca.Function("ms_segment", [x, W, T, U, p], [xi, ca.horzcat(*ys)])
+    x = ca.MX.sym("x", m.nx)
+    W = ca.MX.sym("W", nin, k)
+    T = ca.MX.sym("T", 1, k)
+    U = ca.MX.sym("U", m.nu, k)
+    p = ca.MX.sym("p", m.np)
+    X = ol.step.mapaccum("ms_steps", k)(x, W, ca.repmat(p, 1, k))
+    Y = m.h.map(k)(T, X, U, ca.repmat(p, 1, k))
+    return ca.Function("ms_segment", [x, W, T, U, p], [X[:, k - 1], Y])
 
 
 def _decrement(J: np.ndarray, r: np.ndarray, active: np.ndarray) -> float:
@@ -314,13 +315,20 @@ def identify_multiple_shooting(
         X_guess.append(X)
 
     # --- the NLP --------------------------------------------------------------------------------------------
+    # Everything that is data (fixed parameter values, state scales, weights, the log's samples) is a
+    # parameter of the NLP, so the generated code depends only on the structure and is compiled once
+    # (cached by idkit.simulation.compile) for every log of the same length.
     th = ca.MX.sym("theta", nf)
-    pvec = ca.vertcat(*[par.from_scaled(th[free_l.index(par.name)]) if par.name in free_l
-                        else ca.MX(fixed_d[par.name]) for par in table])
+    pfix = ca.MX.sym("pfix", len(table))
+    pvec = ca.vertcat(*[par.from_scaled(th[free_l.index(par.name)]) if par.name in free_l else pfix[i]
+                        for i, par in enumerate(table)])
+    psyms: list[ca.MX] = [pfix]
+    pvals: list[np.ndarray] = [table.vector(fixed_d)]
+    w_slots: list[int] = []  # index in pvals of each log's weights
     plb, pub = parameter_bounds(model, free_l)
     theta0 = theta_ss[:nf]
     zs, lbz, ubz, z0 = [th], [plb], [pub], [theta0]
-    g_cont, g_bnd, res_parts, w_syms, scales, node_off = [], [], [], [], [], []
+    g_cont, g_bnd, res_parts, scales, node_off = [], [], [], [], []
     # declared initial-state bounds: constants become variable bounds of node 0, expressions of the
     # parameters become constraints; infinite sides are dropped
     const_b: list[tuple[int, int, float]] = []   # (state index, side 0 lower / 1 upper, value)
@@ -342,8 +350,17 @@ def identify_multiple_shooting(
         sx = np.where(np.isfinite(sx) & (sx > 0), sx, 1.0)
         sx = np.maximum(sx, 1e-9 * float(np.max(sx)))
         scales.append(sx)
+        st, tt, uu, mask = lg.padded()
+        sxs, w = ca.MX.sym(f"sx{ie}", nx), ca.MX.sym(f"w{ie}", len(lg.out_idx))
+        t0s, u0s = ca.MX.sym(f"t0{ie}"), ca.MX.sym(f"u0{ie}", m.nu)
+        Wd, Td = ca.MX.sym(f"W{ie}", *st.shape), ca.MX.sym(f"T{ie}", *tt.shape)
+        Ud, Ym = ca.MX.sym(f"U{ie}", *uu.shape), ca.MX.sym(f"Y{ie}", *lg.Ymeas.shape)
+        psyms += [sxs, w, t0s, u0s, ca.vec(Wd), ca.vec(Td), ca.vec(Ud), ca.vec(Ym)]
+        w_slots.append(len(pvals) + 1)
+        pvals += [sx, 1.0 / sig0[ie], np.array([lg.ol.time[0]]), np.asarray(lg.ol.inputs[0], float),
+                  st.T.ravel(), tt.T.ravel(), uu.T.ravel(), lg.Ymeas.T.ravel()]
         Z = ca.MX.sym(f"z{ie}", nx, lg.K)
-        S = ca.diag(ca.DM(sx)) @ Z
+        S = Z * ca.repmat(sxs, 1, lg.K)
         zs.append(ca.vec(Z))
         zg = (X[lg.nodes] / sx).T  # (nx, K)
         lo = np.full((nx, lg.K), -np.inf)
@@ -360,28 +377,25 @@ def identify_multiple_shooting(
         node_off.append(off)
         off += nx * lg.K
         seg = _segment(model, lg.ol, lg.k).map(lg.K)
-        st, tt, uu, mask = lg.padded()
-        Xend, Y = seg(S, ca.DM(st), ca.DM(tt), ca.DM(uu), ca.repmat(pvec, 1, lg.K))
+        Xend, Y = seg(S, Wd, Td, Ud, ca.repmat(pvec, 1, lg.K))
         if lg.K > 1:
-            g_cont.append(ca.vec((Xend[:, :lg.K - 1] - S[:, 1:]) / ca.repmat(ca.DM(sx), 1, lg.K - 1)))
+            g_cont.append(ca.vec((Xend[:, :lg.K - 1] - S[:, 1:]) / ca.repmat(sxs, 1, lg.K - 1)))
         for i, side, fn in expr_b:
             if q.x0_free[i]:
                 b = fn(pvec)
-                g_bnd.append((S[i, 0] - b) / sx[i] if side == 0 else (b - S[i, 0]) / sx[i])
-        y0 = m.h(float(lg.ol.time[0]), S[:, 0], ca.DM(lg.ol.inputs[0]), pvec)
+                g_bnd.append((S[i, 0] - b) / sxs[i] if side == 0 else (b - S[i, 0]) / sxs[i])
+        y0 = m.h(t0s, S[:, 0], u0s, pvec)
         keep = np.flatnonzero(mask).tolist()
         Ysim = ca.horzcat(y0[lg.out_idx], Y[lg.out_idx, :][:, keep])
-        w = ca.MX.sym(f"w{ie}", len(lg.out_idx))
-        w_syms.append(w)
         # output-major, as ExperimentProblem.eval orders its residual
-        res_parts.append(ca.vec(((ca.DM(lg.Ymeas) - Ysim) * ca.repmat(w, 1, lg.N)).T))
+        res_parts.append(ca.vec(((Ym - Ysim) * ca.repmat(w, 1, lg.N)).T))
     z = ca.vertcat(*zs)
     n_cont = int(sum(int(gc.numel()) for gc in g_cont))
     g = ca.vertcat(*(g_cont + g_bnd)) if (g_cont or g_bnd) else ca.MX(0, 1)
     ng = int(g.numel())
     lbg = np.zeros(ng)
     ubg = np.concatenate([np.zeros(n_cont), np.full(ng - n_cont, np.inf)])
-    wsym = ca.vertcat(*w_syms)
+    wsym = ca.vertcat(*psyms)
     res = ca.vertcat(*res_parts)
     m_total = int(res.numel())
     f = 0.5 * ca.sumsqr(res) / m_total
@@ -389,16 +403,56 @@ def identify_multiple_shooting(
                             "ipopt.constr_viol_tol": float(tol), "ipopt.max_iter": int(max_iter),
                             "ipopt.mu_strategy": "adaptive"}
     t_build = _time.perf_counter()
-    if hessian == "gauss-newton":
-        lam_f = ca.MX.sym("lam_f")
-        lam_g = ca.MX.sym("lam_g", ng)
-        Jr = ca.jacobian(res, z)
-        H = lam_f * ca.mtimes(Jr.T, Jr) / m_total
-        opts["hess_lag"] = ca.Function("nlp_hess_l", [z, wsym, lam_f, lam_g], [ca.triu(H)],
-                                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", ng)
+
+    def derivatives() -> dict[str, ca.Function]:
+        if hessian == "gauss-newton":
+            Jr = ca.jacobian(res, z)
+            H = lam_f * ca.mtimes(Jr.T, Jr) / m_total
+        else:
+            H = ca.hessian(lam_f * f + ca.dot(lam_g, g), z)[0]
+        return {"grad_f": ca.Function("ms_grad_f", [z, wsym], [f, ca.gradient(f, z)], ["x", "p"], ["f", "grad_f_x"]),
+                "jac_g": ca.Function("ms_jac_g", [z, wsym], [g, ca.jacobian(g, z)], ["x", "p"], ["g", "jac_g_x"]),
+                "hess_lag": ca.Function("ms_hess_l", [z, wsym, lam_f, lam_g], [ca.triu(H)],
+                                        ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])}
+
+    fns, cinfo = None, {"compiled": False, "compile_s": 0.0, "cache_hit": False}
+    if compile is not False:
+        # key: what the generated code is a function of (the RK4 step, the output map, the declared
+        # initial-state bounds, the scaled-parameter map and the NLP's layout); no code is generated on a hit
+        key = b"".join([_CODE_VERSION.encode(), m.h.serialize().encode()]
+                       + [lg.ol.step.serialize().encode() for lg in logs]
+                       + [fn.serialize().encode() for _, _, fn in expr_b]
+                       + [repr((hessian, free_l, [(table[n].scale, table[n].typical) for n in free_l], len(table),
+                                [(lg.k, lg.K, lg.N, lg.out_idx, q.x0_free.tolist()) for lg, q in zip(logs, prob.parts)],
+                                [(i, sd) for i, sd, _ in expr_b])).encode()])
+
+        def write_sources(folder: Path) -> list[str]:
+            cg = ca.CodeGenerator("ms_nlp.c")
+            for fn in derivatives().values():
+                cg.add(fn)
+            cg.generate(str(folder) + "/")
+            return ["ms_nlp.c"]
+
+        t_c = _time.perf_counter()
+        lib, hit = cached_library_from_sources("ms_nlp", key, write_sources, ("-O1",))
+        if lib is not None:
+            fns = {k_: ca.external(nm, str(lib)) for k_, nm in
+                   (("grad_f", "ms_grad_f"), ("jac_g", "ms_jac_g"), ("hess_lag", "ms_hess_l"))}
+            cinfo = {"compiled": True, "compile_s": float(_time.perf_counter() - t_c), "cache_hit": bool(hit)}
+    if fns is None:
+        fns = derivatives()
+    opts.update(fns)
     solver = ca.nlpsol("ms_nlp", "ipopt", {"x": z, "f": f, "g": g, "p": wsym}, opts)
     t_build = _time.perf_counter() - t_build
     aux_fn = ca.Function("ms_aux", [z, wsym], [g, res])
+
+    def pvalue(weights: list[np.ndarray]) -> np.ndarray:
+        vals = list(pvals)
+        for slot, wv_ in zip(w_slots, weights):
+            vals[slot] = np.asarray(wv_, dtype=float)
+        return np.concatenate(vals)
     lbz_v, ubz_v = np.concatenate(lbz), np.concatenate(ubz)
 
     def solve(zinit: np.ndarray, wv: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
@@ -421,7 +475,7 @@ def identify_multiple_shooting(
             parts.append((zv[o:o + nx] * sx)[q.x0_free])
         return np.concatenate(parts)
 
-    zk, sinfo = solve(np.concatenate(z0), np.concatenate([1.0 / s for s in sig0]))
+    zk, sinfo = solve(np.concatenate(z0), pvalue([1.0 / s for s in sig0]))
     iters = sinfo["iterations"]
     solves = [sinfo]
     sig = [s.copy() for s in sig0]
@@ -439,12 +493,12 @@ def identify_multiple_shooting(
                 sig[k] = s2k
                 changed = True
         if changed:
-            zk, sinfo = solve(zk, np.concatenate([1.0 / s for s in sig]))
+            zk, sinfo = solve(zk, pvalue([1.0 / s for s in sig]))
             iters += sinfo["iterations"]
             solves.append(sinfo)
 
     # --- independent checks at the returned point -------------------------------------------------------------
-    wv = np.concatenate([1.0 / s for s in sig])
+    wv = pvalue([1.0 / s for s in sig])
     finite = bool(np.all(np.isfinite(zk)))
     theta = theta_of(zk) if finite else theta_ss.copy()
     p_hat = prob.params(theta)
@@ -501,6 +555,7 @@ def identify_multiple_shooting(
         "method": f"multiple shooting (CasADi NLP, IPOPT, {hessian} Hessian)"})
     for key in ("starts_tried", "starts_reached_best", "last_step"):
         result.solver.pop(key, None)
+    result.info["compile_nlp"] = cinfo
     result.info["timing_s"]["nlp_build"] = float(t_build)
     result.info["timing_s"]["ipopt"] = [s_["timing"] for s_ in solves]
     return result
