@@ -200,9 +200,13 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     imag_tol : float
         A closed-loop eigenvalue ``lam`` of ``A + M P`` with
         ``-Re lam <= imag_tol * |lam|`` counts as *near* the imaginary axis
-        (a scale-invariant test); the solution is then kept only after the
-        exact imaginary-axis test of :func:`idkit.certification.exact.hamiltonian_axis_proof`
-        (``n <= exact_max_n``), which decides it.  A defective imaginary
+        (a scale-invariant test, flagged ``near_axis``); for ``n <= exact_max_n``
+        the exact imaginary-axis test of
+        :func:`idkit.certification.exact.hamiltonian_axis_proof` then decides
+        (an axis eigenvalue turns the answer into ``"no_solution"``); for larger
+        ``n`` the solution is kept and ``reason`` says whether the sign argument
+        (``M <= 0 <= Q``: axis eigenvalues of ``H`` are eigenvalues of ``A``)
+        excludes the axis or that it is not excluded.  A defective imaginary
         eigenvalue of ``H`` is computed with errors of order ``sqrt(eps)``,
         hence the default well above ``sqrt(eps) ~ 1.5e-8``.
     cond_max : float
