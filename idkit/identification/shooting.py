@@ -329,6 +329,7 @@ def identify_multiple_shooting(
     theta0 = theta_ss[:nf]
     zs, lbz, ubz, z0 = [th], [plb], [pub], [theta0]
     g_cont, g_bnd, res_parts, scales, node_off = [], [], [], [], []
+    bnd_names: list[str] = []
     # declared initial-state bounds: constants become variable bounds of node 0, expressions of the
     # parameters become constraints; infinite sides are dropped
     const_b: list[tuple[int, int, float]] = []   # (state index, side 0 lower / 1 upper, value)
@@ -384,6 +385,7 @@ def identify_multiple_shooting(
             if q.x0_free[i]:
                 b = fn(pvec)
                 g_bnd.append((S[i, 0] - b) / sxs[i] if side == 0 else (b - S[i, 0]) / sxs[i])
+                bnd_names.append(model.state_names[i] + ("" if len(logs) == 1 else f" of {lg.data.path}"))
         y0 = m.h(t0s, S[:, 0], u0s, pvec)
         keep = np.flatnonzero(mask).tolist()
         Ysim = ca.horzcat(y0[lg.out_idx], Y[lg.out_idx, :][:, keep])
@@ -401,7 +403,7 @@ def identify_multiple_shooting(
     f = 0.5 * ca.sumsqr(res) / m_total
     opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": float(tol),
                             "ipopt.constr_viol_tol": float(tol), "ipopt.max_iter": int(max_iter),
-                            "ipopt.mu_strategy": "adaptive"}
+                            "ipopt.mu_strategy": "adaptive", "show_eval_warnings": False}
     t_build = _time.perf_counter()
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", ng)
@@ -510,6 +512,11 @@ def identify_multiple_shooting(
         gv, r_ms = (np.asarray(a).ravel() for a in aux_fn(zk, wv))
         cont = gv[:n_cont]
         max_defect = float(np.max(np.abs(cont))) if cont.size else 0.0
+        for nm, slack in zip(bnd_names, gv[n_cont:]):
+            if slack < 1e-6:
+                # a bound that depends on the parameters couples them with the initial state: the
+                # estimate sits on the boundary, where the Gauss-Newton intervals do not apply
+                ms_reasons.append(f"fitted initial state {nm} at its declared bound (slack {slack:.1e} of its scale)")
         gap = float(np.max(np.abs(r - r_ms)))  # both weighted, output-major per log: in noise levels
         active = active_set(theta, J.T @ r, prob.lb, prob.ub)
         try:
