@@ -35,14 +35,20 @@ def logs(model):
             for k, L in zip("ab", (a, b))]
 
 
-def test_recovers_independent_logs_jointly(model, logs):
-    """Two logs, shared parameters, own initial states: truth inside the reported intervals.
+def test_recovers_independent_logs_jointly(logs):
+    """Two logs, shared parameters, own initial states, different columns: truth inside the intervals.
 
-    With independent 95 % intervals P(2 or more of 6 parameters outside) is
-    3 %; every parameter and initial-state error must also stay within 4
-    standard deviations.
+    Log a has the position only, log b also a velocity column (noise 2e-2 m/s,
+    another level than the position's). With independent 95 % intervals P(2
+    or more of 6 parameters outside) is 3 %; every parameter and initial-state
+    error must also stay within 4 standard deviations.
     """
-    res = identify_multiple_shooting(model, [d for d, _ in logs], fixed=FIXED, compile=False)
+    mv = get_model("piezo_boucwen", input="u", velocity_output=True)
+    (_, La), (_, Lb) = logs
+    vb = Lb["states"][:, 1] + 2e-2 * np.random.default_rng(5).standard_normal(Lb["t"].size)
+    da = make_dataset(mv, Log("indep_a.csv", La["t"], {"u": La["u"], "x": La["x"]}))
+    db = make_dataset(mv, Log("indep_b.csv", Lb["t"], {"u": Lb["u"], "x": Lb["x"], "v": vb}))
+    res = identify_multiple_shooting(mv, [da, db], fixed=FIXED, compile=False)
     assert res.solver["status"] == "converged" and res.solver["success"], res.solver["reasons"]
     assert res.solver["max_defect"] < 1e-6 and res.solver["gn_decrement"] < 1e-8
     misses = 0
@@ -53,12 +59,24 @@ def test_recovers_independent_logs_jointly(model, logs):
         misses += not (res.ci_low[k] <= TRUE_OFF[n] <= res.ci_high[k])
     assert misses <= 1
     for row, (_, L) in zip(res.initial_states, logs):
-        for s, truth in zip(model.state_names, L["states"][0]):
+        for s, truth in zip(mv.state_names, L["states"][0]):
             e = row["states"][s]
             assert e["std"] is not None and abs(e["value"] - truth) < 4 * e["std"], (s, e, truth)
     # noise level recovered (the residual is white noise of sigma 5e-3 when the fit is right)
     for f in res.fit["per_log"]:
         assert 0.9 < f["rmse"]["x"] / 5e-3 < 1.1
+    assert 0.9 < res.fit["per_log"][1]["rmse"]["v"] / 2e-2 < 1.1
+    assert "v" not in res.fit["per_log"][0]["rmse"]
+
+
+def test_far_start_reaches_the_truth(model, logs):
+    """From a start 3-10x off (chi of the wrong sign), the shooting fit still ends at the truth."""
+    far = {"D": 0.5, "F": 3.0, "mu1": 0.3, "mu2": 3.0, "beta": 5.0, "chi": -1.0}
+    res = identify_multiple_shooting(model, logs[0][0], fixed=FIXED, start=far, compile=False)
+    assert res.solver["success"], res.solver["reasons"]
+    for n in FREE:
+        k = res.names.index(n)
+        assert abs(res.values[k] - TRUE_OFF[n]) < 4 * res.std[k], n
 
 
 def test_agrees_with_levenberg_marquardt(model, logs):
