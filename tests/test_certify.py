@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from idkit import scenario as scenario_mod
-from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.certification.problem import CertificationProblem, RiccatiProblem, records_origin
 from idkit.certification.certify import box_leaves, certify, verify_box, verify_certificate
 from idkit.cli.main import main as idkit_main
 from idkit.certification.conditions import Condition
@@ -24,15 +24,63 @@ PROD = Condition("prod", "k1*k2 > 1", lambda v, o: v["k1"] * v["k2"] - 1, variab
 POS = Condition("pos", "k1 > 0", lambda v, o: v["k1"], variables=("k1",))
 
 
-def _problem(k1=2.0, k2=2.0, q=1.0, riccati=True):
-    ric = [RiccatiProblem("lqr", A2, -B2 @ B2.T, q * np.eye(2), closed_loop_B=B2, closed_loop_K=np.array([1.0, 2.0]))]
-    return CertificationProblem("toy", {"k1": k1, "k2": k2}, [PROD, POS], box_gains=("k1", "k2"),
-                                box_limits={"k1": (0.0, 10.0), "k2": (0.0, 10.0)}, riccati=ric if riccati else [])
+@dataclass(frozen=True)
+class _ToyDesign:
+    k1: float = 2.0
+    k2: float = 2.0
+    q: float = 1.0
+    riccati: bool = True
+    case: str = "lqr"
+    c: float = 0.0
+
+
+LOOSE = [Condition("strict", "k1 k2 > 1", lambda v, o: v["k1"] * v["k2"] - 1),
+         Condition("loose", "c >= 0", lambda v, o: v["c"], strict=False)]
+
+
+def _toy_certification(design, identified=None):
+    if design.case == "axis":
+        cc = 2 / 0.65**2 - 0.65 / 0.1
+        return CertificationProblem("toy", {"k1": design.k1, "k2": design.k2}, [PROD],
+                                    riccati=[RiccatiProblem("eq20", A2, cc * B2 @ B2.T, -2 * np.eye(2))])
+    if design.case == "loose":
+        return CertificationProblem(design="toy", point={"k1": design.k1, "k2": design.k2, "c": design.c},
+                                    conditions=LOOSE, box_gains=("k1", "k2"),
+                                    box_limits={"k1": (0.0, 10.0), "k2": (0.0, 10.0)})
+    ric = [RiccatiProblem("lqr", A2, -B2 @ B2.T, design.q * np.eye(2), closed_loop_B=B2,
+                          closed_loop_K=np.array([1.0, 2.0]))]
+    return CertificationProblem("toy", {"k1": design.k1, "k2": design.k2}, [PROD, POS], box_gains=("k1", "k2"),
+                                box_limits={"k1": (0.0, 10.0), "k2": (0.0, 10.0)},
+                                riccati=ric if design.riccati else [],
+                                extra={"identified": {k: list(v) for k, v in (identified or {}).items()}})
+
+
+def _register(mp):
+    mod = types.ModuleType("idkit_test_toy_scenario")
+    mod.NAME = "toy"
+    mod.Design = _ToyDesign
+    mod.runs = lambda design: []
+    mod.certification = records_origin("toy")(_toy_certification)
+    mp.setitem(sys.modules, mod.__name__, mod)
+    mp.setitem(scenario_mod.SCENARIOS, "toy", mod.__name__)
+    return mod
 
 
 @pytest.fixture(scope="module")
-def cert():
-    return certify(_problem())
+def toy_module():
+    mp = pytest.MonkeyPatch()
+    mod = _register(mp)
+    yield mod
+    mp.undo()
+
+
+def _problem(toy, **kw):
+    return toy.certification(_ToyDesign(**kw))
+
+
+@pytest.fixture(scope="module")
+def cert(toy_module):
+    return certify(_problem(toy_module))
 
 
 def test_certified_and_box_inside_analytic_set(cert):
@@ -64,7 +112,10 @@ def test_verify_box_rejects_infeasible_box():
 def test_verify_untampered_roundtrip(cert):
     again = json.loads(json.dumps(cert))
     assert verify_certificate(again) == []
-    assert verify_certificate(again, _problem()) == []
+    full = {"k1": 2.0, "k2": 2.0, "q": 1.0, "riccati": True, "case": "lqr", "c": 0.0}
+    assert again["scenario"] == "toy" and again["design_data"] == full
+    assert verify_certificate(again, design_data=full) == []
+    assert any("differs from the given design" in p for p in verify_certificate(again, design_data={**full, "k1": 2.5}))
 
 
 def test_tampered_P_fails(cert):
@@ -88,55 +139,35 @@ def test_tampered_verdict_fails(cert):
 
 def test_tampered_box_fails(cert):
     t = copy.deepcopy(cert)
-    t["gain_set"]["leaves"] = t["gain_set"]["leaves"][:-1]
     from idkit.certification.certify import canonical_hash
+    t["gain_set"]["leaves"] = [{"path": "0", "min_lower": 1.0, "min_lower_nonstrict": None}]  # half the box
     t["integrity"]["sha256"] = canonical_hash(t)
     assert any("tile" in p for p in verify_certificate(t))
+    t["gain_set"]["leaves"] = []
+    t["integrity"]["sha256"] = canonical_hash(t)
+    assert any("no pieces" in p for p in verify_certificate(t))
 
 
-def test_refuted_point_and_riccati_findings():
-    c = certify(_problem(k1=0.5, k2=1.0, q=-2.0), lmi=False)
+def test_refuted_point_and_riccati_findings(toy_module):
+    c = certify(_problem(toy_module, k1=0.5, k2=1.0, q=-2.0), lmi=False)
     assert c["verdict"] == "refuted"
     assert c["gain_set"]["box"] is None
     assert any("prod" in f and "fails" in f for f in c["findings"])
-    assert verify_certificate(c) == []
+    assert verify_certificate(json.loads(json.dumps(c))) == []
 
 
-def test_no_solution_riccati_is_refuted():
-    cc = 2 / 0.65**2 - 0.65 / 0.1
-    p = CertificationProblem("toy", {"k1": 2.0, "k2": 2.0}, [PROD],
-                             riccati=[RiccatiProblem("eq20", A2, cc * B2 @ B2.T, -2 * np.eye(2))])
-    c = certify(p, box=False)
+def test_no_solution_riccati_is_refuted(toy_module):
+    c = certify(_problem(toy_module, case="axis"), box=False)
     assert c["verdict"] == "refuted"
     assert c["riccati"][0]["hamiltonian_axis"]["on_axis"]
     assert any("bounds nothing" in f for f in c["findings"])
-    assert verify_certificate(c) == []
+    assert verify_certificate(json.loads(json.dumps(c))) == []
 
 
 # ------------------------------------------------------------------- CLI with a synthetic registered scenario
-@dataclass(frozen=True)
-class _ToyDesign:
-    k1: float = 2.0
-    k2: float = 2.0
-
-
-def _toy_certification(design, identified=None):
-    pt = {"k1": design.k1, "k2": design.k2}
-    return CertificationProblem("toy", pt, [PROD, POS], box_gains=("k1", "k2"),
-                                box_limits={"k1": (0.0, 10.0), "k2": (0.0, 10.0)},
-                                extra={"identified": {k: list(v) for k, v in (identified or {}).items()}})
-
-
 @pytest.fixture
-def toy_scenario(monkeypatch):
-    mod = types.ModuleType("idkit_test_toy_scenario")
-    mod.NAME = "toy"
-    mod.Design = _ToyDesign
-    mod.runs = lambda design: []
-    mod.certification = _toy_certification
-    monkeypatch.setitem(sys.modules, mod.__name__, mod)
-    monkeypatch.setitem(scenario_mod.SCENARIOS, "toy", mod.__name__)
-    return mod
+def toy_scenario(toy_module):
+    return toy_module
 
 
 def test_cli_exit_codes(tmp_path, toy_scenario):
@@ -169,16 +200,19 @@ def test_cli_exit_codes(tmp_path, toy_scenario):
     assert json.loads(out3.read_text())["extra"]["identified"] == {"m": [0.8, 1.2]}
 
 
-def test_non_strict_condition_at_zero_margin_verifies():
+def test_non_strict_condition_at_zero_margin_verifies(toy_module):
     # k1 k2 > 1 (strict) on the box, and c >= 0 (non-strict) holding with margin exactly 0:
     # the certificate must verify (a zero lower bound proves a non-strict condition)
-    conds = [Condition("strict", "k1 k2 > 1", lambda v, o: v["k1"] * v["k2"] - 1),
-             Condition("loose", "c >= 0", lambda v, o: v["c"], strict=False)]
-    prob = CertificationProblem(design="toy", point={"k1": 2.0, "k2": 2.0, "c": 0.0}, conditions=conds,
-                                box_gains=("k1", "k2"), box_limits={"k1": (0.0, 10.0), "k2": (0.0, 10.0)})
-    cert = json.loads(json.dumps(certify(prob)))
+    cert = json.loads(json.dumps(certify(_problem(toy_module, case="loose"))))
     assert cert["verdict"] == "certified" and cert["gain_set"]["verified"]
     assert verify_certificate(cert) == []
     bad = copy.deepcopy(cert)
     bad["gain_set"]["leaves"][0]["min_lower_nonstrict"] = -1e-3
-    assert verify_certificate(bad)
+    assert any("hash" in p for p in verify_certificate(bad))
+    # the stored bounds are informative only: with the hash recomputed the pieces are re-proved and verify
+    from idkit.certification.certify import canonical_hash
+    bad["integrity"]["sha256"] = canonical_hash(bad)
+    assert verify_certificate(bad) == []
+    # c slightly negative: the design point is refuted
+    neg = certify(_problem(toy_module, case="loose", c=-1e-12))
+    assert neg["verdict"] == "refuted"

@@ -43,14 +43,15 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from idkit.certification.problem import CertificationProblem, RiccatiProblem
-from idkit.certification.conditions import Condition, FLOAT, check_box, check_point
+from idkit.certification.conditions import Condition, FLOAT, check_box, check_point, exact_point
 from idkit.errors import CertificateError
 from idkit.jsonio import to_jsonable
 
-__all__ = ["certify", "verify_certificate", "verify_box", "find_box", "box_leaves", "plot_slices",
+__all__ = ["certify", "verify_certificate", "verify_box", "find_box", "box_leaves", "plot_slices", "riccati_data",
+           "exact_relative_residual", "closed_loop_check", "RICCATI_RTOL",
            "canonical_hash", "CERT_VERSION"]
 
-CERT_VERSION = 1
+CERT_VERSION = 2
 
 
 # ----------------------------------------------------------------------------------------------- helpers
@@ -107,32 +108,37 @@ def box_leaves(box: Mapping[str, Sequence[Any]], order: Sequence[str], path: str
     return cur
 
 
-def _eval_box(conds: Sequence[Condition], point: Mapping[str, Any], sub: Box
+def _eval_box(conds: Sequence[Condition], point: Mapping[str, Any], sub: Box, base: Mapping[str, Any] | None = None
               ) -> tuple[bool | None, dict[str, float | None], str]:
     """All conditions on one box.
 
-    Returns (True proved / False refuted somewhere / None), the smallest lower bound of the
-    strict (``> 0``) and of the non-strict (``>= 0``) margins (None when there is no such
-    condition), and the id of the worst condition.
+    Returns (True proved / False violated at a point of the box / None), the smallest lower
+    bound of the strict (``> 0``) and of the non-strict (``>= 0``) margins (None when there
+    is no such condition), and the id of the worst (or violated) condition.
     """
     worst: dict[str, float | None] = {"strict": None, "nonstrict": None}
     wid, state, lowest = "", True, math.inf
+    if base is None:
+        base = exact_point(point)
     for c in conds:
-        r = check_box(c, point, sub)
+        r = check_box(c, point, sub, base)
         key = "strict" if c.strict else "nonstrict"
         prev = worst[key]
         worst[key] = r.lower if prev is None else min(prev, r.lower)
-        if r.lower < lowest:
-            lowest, wid = r.lower, c.id
         if r.holds is False:
             return False, worst, c.id
+        if not r.lower >= lowest:
+            lowest, wid = r.lower, c.id
         if r.holds is None:
             state = None
+            if not wid:
+                wid = c.id
     return state, worst, wid
 
 
 def verify_box(conds: Sequence[Condition], point: Mapping[str, Any], box: Mapping[str, Sequence[Any]],
-               order: Sequence[str], *, max_depth: int = 12, max_leaves: int = 4096) -> dict[str, Any]:
+               order: Sequence[str], *, max_depth: int = 12, max_leaves: int = 4096,
+               base: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Prove every condition on ``box`` by interval bisection.
 
     Parameters
@@ -146,34 +152,43 @@ def verify_box(conds: Sequence[Condition], point: Mapping[str, Any], box: Mappin
         Split order of the box gains.
     max_depth, max_leaves : int
         Limits of the bisection.
+    base : mapping, optional
+        ``exact_point(point)`` when the caller has it.
 
     Returns
     -------
     dict
         ``verified`` (bool), ``leaves`` (list of ``{"path", "min_lower",
         "min_lower_nonstrict"}``: the smallest proved lower bound of the strict and of the
-        non-strict margins on the piece, None when there is no such condition),
-        ``reason`` and, on failure, the failing piece and condition.
+        non-strict margins on the piece, None when there is no such condition; informative
+        only, a verifier recomputes them), ``reason`` and, on failure, ``failed_condition``,
+        ``failed_path``, ``failed_box`` (the piece, exact rationals as text) and ``refuted``
+        (True when a point of that piece provably violates the condition, False when the
+        condition was only not proved at the depth limit).
     """
+    if base is None:
+        base = exact_point(point)
     leaves: list[dict[str, Any]] = []
     stack = [""]
     while stack:
         path = stack.pop()
         sub = box_leaves(box, order, path)
-        state, worst, wid = _eval_box(conds, point, sub)
+        state, worst, wid = _eval_box(conds, point, sub, base)
         if state is True:
             leaves.append({"path": path, "min_lower": worst["strict"], "min_lower_nonstrict": worst["nonstrict"]})
             if len(leaves) > max_leaves:
-                return {"verified": False, "leaves": [], "reason": f"more than {max_leaves} pieces needed"}
+                return {"verified": False, "leaves": [], "reason": f"more than {max_leaves} pieces needed",
+                        "failed_condition": None, "refuted": False}
             continue
+        piece = {g: [str(a), str(b)] for g, (a, b) in sub.items()}
         if state is False:
-            return {"verified": False, "leaves": [], "reason": f"condition {wid} is violated on the piece {path!r} "
-                                                                 f"(upper bound below 0)", "failed_condition": wid,
-                    "failed_path": path}
+            return {"verified": False, "leaves": [], "reason": f"condition {wid} is violated at a point of the piece "
+                                                                 f"{path!r}", "failed_condition": wid,
+                    "failed_path": path, "failed_box": piece, "refuted": True}
         if len(path) >= max_depth:
             return {"verified": False, "leaves": [], "reason": f"condition {wid} not proved on piece {path!r} at the "
                                                                f"depth limit {max_depth}", "failed_condition": wid,
-                    "failed_path": path}
+                    "failed_path": path, "failed_box": piece, "refuted": False}
         stack.append(path + "1")
         stack.append(path + "0")
     leaves.sort(key=lambda r: r["path"])
@@ -182,17 +197,20 @@ def verify_box(conds: Sequence[Condition], point: Mapping[str, Any], box: Mappin
 
 def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequence[str],
              limits: Mapping[str, tuple[float, float]] | None = None, *, search_depth: int = 12, search_leaves: int = 200,
-             iterations: int = 14, shrink: float = 0.005, passes: int = 2, span: float = 10.0) -> Box | None:
+             iterations: int = 14, shrink: float = 0.005, passes: int = 2, span: float = 10.0,
+             faces: list[dict[str, Any]] | None = None) -> Box | None:
     """Largest box around the design point found by coordinate ascent on the log-volume.
 
     First the largest cube (relative to ``|gain|``) is found by bisection on its
     scale, then each of the ``2d`` faces is pushed outwards by bisection, for
     ``passes`` sweeps.  The oracle is :func:`verify_box` with depth
     ``search_depth * d`` and at most ``search_leaves`` pieces (cheap,
-    conservative).  Finally every face is pulled back towards the point by
-    ``shrink`` times its distance, leaving a margin that keeps the final
-    verification cheap.  Faces never pass ``limits`` nor
-    ``span * |gain|`` from the point.
+    conservative); when a face moves, only the conditions that read its gain
+    are re-checked (the others were proved on a box that differs only in a gain
+    they do not read; the final verification checks every condition again).
+    Finally every face is pulled back towards the point by ``shrink`` times its
+    distance, leaving a margin that keeps the final verification cheap.  Faces
+    never pass ``limits`` nor ``span * |gain|`` from the point.
 
     Parameters
     ----------
@@ -216,6 +234,11 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
         Sweeps over the ``2d`` faces.
     span : float
         Largest distance of a face from the point, relative to ``|gain|`` (1 for a zero gain).
+    faces : list, optional
+        Filled with one record per face (``gain``, ``side``, ``bound_by``: ``"condition"``,
+        ``"search limit"``, ``"box limit"`` or ``"search budget"``, ``condition``,
+        ``beyond``: the face position that failed, ``refuted``, ``witness``: the piece of
+        the failing box on which a point violates the condition, when there is one).
 
     Returns
     -------
@@ -225,17 +248,25 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
         provable.  The caller verifies it again with the full budget.
     """
     limits = dict(limits or {})
+    base = exact_point(point)
     x = {g: float(point[g]) for g in gains}
     r = {g: abs(x[g]) if x[g] != 0 else 1.0 for g in gains}
-    cap_lo = {g: max(x[g] - span * r[g], float(limits.get(g, (-math.inf, math.inf))[0])) for g in gains}
-    cap_hi = {g: min(x[g] + span * r[g], float(limits.get(g, (-math.inf, math.inf))[1])) for g in gains}
+    lim_lo = {g: float(limits.get(g, (-math.inf, math.inf))[0]) for g in gains}
+    lim_hi = {g: float(limits.get(g, (-math.inf, math.inf))[1]) for g in gains}
+    cap_lo = {g: max(x[g] - span * r[g], lim_lo[g]) for g in gains}
+    cap_hi = {g: min(x[g] + span * r[g], lim_hi[g]) for g in gains}
+    reading = {g: [c for c in conds if not c.variables or g in c.variables] for g in gains}
 
     def make(lo: Mapping[str, float], hi: Mapping[str, float]) -> Box:
         return {g: (_short_decimal(lo[g], x[g]), _short_decimal(hi[g], x[g])) for g in gains}
 
+    def trial(lo: Mapping[str, float], hi: Mapping[str, float], only: str | None = None) -> dict[str, Any]:
+        cs = conds if only is None else reading[only]
+        return verify_box(cs, point, make(lo, hi), list(gains), max_depth=search_depth * len(gains),
+                          max_leaves=search_leaves, base=base)
+
     def ok(lo: Mapping[str, float], hi: Mapping[str, float]) -> bool:
-        return verify_box(conds, point, make(lo, hi), list(gains), max_depth=search_depth * len(gains),
-                          max_leaves=search_leaves)["verified"]
+        return trial(lo, hi)["verified"]
 
     def cube(s: float) -> tuple[dict[str, float], dict[str, float]]:
         lo = {g: max(x[g] - s * r[g], cap_lo[g]) for g in gains}
@@ -258,6 +289,7 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
             else:
                 s_bad = mid
     lo, hi = cube(s_ok)
+    why: dict[tuple[str, str], dict[str, Any]] = {}
     for _ in range(passes):
         for g in gains:
             for side in ("lo", "hi"):
@@ -266,15 +298,22 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
                 if cur == cap:
                     continue
                 good, bad = cur, cap
-                trial = dict(lo) if side == "lo" else dict(hi)
-                trial[g] = bad
-                if ok(trial, hi) if side == "lo" else ok(lo, trial):
+                tr = dict(lo) if side == "lo" else dict(hi)
+
+                def attempt(v: float) -> bool:
+                    tr[g] = v
+                    res = trial(tr, hi, g) if side == "lo" else trial(lo, tr, g)
+                    if not res["verified"]:
+                        why[(g, side)] = {"beyond": v, "condition": res.get("failed_condition"),
+                                          "refuted": bool(res.get("refuted")), "witness": res.get("failed_box")}
+                    return bool(res["verified"])
+
+                if attempt(bad):
                     good = bad
                 else:
                     for _ in range(iterations):
                         mid = 0.5 * (good + bad)
-                        trial[g] = mid
-                        if ok(trial, hi) if side == "lo" else ok(lo, trial):
+                        if attempt(mid):
                             good = mid
                         else:
                             bad = mid
@@ -282,14 +321,83 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
                     lo[g] = good
                 else:
                     hi[g] = good
+    if faces is not None:
+        faces.clear()
+        for g in gains:
+            for side in ("lo", "hi"):
+                cur = lo[g] if side == "lo" else hi[g]
+                cap = cap_lo[g] if side == "lo" else cap_hi[g]
+                lim = lim_lo[g] if side == "lo" else lim_hi[g]
+                rec: dict[str, Any] = {"gain": g, "side": "lower" if side == "lo" else "upper"}
+                if cur == cap:
+                    if cap == lim:
+                        rec.update(bound_by="box limit", limit=cap, condition=None,
+                                   note=f"the scenario's box limit {cap:g} for {g}; no condition binds before it")
+                    else:
+                        rec.update(bound_by="search limit", limit=cap, condition=None,
+                                   note=f"the search stops at {span:g} x |{g}| = {span * r[g]:g} from the design "
+                                        f"point; no condition binds up to {cap:g} (the set may extend further)")
+                else:
+                    w = why.get((g, side), {})
+                    if w.get("condition"):
+                        rec.update(bound_by="condition", condition=w["condition"], beyond=w["beyond"],
+                                   refuted=w["refuted"], witness=w["witness"] if w["refuted"] else None,
+                                   note=(f"{w['condition']} is violated at a point of the box with this face at "
+                                         f"{w['beyond']:.8g}" if w["refuted"] else
+                                         f"{w['condition']} is not provable on the box with this face at "
+                                         f"{w['beyond']:.8g} (search depth limit)"))
+                    else:
+                        rec.update(bound_by="search budget", condition=None, beyond=w.get("beyond"),
+                                   note="the search oracle ran out of pieces beyond this face")
+                faces.append(rec)
     lo = {g: lo[g] + shrink * (x[g] - lo[g]) for g in gains}
     hi = {g: hi[g] - shrink * (hi[g] - x[g]) for g in gains}
     return make(lo, hi)
 
 
 # ----------------------------------------------------------------------------------------------- riccati
+#: Largest exact relative residual ``||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F)`` of a
+#: rounded ``P`` accepted as a solution of the Riccati equation.
+RICCATI_RTOL = 1e-8
+
+
+def riccati_data(rp: RiccatiProblem) -> tuple[Any, Any, Any]:
+    """The exact rational ``A, M, Q`` of a Riccati problem (shortest round-trip decimals; ``M``, ``Q`` symmetrised)."""
+    from idkit.certification.exact import rationalize
+
+    return rationalize(rp.A), rationalize(rp.M, symmetric=True), rationalize(rp.Q, symmetric=True)
+
+
+def exact_relative_residual(exact: Mapping[str, Any]) -> float:
+    """Relative residual of an exact Riccati certificate, from its rational ``A, M, Q, P`` and exact ``||R||_F^2``."""
+    from idkit.certification.exact import to_fraction
+
+    A, M, Q, P = (np.array([[float(to_fraction(v)) for v in row] for row in exact[k]], dtype=float)
+                  for k in ("A", "M", "Q", "P"))
+    scale = sum(float(np.linalg.norm(X)) for X in (A.T @ P, P @ A, P @ M @ P, Q))
+    r = math.sqrt(float(to_fraction(exact["residual_frobenius2"])))
+    return r / scale if scale > 0 else (0.0 if r == 0 else math.inf)
+
+
+def closed_loop_check(rp: RiccatiProblem) -> dict[str, Any] | None:
+    """Exact Routh-Hurwitz test of ``A - B K^T`` when the problem names ``B`` and ``K`` (else None)."""
+    from idkit.certification.exact import exact_hurwitz, rationalize
+
+    if rp.closed_loop_B is None or rp.closed_loop_K is None:
+        return None
+    A = np.atleast_2d(np.asarray(rp.A, float))
+    B = np.asarray(rp.closed_loop_B, float).reshape(A.shape[0], -1)
+    K = np.asarray(rp.closed_loop_K, float).reshape(A.shape[0], -1)
+    Acl = A - B @ K.T
+    ex = exact_hurwitz(rationalize(Acl))
+    ex["matrix"] = "A - B K^T"
+    ex["data"] = [[str(Fraction(repr(float(v)))) for v in row] for row in Acl.tolist()]
+    ex["eigenvalues"] = [[float(z.real), float(z.imag)] for z in np.linalg.eigvals(Acl)]
+    return ex
+
+
 def _riccati_entry(rp: RiccatiProblem, *, lmi: bool) -> dict[str, Any]:
-    from idkit.certification.exact import exact_hurwitz, hamiltonian_axis_proof, rationalize, riccati_certificate
+    from idkit.certification.exact import hamiltonian_axis_proof, riccati_certificate
     from idkit.certification.riccati import solve_riccati
 
     sol = solve_riccati(rp)
@@ -299,24 +407,18 @@ def _riccati_entry(rp: RiccatiProblem, *, lmi: bool) -> dict[str, Any]:
         "residual": sol.residual, "relative_residual": sol.relative_residual, "reason": sol.reason,
         "P": None if sol.P is None else sol.P.tolist(), "solver": sol.to_dict(),
     }
-    axis = hamiltonian_axis_proof(rp.A, rp.M, rp.Q)
-    entry["hamiltonian_axis"] = axis
+    Aq, Mq, Qq = riccati_data(rp)
+    entry["hamiltonian_axis"] = hamiltonian_axis_proof(Aq, Mq, Qq)
     if sol.P is not None:
-        entry["exact"] = riccati_certificate(rp.A, rp.M, rp.Q, sol.P)
+        entry["exact"] = riccati_certificate(Aq, Mq, Qq, np.asarray(sol.P, float))
+        entry["exact_relative_residual"] = exact_relative_residual(entry["exact"])
         # the stored float P is the rounded rational one
         entry["P"] = [[float(Fraction(v)) for v in row] for row in entry["exact"]["P"]]
     else:
         entry["exact"] = None
-    if rp.closed_loop_B is not None and rp.closed_loop_K is not None:
-        A = np.atleast_2d(np.asarray(rp.A, float))
-        B = np.asarray(rp.closed_loop_B, float).reshape(A.shape[0], -1)
-        K = np.asarray(rp.closed_loop_K, float).reshape(A.shape[0], -1)
-        Acl = A - B @ K.T
-        ex = exact_hurwitz(rationalize(Acl))
-        ex["matrix"] = "A - B K^T"
-        ex["data"] = [[str(Fraction(repr(float(v)))) for v in row] for row in Acl.tolist()]
-        ex["eigenvalues"] = [[float(z.real), float(z.imag)] for z in np.linalg.eigvals(Acl)]
-        entry["gain_closed_loop"] = ex
+    gcl = closed_loop_check(rp)
+    if gcl is not None:
+        entry["gain_closed_loop"] = gcl
     if lmi:
         from idkit.certification.lmi import solve_lmi
 
@@ -328,7 +430,12 @@ def _riccati_entry(rp: RiccatiProblem, *, lmi: bool) -> dict[str, Any]:
 
 
 def _riccati_status(entry: Mapping[str, Any]) -> tuple[bool | None, str]:
-    """(True certified / False refuted / None inconclusive, sentence)."""
+    """(True certified / False refuted / None inconclusive, sentence), from the exact claims only.
+
+    The float solver's flags are not read: a rounded ``P`` counts as a solution when its exact
+    relative residual is at most :data:`RICCATI_RTOL`, it is proved positive definite and
+    ``A + M P`` is proved Hurwitz.
+    """
     eq = entry.get("equation", "?")
     ex = entry.get("exact")
     axis = entry.get("hamiltonian_axis") or {}
@@ -340,16 +447,16 @@ def _riccati_status(entry: Mapping[str, Any]) -> tuple[bool | None, str]:
                        f"stabilising solution exists")
     if ex is None:
         return None, f"{eq}: no solution found ({entry.get('reason')}), but no exact proof of non-existence"
-    if not entry.get("solution_exists"):
-        return None, f"{eq}: {entry.get('reason')}"
+    rres = entry.get("exact_relative_residual")
+    if not isinstance(rres, (int, float)) or not rres <= RICCATI_RTOL:
+        return None, f"{eq}: the rounded P is not a solution (exact relative residual {rres}, above {RICCATI_RTOL:g})"
     if not ex.get("closed_loop", {}).get("hurwitz"):
         return None, f"{eq}: A + M P is not proved Hurwitz for the rounded P"
     if not ex.get("P_positive_definite"):
         return False, (f"{eq}: the stabilising solution (unique) is not positive definite (exact LDL^T of the "
                        f"rounded P has a non-positive pivot)")
-    res = entry.get("residual")
-    res_s = f"{res:.3g}" if isinstance(res, (int, float)) else "n/a"
-    return True, f"{eq}: stabilising solution with P > 0 (exact), residual {res_s}, A + M P Hurwitz (exact)"
+    return True, (f"{eq}: stabilising solution with P > 0 (exact), exact relative residual {rres:.3g}, "
+                  f"A + M P Hurwitz (exact)")
 
 
 def _verdict(conditions: Sequence[Mapping[str, Any]], riccati: Sequence[Mapping[str, Any]]) -> str:
@@ -361,6 +468,22 @@ def _verdict(conditions: Sequence[Mapping[str, Any]], riccati: Sequence[Mapping[
     return "inconclusive"
 
 
+def _idkit_version() -> str:
+    from idkit import __version__
+
+    return __version__
+
+
+def _face_sentence(faces: Sequence[Mapping[str, Any]], box: Box) -> str:
+    parts = []
+    for f in faces:
+        g, side = f["gain"], f["side"]
+        v = box[g][0] if side == "lower" else box[g][1]
+        what = (f"{f['condition']}" if f["bound_by"] == "condition" else f["bound_by"])
+        parts.append(f"{g} {'>=' if side == 'lower' else '<='} {float(v):.6g} ({what})")
+    return "Faces of the box and what bounds them: " + "; ".join(parts) + "."
+
+
 # ----------------------------------------------------------------------------------------------- certify
 def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int | None = None, max_leaves: int = 4096,
             lmi: bool = True, plot_dir: str | Path | None = None) -> dict[str, Any]:
@@ -369,7 +492,9 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
     Parameters
     ----------
     problem : CertificationProblem
-        From the scenario's ``certification(design, identified)``.
+        From the scenario's ``certification(design, identified)``; its ``origin``
+        (scenario, design, identified ranges) is embedded so that
+        :func:`idkit.certification.verify.verify_certificate` can rebuild it.
     box : bool
         Search and verify a gain box (needs ``problem.box_gains``).
     max_depth, max_leaves : int
@@ -383,8 +508,9 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
     Returns
     -------
     dict
-        ``design, verdict, conditions, riccati, gain_set, findings, extra,
-        point, version, integrity`` (see the module docstring).
+        ``version, idkit_version, scenario, design_data, plant_parameters, identified,
+        design, verdict, conditions, riccati, gain_set, findings, extra, point, integrity``
+        (see the module docstring).
     """
     point = dict(problem.point)
     conds_out = []
@@ -415,7 +541,8 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
         if not all_hold:
             gain_set["reason"] = "some condition does not hold at the design point, so no box around it"
         else:
-            found = find_box(problem.conditions, point, list(problem.box_gains), problem.box_limits)
+            faces: list[dict[str, Any]] = []
+            found = find_box(problem.conditions, point, list(problem.box_gains), problem.box_limits, faces=faces)
             if max_depth is None:
                 max_depth = 16 * len(problem.box_gains)
             if found is None:
@@ -428,16 +555,26 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
                     "box_exact": {g: [str(lo), str(hi)] for g, (lo, hi) in found.items()},
                     "verified": vb["verified"], "reason": vb["reason"], "split_order": list(problem.box_gains),
                     "leaves": vb["leaves"], "max_depth": max_depth,
-                    "method": "arb interval evaluation (check_box) on a bisection tiling",
+                    "faces": faces,
+                    "method": "arb ball arithmetic on a bisection tiling: per piece, monotone gains fixed at their "
+                              "worst end (dual-number derivative enclosures), interval evaluation over the rest",
                     "note": "the box covers the scalar conditions; Riccati equations are certified at the point",
                 })
                 if vb["verified"]:
                     widths = ", ".join(f"{g} in [{float(lo):.6g}, {float(hi):.6g}]" for g, (lo, hi) in found.items())
                     findings.append(f"Every condition holds on the box {widths} (proved on {len(vb['leaves'])} "
-                                    f"pieces).")
+                                    f"pieces; bounds rounded to 6 digits here, exact in gain_set.box_exact).")
+                    findings.append(_face_sentence(faces, found))
     findings.extend(problem.findings)
+    origin = problem.origin
     cert: dict[str, Any] = {
-        "version": CERT_VERSION, "design": problem.design, "verdict": _verdict(conds_out, ric_out),
+        "version": CERT_VERSION, "idkit_version": _idkit_version(), "design": problem.design,
+        "scenario": origin.scenario if origin else None,
+        "design_data": origin.design if origin else None,
+        "plant_parameters": (origin.design.get("plant") if origin and isinstance(origin.design, Mapping) else None),
+        "identified": ({k: [lo, hi] for k, (lo, hi) in origin.identified.items()}
+                       if origin and origin.identified is not None else None),
+        "verdict": _verdict(conds_out, ric_out),
         "point": {k: (v if isinstance(v, str) else float(v)) for k, v in point.items()},
         "conditions": conds_out, "riccati": ric_out, "gain_set": gain_set, "findings": findings,
         "extra": dict(problem.extra),
@@ -450,149 +587,22 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
 
 
 # ----------------------------------------------------------------------------------------------- verify
-def _verify_leaves(gs: Mapping[str, Any]) -> list[str]:
-    problems: list[str] = []
-    leaves = gs.get("leaves") or []
-    if not leaves:
-        return ["gain_set is marked verified but stores no pieces"]
-    paths = [lf.get("path", None) for lf in leaves]
-    if any(not isinstance(p, str) or set(p) - {"0", "1"} for p in paths):
-        return ["gain_set pieces have malformed paths"]
-    if len(set(paths)) != len(paths):
-        problems.append("gain_set pieces repeat")
-    ps = sorted(paths)
-    for a, b in zip(ps, ps[1:]):
-        if b.startswith(a):
-            problems.append(f"gain_set pieces overlap ({a!r} is a prefix of {b!r})")
-            break
-    kraft = sum(Fraction(1, 2 ** len(p)) for p in paths)
-    if kraft != 1:
-        problems.append(f"gain_set pieces do not tile the box (Kraft sum {kraft})")
-    def _leaf_ok(lf: Mapping[str, Any]) -> bool:
-        strict, loose = lf.get("min_lower"), lf.get("min_lower_nonstrict")
-        if strict is None and loose is None:
-            return False
-        ok_s = strict is None or (isinstance(strict, (int, float)) and strict > 0)
-        ok_l = loose is None or (isinstance(loose, (int, float)) and loose >= 0)
-        return ok_s and ok_l
+def verify_certificate(cert: Mapping[str, Any], *, design_data: Mapping[str, Any] | None = None,
+                       source: str | None = None) -> list[str]:
+    """Re-derive a certificate from its embedded design (see :func:`idkit.certification.verify.verify_certificate`).
 
-    if any(not _leaf_ok(lf) for lf in leaves):
-        problems.append("a gain_set piece has a stored lower bound that does not prove its conditions "
-                        "(strict margins must be > 0, non-strict >= 0)")
-    return problems
-
-
-def verify_certificate(cert: Mapping[str, Any], problem: CertificationProblem | None = None) -> list[str]:
-    """Re-check a certificate from its contents alone (no re-solving).
-
-    Checks the content hash, recomputes every exact Riccati claim from the
-    stored rationals (positive-definiteness pivots, exact residual and its
-    bound, the strict inequality, the Routh-Hurwitz tests, the exact
-    imaginary-axis proof), checks that the float ``P`` matches the stored
-    rational one, that the box pieces tile the stored box exactly with
-    positive stored bounds, and that the verdict follows from the stored
-    claims.  With ``problem`` (the same scenario), the conditions are also
-    re-evaluated at the point and on every stored piece.
-
-    Returns
-    -------
-    list of str
-        Problems found; empty when the certificate re-verifies.
+    Parameters
+    ----------
+    cert : mapping
+        The parsed certificate.
+    design_data : mapping, optional
+        Canonical design data the embedded design must equal.
+    source : str, optional
+        File name for error messages.
     """
-    from idkit.certification.exact import check_riccati_certificate, exact_hurwitz, fmpq_matrix, hamiltonian_axis_proof
+    from idkit.certification.verify import verify_certificate as _verify
 
-    problems: list[str] = []
-    if not isinstance(cert, Mapping):
-        return ["certificate is not a JSON object"]
-    for key in ("design", "verdict", "conditions", "riccati", "gain_set", "findings", "integrity"):
-        if key not in cert:
-            problems.append(f"missing field {key!r}")
-    if problems:
-        return problems
-    integ = cert.get("integrity") or {}
-    try:
-        h = canonical_hash(cert)
-    except (TypeError, ValueError) as exc:
-        return [f"certificate cannot be hashed: {exc}"]
-    if integ.get("sha256") != h:
-        problems.append("content hash does not match (the certificate was modified)")
-    if cert["verdict"] not in ("certified", "refuted", "inconclusive"):
-        problems.append(f"unknown verdict {cert['verdict']!r}")
-    for c in cert["conditions"]:
-        lo, hi, holds, strict = c.get("lower"), c.get("upper"), c.get("holds"), c.get("strict", True)
-        if holds is True and not (isinstance(lo, (int, float)) and (lo > 0 if strict else lo >= 0)):
-            problems.append(f"condition {c.get('id')}: marked as holding but its stored lower bound is {lo}")
-        if holds is False and not (isinstance(hi, (int, float)) and (hi <= 0 if strict else hi < 0)):
-            problems.append(f"condition {c.get('id')}: marked as failing but its stored upper bound is {hi}")
-    for e in cert["riccati"]:
-        eq = e.get("equation", "?")
-        ex = e.get("exact")
-        if ex is not None:
-            problems += [f"{eq}: {p}" for p in check_riccati_certificate(ex)]
-            try:
-                Pq = [[float(Fraction(v)) for v in row] for row in ex["P"]]
-                if e.get("P") is None or not np.allclose(np.asarray(e["P"], float), Pq, rtol=1e-14, atol=0):
-                    problems.append(f"{eq}: stored P differs from the exact rational P")
-            except (KeyError, ValueError, TypeError, ZeroDivisionError):
-                problems.append(f"{eq}: exact P is malformed")
-            if e.get("positive_definite") is True and not ex.get("P_positive_definite"):
-                problems.append(f"{eq}: claims P > 0 but the exact check says otherwise")
-        elif e.get("P") is not None:
-            problems.append(f"{eq}: a P is stored without its exact certificate")
-        axis = e.get("hamiltonian_axis")
-        if axis is not None:
-            try:
-                again = hamiltonian_axis_proof(axis["A"], axis["M"], axis["Q"])
-                if again["on_axis"] != axis.get("on_axis") or again["q"] != axis.get("q"):
-                    problems.append(f"{eq}: imaginary-axis claim does not re-verify")
-                if ex is not None and (ex["A"] != axis["A"] or ex["M"] != axis["M"] or ex["Q"] != axis["Q"]):
-                    problems.append(f"{eq}: the exact certificate and the axis proof use different data")
-            except (KeyError, CertificateError, TypeError, ValueError) as exc:
-                problems.append(f"{eq}: imaginary-axis proof is malformed ({exc})")
-        gcl = e.get("gain_closed_loop")
-        if gcl is not None:
-            try:
-                if exact_hurwitz(fmpq_matrix(gcl["data"]))["hurwitz"] != gcl.get("hurwitz"):
-                    problems.append(f"{eq}: A - B K^T Hurwitz claim does not re-verify")
-            except (KeyError, CertificateError, TypeError, ValueError) as exc:
-                problems.append(f"{eq}: closed-loop data malformed ({exc})")
-    gs = cert["gain_set"]
-    if gs.get("verified"):
-        problems += _verify_leaves(gs)
-        try:
-            bx = {g: (Fraction(v[0]), Fraction(v[1])) for g, v in gs["box_exact"].items()}
-            for g, (lo, hi) in bx.items():
-                if not lo <= hi:
-                    problems.append(f"gain_set: empty interval for {g}")
-                if float(lo) != gs["box"][g][0] or float(hi) != gs["box"][g][1]:
-                    problems.append(f"gain_set: float box for {g} differs from the exact box")
-                pt = cert.get("point", {}).get(g)
-                if pt is not None and not (lo <= Fraction(pt) <= hi):
-                    problems.append(f"gain_set: the design point {g} = {pt} is outside the box")
-        except (KeyError, ValueError, TypeError, ZeroDivisionError) as exc:
-            problems.append(f"gain_set: malformed box ({exc})")
-            bx = None
-        if problem is not None and bx is not None and not problems:
-            order = gs.get("split_order") or list(bx)
-            for lf in gs["leaves"]:
-                sub = box_leaves(bx, order, lf["path"])
-                state, _, wid = _eval_box(problem.conditions, problem.point, sub)
-                if state is not True:
-                    problems.append(f"gain_set: condition {wid} not proved on piece {lf['path']!r}")
-                    break
-    if problem is not None:
-        stored = {c.get("id"): c for c in cert["conditions"]}
-        for c in problem.conditions:
-            r = check_point(c, problem.point)
-            if c.id not in stored:
-                problems.append(f"condition {c.id} missing from the certificate")
-            elif stored[c.id].get("holds") != r.holds:
-                problems.append(f"condition {c.id}: stored verdict {stored[c.id].get('holds')} but re-evaluation "
-                                f"gives {r.holds}")
-    expected = _verdict(cert["conditions"], cert["riccati"])
-    if cert["verdict"] != expected:
-        problems.append(f"verdict {cert['verdict']!r} does not follow from the stored claims ({expected!r})")
-    return problems
+    return _verify(cert, design_data=design_data, source=source)
 
 
 # ----------------------------------------------------------------------------------------------- plots

@@ -7,14 +7,37 @@ search a certified box, and any Riccati-like equations to solve and certify.
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from idkit.certification.conditions import Condition
 
-__all__ = ["RiccatiProblem", "CertificationProblem"]
+__all__ = ["RiccatiProblem", "CertificationProblem", "Origin", "records_origin"]
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Where a :class:`CertificationProblem` comes from, so a certificate can rebuild it.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario name (``scenario = "..."`` of the design file).
+    design : mapping
+        The complete validated design as canonical JSON-ready data
+        (:func:`idkit.design.design_to_dict`); ``parse_design(design, Design)``
+        rebuilds the same design.
+    identified : mapping or None
+        Identified parameter ranges ``{name: [lo, hi]}`` passed to ``certification``.
+    """
+
+    scenario: str
+    design: Mapping[str, Any]
+    identified: Mapping[str, tuple[float, float]] | None = None
 
 
 @dataclass(frozen=True)
@@ -66,6 +89,9 @@ class CertificationProblem:
     extra : mapping
         JSON-ready figures to include in the certificate (e.g. the largest
         admissible beta of 000).
+    origin : Origin or None
+        The scenario, design and identified ranges the problem was built from
+        (set by :func:`records_origin`); without it a certificate cannot be re-derived.
     """
 
     design: str
@@ -76,3 +102,43 @@ class CertificationProblem:
     riccati: list[RiccatiProblem] = field(default_factory=list)
     findings: list[str] = field(default_factory=list)
     extra: Mapping[str, Any] = field(default_factory=dict)
+    origin: Origin | None = None
+
+
+def _range(v: Any) -> tuple[float, float]:
+    """``(lo, hi)`` of an identified entry: a pair, a table with ``ci95``/``range``/``interval``, or a number."""
+    if isinstance(v, Mapping):
+        for key in ("ci95", "range", "interval"):
+            if key in v:
+                return float(v[key][0]), float(v[key][1])
+        return float(v["value"]), float(v["value"])
+    if isinstance(v, (tuple, list)):
+        return float(v[0]), float(v[1])
+    return float(v), float(v)
+
+
+def records_origin(scenario: str) -> Callable[[Callable[..., CertificationProblem]], Callable[..., CertificationProblem]]:
+    """Decorator for a scenario's ``certification(design, identified=None)``: attach its :class:`Origin`.
+
+    The returned problem carries the scenario name, the design as canonical
+    data and the identified ranges, so :func:`idkit.certification.certify.certify`
+    embeds them in the certificate and ``idkit verify`` can rebuild the problem
+    from the certificate alone.
+
+    Parameters
+    ----------
+    scenario : str
+        The scenario's ``NAME``.
+    """
+    from idkit.design import design_to_dict
+
+    def deco(fn: Callable[..., CertificationProblem]) -> Callable[..., CertificationProblem]:
+        @functools.wraps(fn)
+        def wrapper(design: Any, identified: Mapping[str, Any] | None = None) -> CertificationProblem:
+            prob = fn(design, identified=identified)
+            ident = None if identified is None else {str(k): _range(v) for k, v in identified.items()}
+            return dataclasses.replace(prob, origin=Origin(scenario, design_to_dict(design), ident))
+
+        return wrapper
+
+    return deco

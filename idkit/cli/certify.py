@@ -3,8 +3,10 @@
 ``idkit certify DESIGN.toml [--set table.key=value ...] [--params result.json] [--out cert.json] [--plots DIR]``
 exits 0 when certified, 1 when refuted or inconclusive, 2 on bad input.
 
-``idkit verify cert.json`` exits 0 when the certificate re-verifies from its
-contents alone, 1 otherwise.
+``idkit verify cert.json [--design FILE]`` exits 0 when the certificate re-verifies from its
+contents alone, 1 when it does not, and 2 when the file cannot be read or is
+not a certificate at all (not JSON, wrong JSON types).  The output paths
+(``--out``, ``--plots``) are checked before any work.
 """
 from __future__ import annotations
 
@@ -16,9 +18,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from idkit.errors import CertificateError, DataError, DesignError
-from idkit.jsonio import write_json_atomic
+from idkit.jsonio import check_output_file, read_json, write_json_atomic
 
-__all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic", "problem_from_design"]
+__all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic", "problem_from_design",
+           "design_data_from_file"]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,13 +36,7 @@ def load_identified(path: str | Path) -> dict[str, tuple[float, float]]:
     a fixed parameter (or one without ``ci95``) gives the degenerate interval ``(value, value)``.
     """
     p = str(path)
-    try:
-        with open(p) as fh:
-            data = json.load(fh)
-    except FileNotFoundError:
-        raise DataError("file not found", file=p) from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"not valid JSON: {exc}", file=p) from None
+    data = read_json(p, what="result file")
     params = data.get("parameters") if isinstance(data, dict) else None
     if not isinstance(params, dict) or not params:
         raise DataError("no 'parameters' table", file=p, column="parameters")
@@ -54,8 +51,10 @@ def load_identified(path: str | Path) -> dict[str, tuple[float, float]]:
                 lo, hi = v, v
             else:
                 lo, hi = float(ci[0]), float(ci[1])
-        except (KeyError, TypeError, ValueError, IndexError):
+        except (KeyError, TypeError, ValueError, IndexError, OverflowError):
             raise DataError("needs 'value' or 'ci95': [lo, hi]", file=p, column=name) from None
+        if any(isinstance(v, bool) for v in ([entry.get("value")] + (ci if isinstance(ci, list) else []))):
+            raise DataError("needs numbers, not true/false", file=p, column=name)
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
             raise DataError(f"bad interval [{lo}, {hi}]", file=p, column=name)
         out[name] = (lo, hi)
@@ -130,6 +129,9 @@ def _summary(cert: Mapping[str, Any], out: str) -> str:
     if gs.get("box"):
         box = ", ".join(f"{g} in [{lo:.6g}, {hi:.6g}]" for g, (lo, hi) in gs["box"].items())
         lines.append(f"  gain box ({'verified' if gs['verified'] else 'NOT verified'}): {box}")
+        for f in gs.get("faces") or []:
+            lines.append(f"    {f['gain']} {f['side']} face: {f['bound_by']}"
+                         + (f" {f['condition']}" if f.get("condition") else "") + f" ({f.get('note', '')})")
     elif gs.get("reason"):
         lines.append(f"  gain box: none ({gs['reason']})")
     for f in cert["findings"][:12]:
@@ -158,6 +160,13 @@ def certify_main(argv: list[str]) -> int:
     ap.add_argument("--no-box", action="store_true", help="skip the gain-box search")
     ap.add_argument("--no-lmi", action="store_true", help="skip the LMI form")
     args = ap.parse_args(argv)
+    check_output_file(args.out or str(Path(args.design).with_suffix(".cert.json")))  # before any work
+    if args.plots is not None and (not args.plots.strip() or (Path(args.plots).exists()
+                                                               and not Path(args.plots).is_dir())):
+        from idkit.errors import OutputError
+
+        raise OutputError("is empty or an existing file (a folder of plots is written here)", path=args.plots,
+                          option="--plots")
     identified = load_identified(args.params) if args.params else None
     from idkit.api import design_sets
 
@@ -173,24 +182,50 @@ def certify_main(argv: list[str]) -> int:
 
 
 def verify_main(argv: list[str]) -> int:
-    """``idkit verify cert.json``: 0 when the certificate re-verifies, 1 otherwise."""
+    """``idkit verify cert.json [--design FILE]``: 0 when the certificate re-verifies, 1 when not, 2 when malformed.
+
+    The problem is rebuilt from the design embedded in the certificate and
+    every claim is re-proved (:func:`idkit.certification.verify.verify_certificate`);
+    with ``--design FILE`` the embedded design must also equal that design file.
+    """
     from idkit.certification.certify import verify_certificate
 
-    ap = _Parser(prog="idkit verify", description="re-check a certificate from its contents alone")
+    ap = _Parser(prog="idkit verify", description="re-derive a certificate from its embedded design")
     ap.add_argument("cert")
+    ap.add_argument("--design", default=None, metavar="FILE",
+                    help="also check that the embedded design equals this design file")
     args = ap.parse_args(argv)
+    cert = read_json(args.cert, what="certificate")  # unreadable or not JSON: bad input, exit 2
+    design_data = design_data_from_file(args.design) if args.design else None
     try:
-        with open(args.cert) as fh:
-            cert = json.load(fh)
-    except FileNotFoundError:
-        raise DataError("file not found", file=args.cert) from None
-    except json.JSONDecodeError as exc:
-        raise CertificateError(f"{args.cert}: not valid JSON: {exc}") from None
-    problems = verify_certificate(cert)
+        problems = verify_certificate(cert, design_data=design_data, source=args.cert)
+    except (TypeError, KeyError, AttributeError, ValueError, IndexError, OverflowError) as exc:
+        # not even the shape of a certificate (wrong JSON types): bad input, exit 2
+        raise DataError(f"malformed certificate ({type(exc).__name__}: {' '.join(str(exc).split())[:100]})",
+                        file=args.cert) from None
     if problems:
         print(f"{args.cert}: certificate does NOT verify:")
         for p in problems:
             print(f"  - {p}")
         return 1
-    print(f"{args.cert}: certificate verifies (design {cert.get('design')}, verdict {cert.get('verdict')})")
+    print(f"{args.cert}: certificate verifies (design {cert.get('design')}, verdict {cert.get('verdict')}; "
+          f"re-derived from the embedded design{' = ' + args.design if args.design else ''})")
     return 0
+
+
+def design_data_from_file(path: str, overrides: list[str] | None = None) -> dict[str, Any]:
+    """The canonical data of a validated design file (what a certificate embeds as ``design_data``).
+
+    Parameters
+    ----------
+    path : str
+        The design file (TOML).
+    overrides : list of str, optional
+        ``table.key=value`` overrides (``--set``).
+    """
+    from idkit.design import design_to_dict
+    from idkit.jsonio import to_jsonable
+    from idkit.scenario import load_design
+
+    _, design = load_design(path, list(overrides or []))
+    return to_jsonable(design_to_dict(design))

@@ -25,7 +25,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.certification.problem import CertificationProblem, RiccatiProblem, records_origin
 from idkit.controller import Controller
 from idkit.controllers.do2020 import (A_CHAIN, B_CHAIN, IT2FNNSpec, compared_control1, conditions_control1, control1,
                                   passive, riccati_problem_control1)
@@ -508,6 +508,7 @@ def _compared_P(design: Any) -> np.ndarray:
     return checked_P(paper, adm)[0]
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: Any = None) -> CertificationProblem:
     """Conditions of control 1 at Table 1, and the Riccati-like equation (20) (Table 1 and admissible)."""
     t1 = design.table1

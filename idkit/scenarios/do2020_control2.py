@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.certification.problem import CertificationProblem, RiccatiProblem, records_origin
 from idkit.controller import Controller
 from idkit.controllers.do2020 import A_CHAIN, B_CHAIN, conditions_control2, control2, riccati_problem_control2
 from idkit.design import positive
@@ -108,6 +108,7 @@ def runs(design: Design) -> list[Run]:
     return road_runs(design, "proposed2", proposed, lambda: _compared_P(design))
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: Any = None) -> CertificationProblem:
     """Conditions of control 2 at Table 1, and the Riccati-like equation (41) (Table 1 and admissible)."""
     t1 = design.table1

@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 import casadi as ca
 
-from idkit.certification.problem import CertificationProblem
+from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.certification.conditions import FLOAT, check_point
 from idkit.controllers.ehs import (DBS_GAINS, ESTIMATES, IBS_GAINS, OBSERVER_GAINS, PID_GAINS, bound_terms, conditions,
                                dbs_controller, ibs_controller, pid_controller)
@@ -300,6 +300,7 @@ def parameter_box(identified: Mapping[str, Any] | None = None) -> tuple[dict[str
     return box, notes
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: Mapping[str, Any] | None = None) -> CertificationProblem:
     """004's conditions (k3, l3, v2, v3, chamber volumes) over the working range and a parameter box."""
     box, notes = parameter_box(identified)

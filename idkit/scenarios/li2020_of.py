@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idkit.errors import DesignError
-from idkit.certification.problem import CertificationProblem
+from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.certification.conditions import FLOAT
 from idkit.controllers.li2020 import largest_admissible, omega_radius, output_feedback, remark5_conditions
 from idkit.design import nonnegative, positive
@@ -136,6 +136,7 @@ def _observer_error(design: Design) -> dict[str, float]:
             "x2_tilde_sup": float(np.max(np.abs(res.signals["x2_tilde"])))}
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Remark 5 at the design point, the largest admissible ``beta``, and Omega of (55).
 

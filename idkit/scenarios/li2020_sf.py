@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from idkit.certification.problem import CertificationProblem
+from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.controllers.li2020 import remark4_conditions, state_feedback
 from idkit.design import positive
 from idkit.models.piezo_boucwen import theta_bound
@@ -94,6 +94,7 @@ def runs(design: Design) -> list[Run]:
     return scheme_runs(design, state_feedback, controller_gains(design), _initial(design), "li2020_sf")
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Remark 4 and the positivity of the gains at the design point (Theorem 1).
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from idkit.certification.problem import CertificationProblem
+from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.design import bounded, positive, step
 from idkit.controllers.sun2018 import build_controller, conditions
 from idkit.models.strict_feedback import build as build_plant
@@ -126,6 +126,7 @@ def runs(design: Design) -> list[Run]:
     return [_run(design)]
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Theorem 1's conditions at the design point; ``x*_10`` measured on the design's simulation."""
     from idkit.simulation.runner import simulate_run

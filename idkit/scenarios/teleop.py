@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from idkit.design import bounded, count, nonnegative, positive, step
-from idkit.certification.problem import CertificationProblem
+from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.certification.conditions import FLOAT
 from idkit.controllers import teleop as ctl
 from idkit.models.teleop_2dof import build as build_plant
@@ -270,6 +270,7 @@ def condition_point(design: Design) -> dict[str, float]:
     return v
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Conditions of (9)-(31) and (34)-(56) at the design point; rates and ultimate sets as figures."""
     from idkit.certification.conditions import Condition
