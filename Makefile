@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml | $(PY)
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/idkit run design/pipeline_ehs.toml --out out/demo
+	$(VENV)/bin/idkit run design/pipeline_ehs.toml --out out/demo --force
 
 test: $(STAMP)
 	$(PY) -m pytest -q

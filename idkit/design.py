@@ -81,7 +81,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     except RecursionError:
         raise DesignError("not valid TOML: nested too deeply", file=f) from None
     except ValueError as exc:  # e.g. an integer with more digits than Python converts
-        raise DesignError(f"not valid TOML: {exc}", file=f) from None
+        raise DesignError(f"not valid TOML: {str(exc).split(';')[0]}", file=f) from None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,7 +28,7 @@ import numpy as np
 
 from idkit.errors import DataError, OutputError
 
-__all__ = ["to_jsonable", "write_json_atomic", "staged_directory", "read_json", "check_output_file",
+__all__ = ["to_jsonable", "write_json_atomic", "write_text_atomic", "staged_directory", "read_json", "check_output_file",
            "check_output_dir", "file_mode", "MAX_JSON_BYTES"]
 
 #: Largest JSON input read (result files, certificates).
@@ -209,6 +209,22 @@ def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
         with os.fdopen(fd, "w") as fh:
             json.dump(to_jsonable(data), fh, indent=indent, allow_nan=False)
             fh.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (mode as :func:`file_mode`)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
+    try:
+        os.fchmod(fd, file_mode())
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
         os.replace(tmp, p)
     except BaseException:
         if os.path.exists(tmp):

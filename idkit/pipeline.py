@@ -22,6 +22,13 @@ PNG figures and ``report.md`` (and ``report.html``).  Paths inside the
 pipeline file are relative to the file.  Outputs are written into a temporary
 folder next to ``out`` and moved in at the end, so a failed run leaves no
 half-written report.
+
+Before the first step runs, every stage is checked: the pipeline and design
+files, the output folder (refused when it exists and is not empty, unless
+``force``), the log (read and validated once, so a bad cell in its last row is
+reported before any fitting), fixed and start values that contradict each
+other, and the memory of the nominal run and of the Monte Carlo against the
+budget (:mod:`idkit.simulation.budget`).
 """
 from __future__ import annotations
 
@@ -34,7 +41,7 @@ from typing import Any, Callable, Literal, Mapping
 
 
 from idkit.errors import DataError, DesignError
-from idkit.jsonio import staged_directory, write_json_atomic
+from idkit.jsonio import check_output_dir, staged_directory, write_json_atomic
 
 __all__ = ["Identify", "DesignRef", "Simulate", "MonteCarlo", "Report", "Pipeline", "PipelineResult",
            "load_pipeline", "run_pipeline", "intervals_from_result"]
@@ -198,7 +205,7 @@ def _set_dotted(data: dict[str, Any], dotted: str, values: Mapping[str, float], 
     node.update({k: float(v) for k, v in values.items()})
 
 
-def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None]) -> dict[str, Any]:
+def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: Any = None) -> dict[str, Any]:
     from idkit.identification.logs import read_log
     from idkit.identification.estimator import identify, make_dataset
     from idkit.models import resolve_model
@@ -208,7 +215,7 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None]) -> dic
     except TypeError as exc:
         raise DesignError(f"bad model options: {exc}", key="identify.options") from None
     path = _resolve(base, cfg.data)
-    lg = read_log(path, time_column=cfg.time_column)
+    lg = read_log(path, time_column=cfg.time_column) if lg is None else lg
     data = make_dataset(model, lg, dict(cfg.map) or None, cfg.hold)
     log(f"[1/4] identify {model.name} on {cfg.data}: {lg.n} samples, hold {data.hold}, "
         f"free {list(cfg.free) or 'all not fixed'}")
@@ -223,7 +230,8 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None]) -> dic
 
 def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = None, samples: int | None = None,
                  overrides: tuple[str, ...] | list[str] = (), progress: bool = True,
-                 log: Callable[[str], None] | None = None) -> PipelineResult:
+                 log: Callable[[str], None] | None = None, force: bool = False,
+                 max_memory: int | None = None) -> PipelineResult:
     """Run a pipeline file: identify, certify, simulate (nominal and Monte Carlo), report.
 
     Parameters
@@ -231,7 +239,8 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     path : str or Path
         Pipeline file (TOML).
     out : str or Path
-        Output folder (created; files in it are replaced).
+        Output folder, built beside its place and renamed into it (an existing
+        non-empty folder is refused unless ``force``, which replaces it whole).
     scheduler : str, optional
         Dask scheduler address for the Monte Carlo (``"local"``: start a
         LocalCluster; None: run in this process).
@@ -243,6 +252,10 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
         Progress bar of the Monte Carlo on stderr.
     log : callable, optional
         Receives one line per step (default: print to stderr).
+    force : bool
+        Replace an existing non-empty ``out``.
+    max_memory : int, optional
+        Memory budget [bytes] of the nominal run and the Monte Carlo (default half the RAM).
 
     Raises
     ------
@@ -267,6 +280,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     base = path.resolve().parent
     out = Path(out)
     timings: dict[str, float] = {}
+    check_output_dir(out, force=force)  # before any work
 
     # validate the design before the (long) identification
     from idkit.design import apply_overrides, parse_design, read_toml
@@ -284,9 +298,26 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     if not hasattr(mod, "certification"):
         raise DesignError(f"scenario {name!r} has no certification conditions", file=str(path), key="design.file")
 
+    # every stage checked before the first runs: the log, contradicting values, the sizes
+    from idkit.identification.logs import read_log
+    from idkit.simulation.budget import check_budget, estimate_run
+
+    log_data = read_log(_resolve(base, cfg.identify.data), time_column=cfg.identify.time_column)
+    both = sorted(set(cfg.identify.fixed) & set(cfg.identify.start))
+    if both:
+        raise DesignError(f"{both[0]!r} is both fixed and given a start value", file=str(path), key="identify.start")
+    _mc = cfg.montecarlo
+    _nom = RunSpec(design_data=design_data, label=cfg.design.run, t_final=cfg.simulate.t_final, file=design_file)
+    check_budget(estimate_run(_nom.build()), max_memory, what="the nominal run")
+    _mcs = RunSpec(design_data=design_data, label=cfg.design.run, file=design_file,
+                   t_final=_mc.t_final if _mc.t_final is not None else cfg.simulate.t_final)
+    _chunk = (_mc.chunk_size or math.ceil(_mc.samples / max(10, 4 * _mc.processes))) * _mc.processes
+    check_budget(estimate_run(_mcs.build(), samples=_mc.samples, chunk=_chunk, record=False), max_memory,
+                 what=f"the Monte Carlo ({_mc.samples} samples)")
+
     # 1. identify
     t0 = time.perf_counter()
-    ident = _step_identify(cfg.identify, base, _log)
+    ident = _step_identify(cfg.identify, base, _log, log_data)
     timings["identify_s"] = time.perf_counter() - t0
     intervals = intervals_from_result(ident)
     values = {k: v["value"] for k, v in ident["parameters"].items() if not v["fixed"]}
@@ -359,7 +390,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
 
     # 4. report (everything goes to a temp folder first)
     t0 = time.perf_counter()
-    with staged_directory(out, ".idkit-run-") as tmp:
+    with staged_directory(out, ".idkit-run-", force=force) as tmp:
         write_json_atomic(tmp / "identification.json", ident)
         write_json_atomic(tmp / "certificate.json", cert)
         write_json_atomic(tmp / "nominal_metrics.json", nm)

@@ -64,6 +64,10 @@ def describe_main(argv: list[str]) -> int:
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
     ap.add_argument("--tsv", help="write the parameter table as TSV")
     args = ap.parse_args(argv)
+    if args.tsv is not None:  # before any work
+        from idkit.jsonio import check_output_file
+
+        check_output_file(args.tsv, option="--tsv")
     from idkit.models import get_model
 
     try:
@@ -98,8 +102,8 @@ def describe_main(argv: list[str]) -> int:
         keys = list(rows[0]) if rows else []
         text = "\t".join(keys) + "\n" + "".join("\t".join(str(r[k]) for k in keys) + "\n" for r in rows)
         out = Path(args.tsv)
-        tmp = out.with_suffix(out.suffix + ".part")
-        tmp.write_text(text)
-        tmp.replace(out)
+        from idkit.jsonio import write_text_atomic
+
+        write_text_atomic(out, text)
         print(f"wrote {out}")
     return 1 if any(i.severity == "error" for i in issues) else 0

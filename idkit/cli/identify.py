@@ -33,7 +33,7 @@ from idkit.errors import DataError
 from idkit.identification.estimator import Dataset, identify, make_dataset, fit_initial_state
 from idkit.identification.baseline import format_baseline, online_baseline
 from idkit.identification.inputs import HOLDS
-from idkit.jsonio import to_jsonable
+from idkit.jsonio import check_output_file, file_mode, to_jsonable
 
 __all__ = ["identify_main", "predict_main", "parse_options", "write_atomic"]
 
@@ -99,10 +99,11 @@ def write_atomic(path: str | Path, write: Any, binary: bool = False) -> None:
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise DataError(f"output folder {folder} does not exist", file=str(path))
+    check_output_file(path)
+    folder.mkdir(parents=True, exist_ok=True)  # missing parents, as write_json_atomic
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=folder)
     try:
+        os.fchmod(fd, file_mode())  # 0644 with the usual umask, as the CSVs (mkstemp makes 0600)
         if binary == "path":
             os.close(fd)
             write(tmp)
@@ -148,9 +149,17 @@ def identify_main(argv: Sequence[str]) -> int:
     ap.add_argument("--allow-unidentifiable", action="store_true")
     ap.add_argument("--out", default="result.json")
     a = ap.parse_args(list(argv))
+    check_output_file(a.out)  # before any work
     model = _model(a.model, parse_options(a.option))
     fixed = _parse_values(a.fix, "--fix")
     start = _parse_values(a.start, "--start")
+    both = sorted(set(fixed) & set(start))
+    if both:
+        raise DataError(f"--fix {both[0]}=... and --start {both[0]}=... contradict each other: a fixed parameter "
+                        "has no start value")
+    freed = sorted(set(fixed) & set(a.free))
+    if freed:
+        raise DataError(f"--fix {freed[0]}=... and --free {freed[0]} contradict each other")
     mapping = parse_mapping(a.map)
     log = read_log(a.data, time_column=a.time_column)
     data = make_dataset(model, log, mapping, a.hold)
@@ -189,13 +198,9 @@ def _print_result(doc: dict[str, Any]) -> None:
 
 
 def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError:
-        raise DataError("file not found", file=path) from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"not a result file: {exc}", file=path) from None
+    from idkit.jsonio import read_json
+
+    doc = read_json(path, what="result file")
     params = doc.get("parameters") if isinstance(doc, dict) else None
     if not isinstance(params, dict):
         raise DataError("no 'parameters' table", file=path)
@@ -204,9 +209,20 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
         if n not in model.parameters:
             raise DataError(f"parameter {n!r} is not a parameter of model {model.name}", file=path)
         v = entry.get("value") if isinstance(entry, dict) else None
-        if not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-            raise DataError(f"parameter {n!r}: value missing or not a finite number", file=path)
-        vals[n] = float(v)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise DataError(f"value missing or not a number (got {type(v).__name__})", file=path,
+                            column=f"parameters.{n}.value")
+        try:
+            fv = float(v)
+        except OverflowError:
+            fv = math.inf
+        if not math.isfinite(fv):
+            raise DataError("value is not a finite number", file=path, column=f"parameters.{n}.value")
+        lo, hi = model.parameters[n].lower, model.parameters[n].upper
+        if not lo <= fv <= hi:
+            raise DataError(f"{fv:g} is outside the declared bounds [{lo:g}, {hi:g}] of {model.name}", file=path,
+                            column=f"parameters.{n}.value")
+        vals[n] = fv
     return vals, doc
 
 
@@ -223,15 +239,20 @@ def predict_main(argv: Sequence[str]) -> int:
     ap.add_argument("--no-fit-x0", action="store_true")
     ap.add_argument("--out", default="pred.json")
     a = ap.parse_args(list(argv))
+    check_output_file(a.out)  # before any work
+    check_output_file(str(Path(a.out).with_suffix(".png")))
     # model options: from the command line, else those recorded in result.json
     pre_opts = parse_options(a.option) if a.option is not None else None
     if pre_opts is None:
+        from idkit.jsonio import read_json
+
         try:
-            with open(a.params, encoding="utf-8") as fh:
-                recorded = json.load(fh).get("info", {}).get("options", {})
+            doc0 = read_json(a.params, what="result file")
+            info = doc0.get("info", {}) if isinstance(doc0, dict) else {}
+            recorded = info.get("options", {}) if isinstance(info, dict) else {}
             pre_opts = recorded if isinstance(recorded, dict) else {}
-        except Exception:
-            pre_opts = {}
+        except DataError:
+            pre_opts = {}  # _read_params reports the problem
     model = _model(a.model, pre_opts)
     vals, doc = _read_params(a.params, model)
     p = model.parameters.vector(vals)
@@ -243,6 +264,11 @@ def predict_main(argv: Sequence[str]) -> int:
     x0 = model.x0 if a.no_fit_x0 else fit_initial_state(model, data, p, substeps=ns)
     ol = OpenLoop(model, data.time, data.inputs, data.hold, ns)
     Y = ol.outputs(p, x0)
+    bad = np.nonzero(~np.all(np.isfinite(np.asarray(Y, dtype=float)), axis=1))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise DataError(f"the simulated outputs are not finite from t = {data.time[i]:g} (data row {i + 1}): an "
+                        "input or parameter value out of the model's working range", file=a.data)
     out: dict[str, Any] = {"model": model.name, "params": a.params, "data": a.data, "hold": data.hold,
                            "hold_reason": data.hold_reason, "substeps": ns, "x0": [float(v) for v in x0],
                            "x0_fitted": not a.no_fit_x0, "rmse": {}, "nrmse_percent": {}}

@@ -4,8 +4,13 @@ Runs identify -> certify -> simulate (nominal and Monte Carlo) -> report (see
 :mod:`idkit.pipeline`) and prints where the report is.  ``--scheduler
 tcp://host:8786`` runs the Monte Carlo on a Dask cluster (``--scheduler
 local`` starts a LocalCluster); the results are the same as the local run for
-the same seed.  Exit codes: 0 done, 2 bad input (one line naming the file and
-key), 3 unidentifiable parameters.
+the same seed.  Every stage is checked before the first one runs (the design,
+the log, the parameter names, the output folder, the memory of the nominal run
+and of the Monte Carlo).  ``DIR`` is built beside its final place and renamed
+into it; an existing non-empty ``DIR`` is refused unless ``--force``.  The
+scheduler address must be one you trust: Dask moves pickles, and a pickle can
+run code.  Exit codes: 0 done, 2 bad input (one line naming the file and key),
+3 unidentifiable parameters, 4 over the memory budget (docs/exit_codes.md).
 """
 from __future__ import annotations
 
@@ -33,12 +38,19 @@ def main(argv: Sequence[str]) -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="TABLE.KEY=VALUE",
                     help="override a pipeline value")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+    ap.add_argument("--max-memory", default=None, metavar="SIZE",
+                    help="refuse stages estimated above SIZE (4G, 500M; default half the RAM)")
     args = ap.parse_args(list(argv))
 
+    from idkit.jsonio import check_output_dir
     from idkit.pipeline import run_pipeline
+    from idkit.simulation.budget import parse_size
 
+    budget = parse_size(args.max_memory) if args.max_memory is not None else None
+    check_output_dir(args.out, force=args.force)
     res = run_pipeline(args.pipeline, args.out, scheduler=args.scheduler, samples=args.samples,
-                       overrides=args.sets, progress=not args.no_progress)
+                       overrides=args.sets, progress=not args.no_progress, force=args.force, max_memory=budget)
     print(f"report: {res.report}")
     html = res.report.with_suffix(".html")
     if html.exists():

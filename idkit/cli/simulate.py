@@ -3,13 +3,17 @@
 Writes ``DIR/metrics.json`` (one entry per controller run), ``DIR/trajectory.csv``
 (the first run, the paper's controller) and ``DIR/trajectory_<label>.csv`` for
 every run, and PNG plots.  With ``--gains cert.json`` the paper's controller is
-also run at every corner of the certificate's verified gain box.
+also run at every corner of the certificate's verified gain box.  ``DIR`` is
+built beside its final place and renamed into it: an existing non-empty
+``DIR`` is refused unless ``--force`` (which replaces it whole), and every run
+is sized first against ``--max-memory`` (exit code 4 when over).
 """
 from __future__ import annotations
 
 import argparse
 import itertools
 import json
+import math
 import os
 import shutil
 from dataclasses import replace
@@ -30,16 +34,25 @@ def _outputs(result: Any) -> dict[str, np.ndarray]:
 
 def box_corner_runs(run: Any, cert_path: str) -> list[Any]:
     """Runs of ``run``'s controller at the corners of a certificate's gain box."""
+    from idkit.jsonio import read_json
+
+    cert = read_json(cert_path, what="certificate")
     try:
-        cert = json.loads(Path(cert_path).read_text())
         box = cert["gain_set"]["box"]
-    except FileNotFoundError:
-        raise DataError("file not found", file=cert_path) from None
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (KeyError, TypeError) as exc:
         raise DataError(f"not a certificate with gain_set.box ({exc})", file=cert_path) from None
     if not box:
         return []
+    if not isinstance(box, dict):
+        raise DataError("gain_set.box is not a table of gain intervals", file=cert_path, column="gain_set.box")
+    for n, iv in box.items():
+        if not (isinstance(iv, list) and len(iv) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                              and math.isfinite(v) for v in iv) and iv[0] <= iv[1]):
+            raise DataError("needs [lo, hi] with finite numbers lo <= hi", file=cert_path, column=f"gain_set.box.{n}")
     names = sorted(box)
+    if len(names) > 12:
+        raise DataError(f"gain box has {len(names)} gains: 2^{len(names)} corners is too many to run (at most 12)",
+                        file=cert_path, column="gain_set.box")
     unknown = [n for n in names if n not in run.controller.gains and n not in run.plant.parameters]
     if unknown:
         raise DataError(f"gain {unknown[0]!r} is not a gain of {run.controller.name}", file=cert_path)
@@ -63,17 +76,26 @@ def main(argv: list[str]) -> int:
                     help="with --params: also run at every corner of the identified 95 %% intervals")
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+    ap.add_argument("--max-memory", default=None, metavar="SIZE",
+                    help="refuse runs estimated above SIZE (4G, 500M; default half the RAM)")
     args = ap.parse_args(argv)
 
+    from idkit.jsonio import check_output_dir
     from idkit.scenario import load_design
+    from idkit.simulation.budget import check_budget, estimate_run, parse_size
     from idkit.simulation.runner import simulate_run
 
+    budget = parse_size(args.max_memory) if args.max_memory is not None else None
+    check_output_dir(args.out, force=args.force)  # before any work
     from idkit.api import design_sets, identified_runs
 
     mod, design = load_design(args.design, design_sets(args.design, args.set, args.params))
     runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners)
     if args.gains:
         runs += box_corner_runs(runs[0], args.gains)
+    for run in runs:  # sized before the first one runs
+        check_budget(estimate_run(run), budget, what=f"run {run.label}")
     results = []
     for run in runs:
         res = simulate_run(run, compile=False if args.no_compile else None)
@@ -88,7 +110,7 @@ def main(argv: list[str]) -> int:
         viol = [c["name"] for c in m["constraints"] if c["violated"]]
         print(f"{run.label:>14}: {errs}; constraints violated: {viol or 'none'}; {m['wall_s']:.2f} s")
     out = Path(args.out)
-    with staged_directory(out, ".idkit-sim-") as tmp:
+    with staged_directory(out, ".idkit-sim-", force=args.force) as tmp:
         metrics = {"design": os.path.abspath(args.design), "scenario": mod.NAME, "overrides": args.set,
                    "runs": {run.label: res.metrics for run, res in results}}
         write_json_atomic(tmp / "metrics.json", metrics, indent=2)

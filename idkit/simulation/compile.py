@@ -4,13 +4,25 @@
 ``cc -O2`` into a cache directory keyed by the code's hash, and loads it with
 ``casadi.external``.  Without a compiler (or when compilation fails) the
 function is returned as it is and runs in CasADi's virtual machine.
+
+The cache cannot poison a run: every library is stored with a SHA-256
+checksum beside it (``<lib>.so.sha256``), and before a cached library is
+loaded the checksum, the owner (the current user) and the permissions (not
+group- or world-writable, for the library, its checksum and the cache folder;
+no symbolic links) are checked.  A library that fails any check (truncated,
+overwritten, planted) is removed and compiled again, with a one-line warning
+on stderr; a cache folder that is not safe is not used at all (the functions
+then run in CasADi's virtual machine, also with a warning).
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
+import stat
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -34,8 +46,100 @@ def cache_dir() -> Path:
     """Directory of compiled libraries (``$IDKIT_CACHE`` or ``~/.cache/idkit``)."""
     root = os.environ.get("IDKIT_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "idkit")
     p = Path(root)
-    p.mkdir(parents=True, exist_ok=True)
+    p.mkdir(parents=True, exist_ok=True, mode=0o755)
     return p
+
+
+@functools.lru_cache(maxsize=64)
+def _warn(message: str) -> None:
+    """One line on stderr, once per message and process."""
+    print(f"idkit: warning: {message}", file=sys.stderr, flush=True)
+
+
+def _unsafe(path: Path, what: str) -> str | None:
+    """Why ``path`` may not be trusted (a link, another owner, group/world-writable), or None."""
+    try:
+        st = os.lstat(path)
+    except OSError as exc:
+        return f"{what} cannot be read ({exc.strerror})"
+    if stat.S_ISLNK(st.st_mode):
+        return f"{what} is a symbolic link"
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"{what} is owned by uid {st.st_uid}, not by the current user"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"{what} is writable by group or others (mode {stat.S_IMODE(st.st_mode):o})"
+    return None
+
+
+def _usable_cache() -> Path | None:
+    """The cache folder when it is safe to load from, else None (with a warning)."""
+    d = cache_dir()
+    problem = _unsafe(d, f"cache folder {d}")
+    if problem:
+        _warn(f"{problem}; not using the compile cache (running in CasADi's virtual machine)")
+        return None
+    return d
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _sidecar(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _load_cached(lib: Path) -> bool:
+    """Whether the cached ``lib`` may be loaded: present, safe and matching its checksum.
+
+    A library that exists but fails a check is removed (with its checksum) so that it is
+    compiled again, and a one-line warning says why.
+    """
+    if not os.path.lexists(lib):
+        return False
+    side = _sidecar(lib)
+    if not os.path.lexists(side):  # never stored by idkit (or stored before checksums): build it again, quietly
+        problem: str | None = "has no checksum"
+    else:
+        problem = _unsafe(lib, "library") or _unsafe(side, "its checksum file")
+    if problem is None:
+        try:
+            recorded = side.read_text(encoding="ascii").split()[0]
+        except (OSError, UnicodeDecodeError, IndexError):
+            recorded = ""
+        if recorded != _digest(lib):
+            problem = "does not match its recorded checksum (truncated or overwritten)"
+    if problem is None:
+        return True
+    if problem != "has no checksum":
+        _warn(f"cached library {lib.name}: {problem}; compiling it again")
+    for f in (lib, side):
+        try:
+            os.unlink(f)
+        except FileNotFoundError:
+            pass
+    return False
+
+
+def _store_cached(built: Path, lib: Path) -> None:
+    """Copy a freshly built library into the cache with its checksum (each by a rename)."""
+    part = lib.with_name(f"{lib.name}.{os.getpid()}.part")
+    side_part = lib.with_name(f"{lib.name}.sha256.{os.getpid()}.part")
+    try:
+        shutil.copyfile(built, part)
+        os.chmod(part, 0o755)
+        side_part.write_text(f"{_digest(part)}  {lib.name}\n", encoding="ascii")
+        os.chmod(side_part, 0o644)
+        os.replace(part, lib)
+        os.replace(side_part, _sidecar(lib))
+    finally:
+        for f in (part, side_part):
+            if f.exists():
+                f.unlink()
 
 
 def _cached_library(fn: ca.Function, tag: str, flags: tuple[str, ...], *, header: bool = False,
@@ -63,17 +167,18 @@ def _cached_library(fn: ca.Function, tag: str, flags: tuple[str, ...], *, header
         code = b"".join(Path(tmp, f).read_bytes() for f in sources)
         all_flags = (*flags, *extra_flags)
         key = hashlib.sha256(code + " ".join(all_flags).encode() + ca.__version__.encode()).hexdigest()[:24]
-        lib = cache_dir() / f"{name}{tag}_{key}.so"
-        if lib.exists():
+        folder = _usable_cache()
+        if folder is None:
+            return None, False
+        lib = folder / f"{name}{tag}_{key}.so"
+        if _load_cached(lib):
             return lib, True
         out = Path(tmp, "lib.so")
         proc = subprocess.run([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"], cwd=tmp,
                               capture_output=True, text=True)
         if proc.returncode != 0:
             return None, False
-        part = lib.with_suffix(f".{os.getpid()}.part")
-        shutil.copyfile(out, part)
-        os.replace(part, lib)
+        _store_cached(out, lib)
     return lib, False
 
 
@@ -89,8 +194,12 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O2",)) -> tuple[ca.
     lib, hit = _cached_library(fn, "", flags)
     if lib is None:
         return fn, {"compiled": False, "compile_s": time.perf_counter() - t0, "cache_hit": False}
-    return ca.external(fn.name(), str(lib)), {"compiled": True, "compile_s": time.perf_counter() - t0,
-                                              "cache_hit": hit}
+    try:
+        ext = ca.external(fn.name(), str(lib))
+    except RuntimeError as exc:  # a library that passed its checks but does not load
+        _warn(f"cannot load {lib.name} ({' '.join(str(exc).split())[:120]}); running in CasADi's virtual machine")
+        return fn, {"compiled": False, "compile_s": time.perf_counter() - t0, "cache_hit": False}
+    return ext, {"compiled": True, "compile_s": time.perf_counter() - t0, "cache_hit": hit}
 
 
 _PAR_TEMPLATE = r"""
@@ -234,8 +343,11 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
     if cc is None:
         return None, False
     key = hashlib.sha256(key_material + repr((flags, optional_flags, cc, ca.__version__)).encode()).hexdigest()[:24]
-    lib = cache_dir() / f"{stem}_{key}.so"
-    if lib.exists():
+    folder = _usable_cache()
+    if folder is None:
+        return None, False
+    lib = folder / f"{stem}_{key}.so"
+    if _load_cached(lib):
         return lib, True
     with tempfile.TemporaryDirectory() as tmp:
         sources = write_sources(Path(tmp))
@@ -247,7 +359,5 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
                 break
         else:
             return None, False
-        part = lib.with_suffix(f".{os.getpid()}.part")
-        shutil.copyfile(out, part)
-        os.replace(part, lib)
+        _store_cached(out, lib)
     return lib, False

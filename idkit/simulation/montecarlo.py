@@ -430,6 +430,26 @@ def _merge(parts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _exit_with_parent(parent: int) -> None:
+    """Worker initializer: end this process when its parent is gone (killed, or SIGTERM without clean-up)."""
+    import os
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(143)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _stop_workers(ex: Any) -> None:
+    """Cancel what is queued and end the worker processes now (Ctrl-C, SIGTERM, an error)."""
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in list((getattr(ex, "_processes", None) or {}).values()):
+        proc.terminate()
+
+
 def _chunk_size(n: int, chunk_size: int | None, parts: int) -> int:
     if chunk_size is not None:
         return int(chunk_size)
@@ -471,15 +491,22 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=processes, mp_context=multiprocessing.get_context("spawn")) as ex:
-            futs = {}
-            for i, (a, b) in enumerate(bounds):
-                ch = samples.chunk(a, b)
-                futs[ex.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads)] = i
-            for fut in as_completed(futs):
-                i = futs[fut]
-                parts[i] = fut.result()
-                bar.update(bounds[i][1] - bounds[i][0])
+        import os
+
+        with ProcessPoolExecutor(max_workers=processes, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_exit_with_parent, initargs=(os.getpid(),)) as ex:
+            try:
+                futs = {}
+                for i, (a, b) in enumerate(bounds):
+                    ch = samples.chunk(a, b)
+                    futs[ex.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads)] = i
+                for fut in as_completed(futs):
+                    i = futs[fut]
+                    parts[i] = fut.result()
+                    bar.update(bounds[i][1] - bounds[i][0])
+            except BaseException:  # workers end with their parent (Ctrl-C, SIGTERM, a failed chunk)
+                _stop_workers(ex)
+                raise
         backend = f"local ({processes} processes)"
     else:
         run = spec.build() if isinstance(spec, RunSpec) else spec
