@@ -461,7 +461,12 @@ def identify_multiple_shooting(
         if progress is not None:
             progress(f"identify: multiple shooting, IPOPT on {zinit.size} variables, {n_cont} continuity "
                      f"constraints ({sum(lg.K for lg in logs)} nodes), {hessian} Hessian")
-        sol = solver(x0=zinit, lbx=lbz_v, ubx=ubz_v, lbg=lbg, ubg=ubg, p=wv)
+        try:
+            sol = solver(x0=zinit, lbx=lbz_v, ubx=ubz_v, lbg=lbg, ubg=ubg, p=wv)
+        except RuntimeError as exc:  # an evaluation error inside IPOPT: report it as a failed solve
+            msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            return np.full(zinit.size, np.nan), {"ipopt_status": f"error: {msg}", "ipopt_success": False,
+                                                 "iterations": 0, "timing": {}}
         st = solver.stats()
         if progress is not None:
             progress(f"  IPOPT: {st.get('return_status')} after {st.get('iter_count')} iterations")
@@ -505,7 +510,8 @@ def identify_multiple_shooting(
     theta = theta_of(zk) if finite else theta_ss.copy()
     p_hat = prob.params(theta)
     prob.set_x0_bounds(p_hat)
-    ms_reasons: list[str] = []
+    ms_reasons: list[str] = [] if finite else [
+        f"IPOPT returned no finite point ({sinfo['ipopt_status']}); the values reported are the start values"]
     max_defect = gap = dec = math.inf
     r, J = prob.eval(theta, True)
     if finite and np.all(np.isfinite(r)) and np.all(np.isfinite(J)):
