@@ -422,6 +422,15 @@ def check_box_plain(cond: Condition, point: Mapping[str, float], box: Mapping[st
     The reference that :func:`check_box` refines; ``lower``/``upper`` enclose
     the margin's range over the box, ``holds`` is False only when it is
     negative on the whole box.
+
+    Parameters
+    ----------
+    cond : Condition
+        The condition.
+    point : mapping
+        Values of every variable (those in ``box`` are replaced by intervals).
+    box : mapping
+        ``gain -> (lo, hi)``, taken exactly.
     """
     avals: dict[str, Any] = {k: _exact(v) for k, v in point.items()}
     for k, (lo, hi) in box.items():

@@ -54,7 +54,7 @@ from typing import Any, Mapping
 import casadi as ca
 import numpy as np
 
-from idkit.certification.problem import CertificationProblem, RiccatiProblem
+from idkit.certification.problem import CertificationProblem, RiccatiProblem, records_origin
 from idkit.design import one_of, positive
 from idkit.errors import DesignError, SolverError
 from idkit.references import ReferenceSpec, csv_reference
@@ -432,6 +432,7 @@ def _lyapunov(label: str, Acl: np.ndarray, text: str) -> RiccatiProblem:
                           closed_loop_B=np.zeros((n, 1)), closed_loop_K=np.zeros((n, 1)))
 
 
+@records_origin(NAME)
 def certification(design: Design, identified: Mapping[str, tuple[float, float]] | None = None
                   ) -> CertificationProblem:
     """Exact closed-loop Hurwitz (and the LQR Riccati certificate) at the operating point and the interval corners.
