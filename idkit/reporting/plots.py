@@ -1,4 +1,14 @@
-"""Standard plots of a closed-loop run (PNG files, drawn without pyplot)."""
+"""Standard plots of closed-loop runs (PNG files, bare matplotlib Figures, no pyplot).
+
+:func:`plot_runs` writes the figures of ``idkit simulate``; :func:`plot_result`
+draws one :class:`~idkit.simulation.runner.SimulationResult` (states grouped by
+unit, one panel per unit) for notebooks.  Rules shared by every figure
+(:mod:`idkit.reporting.style`): a title naming the run, axis labels with the
+units the plant and controller declare (:func:`idkit.reporting.units.run_units`),
+legends outside the axes, each constraint drawn as a labelled limit line with
+the times it is exceeded shaded and the worst value named, and the transient
+window (excluded from ``tracking_max_after_transient``) shaded grey.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,14 +16,105 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from idkit.simulation.runner import SimulationResult
+from idkit.reporting.style import group_by_unit, legend_outside, new_figure, save_png, true_intervals
+from idkit.reporting.units import label, run_units
 
-__all__ = ["plot_runs"]
+__all__ = ["plot_runs", "plot_result", "draw_time_panel"]
+
+_MAX_CONTROLLER_PANELS = 8
 
 
-def plot_runs(results: Sequence[SimulationResult], outputs: dict[str, dict[str, np.ndarray]],
-              references: Sequence[str], limits: dict[str, float], out_dir: str | Path) -> list[Path]:
-    """Write output-vs-reference, tracking-error, control-input, constrained-signal and state plots.
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def draw_time_panel(ax: Any, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], *, unit: str | None,
+                    ylabel: str, limits: Mapping[str, float] | None = None, transient: float | None = None,
+                    dashed: Sequence[tuple[str, np.ndarray, np.ndarray]] = ()) -> list[str]:
+    """Draw curves against time on ``ax`` with limits, violations and the transient window.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+        Where to draw.
+    curves : sequence of (label, t, y)
+        Solid curves; a label that is a key of ``limits`` is checked against it.
+    unit : str or None
+        Unit of every curve (shown on the y label).
+    ylabel : str
+        Quantity name of the y axis.
+    limits : mapping, optional
+        ``curve key -> limit``: ``+-limit`` drawn as labelled red lines; where
+        ``|y| > limit`` the curve is overdrawn in red and the times shaded.
+        A curve's key is its label up to the first ``" ("``.
+    transient : float, optional
+        Transient window ``[0, transient]`` shaded grey.
+    dashed : sequence of (label, t, y)
+        Curves drawn dashed black (references).
+
+    Returns
+    -------
+    list of str
+        One sentence per violated limit (``"x2: max |x2| = 1.83 > 1.5"``).
+    """
+    limits = dict(limits or {})
+    notes: list[str] = []
+    t_end = max((float(t[-1]) for _, t, _ in list(curves) + list(dashed) if len(t)), default=None)
+    if transient and t_end is not None:
+        ax.axvspan(0.0, min(transient, t_end), color="0.88", lw=0, zorder=0, label=f"transient (0-{transient:g} s, not in max |e|)")
+    for lab, t, y in dashed:
+        ax.plot(t, y, "k--", lw=1.0, label=lab)
+    shaded = False
+    by_limit: dict[float, list[str]] = {}
+    for lab, _, _ in curves:
+        key = lab.split(" (")[0]
+        if key in limits and key not in by_limit.setdefault(float(limits[key]), []):
+            by_limit[float(limits[key])].append(key)
+    for lim, keys in by_limit.items():
+        for s in (-1, 1):
+            ax.axhline(s * lim, color="tab:red", ls=":", lw=1.2,
+                       label=f"limit |{'|, |'.join(keys)}| <= {_fmt(lim)}"
+                       + (f" {unit}" if unit and unit != "-" else "") if s > 0 else None)
+    for lab, t, y in curves:
+        ax.plot(t, y, lw=1.1, label=lab)
+        key = lab.split(" (")[0]
+        if key in limits:
+            lim = float(limits[key])
+            over = np.abs(np.asarray(y, dtype=float)) > lim
+            if over.any():
+                worst = float(np.nanmax(np.abs(y)))
+                ax.plot(t, np.where(over, y, np.nan), color="tab:red", lw=2.2,
+                        label=f"{key} violates the limit (max {_fmt(worst)})")
+                for a, b in true_intervals(over, t):
+                    ax.axvspan(a, max(b, a + 1e-12), color="tab:red", alpha=0.12, lw=0,
+                               label=None if shaded else "time over the limit")
+                    shaded = True
+                notes.append(f"{key}: max |{key}| = {_fmt(worst)} > {_fmt(lim)}")
+    ax.set_ylabel(label(ylabel, unit))
+    ax.grid(True, alpha=0.3)
+    legend_outside(ax)
+    return notes
+
+
+def _title(results: Sequence[Any], runs: Sequence[Any] | None, what: str) -> str:
+    labels = ", ".join(r.label for r in results)
+    if runs:
+        r0 = runs[0]
+        return f"{what}: {r0.plant.name} plant, runs {labels}"
+    return f"{what}: runs {labels}"
+
+
+def plot_runs(results: Sequence[Any], outputs: dict[str, dict[str, np.ndarray]],
+              references: Sequence[str], limits: dict[str, float], out_dir: str | Path, *,
+              runs: Sequence[Any] | None = None, units: Mapping[str, str] | None = None) -> list[Path]:
+    """Write outputs-vs-references, tracking-error, input, constrained-signal and state plots.
+
+    Files: ``outputs.png``, ``tracking_error.png`` (when the runs have
+    tracking errors), ``control_input.png``, ``constrained_signals.png`` (limited
+    signals that are neither states nor inputs), ``states.png`` (every plant
+    state, one panel per unit and magnitude) and ``controller_states.png``
+    (controller states; at most 8 panels, the title says how many are left out
+    and that ``trajectory.csv`` has them all).
 
     Parameters
     ----------
@@ -24,76 +125,137 @@ def plot_runs(results: Sequence[SimulationResult], outputs: dict[str, dict[str, 
     references : sequence of str
         Names of reference signals recorded in the results.
     limits : dict
-        State/input name -> limit to draw.
+        State/input/signal name -> limit ``|name| <= limit``.
     out_dir : path
         Directory for the PNG files.
+    runs : sequence of Run, optional
+        The runs of ``results`` (units and the plant name are taken from the first).
+    units : mapping, optional
+        ``name -> unit`` overriding those of ``runs``.
 
     Returns
     -------
     list of Path
         The files written.
     """
-    from matplotlib.figure import Figure  # no pyplot: the caller's backend is left alone
-
-    def subplots(nrows: int = 1, ncols: int = 1, **kw: Any) -> tuple[Any, Any]:
-        squeeze = kw.pop("squeeze", True)
-        fig = Figure(figsize=kw.pop("figsize", None))
-        return fig, fig.subplots(nrows, ncols, squeeze=squeeze, **kw)
-
     out = Path(out_dir)
     files: list[Path] = []
-
-    def save(fig, name: str) -> None:
-        p = out / name
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        files.append(p)
-
     first = results[0]
-    # outputs against references
-    fig, ax = subplots(figsize=(8, 3.5))
-    for r in results:
-        for n, y in outputs.get(r.label, {}).items():
-            ax.plot(r.time, y, label=f"{r.label}: {n}", lw=1)
-    for n in references:
-        if n in first.signals:
-            ax.plot(first.time, first.signals[n], "k--", lw=1, label=n)
-    ax.set_xlabel("t [s]")
-    ax.set_title("outputs and references")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    save(fig, "outputs.png")
-    def stacked(names: Sequence[str], trace: Callable[[SimulationResult, str], np.ndarray | None],
-                lims: Mapping[str, float], name: str, limit_label: bool = False) -> None:
-        """One panel per name: every run's ``trace`` (skipped where None) and the limits ``+-lims[name]``."""
-        fig, axes = subplots(len(names), 1, figsize=(8, 2.4 * len(names)), squeeze=False)
-        for ax, n in zip(axes[:, 0], names):
-            for r in results:
-                y = trace(r, n)
-                if y is not None:
-                    ax.plot(r.time, y, lw=1, label=r.label)
-            if n in lims:
-                for s in (-1, 1):
-                    ax.axhline(s * lims[n], color="r", ls=":", lw=1,
-                               **({"label": "limit" if s > 0 else None} if limit_label else {}))
-            ax.set_ylabel(n)
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
-        axes[-1, 0].set_xlabel("t [s]")
-        save(fig, name)
+    u: dict[str, str] = dict(run_units(runs[0])) if runs else {}
+    u.update(units or {})
+    transient = float(first.metrics.get("transient_s") or 0.0) or None
+    violations: list[str] = []
 
+    def stacked(panels: Sequence[tuple[str | None, list[str]]], trace: Callable[[Any, str], np.ndarray | None],
+                name: str, what: str, *, refs: Mapping[str, list[str]] | None = None,
+                note: str = "") -> None:
+        fig = new_figure(9.5, 1.2 + 2.3 * len(panels))
+        axes = fig.subplots(len(panels), 1, squeeze=False, sharex=True)[:, 0]
+        for ax, (unit, names) in zip(axes, panels):
+            curves = []
+            for r in results:
+                for n in names:
+                    y = trace(r, n)
+                    if y is not None:
+                        curves.append((n if len(results) == 1 else f"{n} ({r.label})", r.time, y))
+            dashed = [(f"{n} (reference)", first.time, first.signals[n]) for n in (refs or {}).get(unit or "", [])
+                      if n in first.signals]
+            violations.extend(draw_time_panel(ax, curves, unit=unit, ylabel=", ".join(names), limits=limits,
+                                              transient=transient, dashed=dashed))
+        axes[-1].set_xlabel("t [s]")
+        fig.suptitle(_title(results, runs, what) + (f"\n{note}" if note else ""), fontsize=10)
+        files.append(save_png(fig, out / name))
+
+    # outputs against references, one panel per unit
+    out_names = list(dict.fromkeys(n for r in results for n in outputs.get(r.label, {})))
+    if out_names:
+        ref_by_unit: dict[str, list[str]] = {}
+        for n in references:
+            ref_by_unit.setdefault(u.get(n, ""), []).append(n)
+        panels = group_by_unit(out_names, u)
+        if not any((p[0] or "") in ref_by_unit for p in panels) and references:
+            ref_by_unit = {(panels[0][0] or ""): list(references)}  # unit unknown: draw beside the first output
+        stacked(panels, lambda r, n: outputs.get(r.label, {}).get(n), "outputs.png",
+                "Plant outputs and references", refs=ref_by_unit)
     # tracking errors
     err_names = list(first.metrics.get("tracking_rmse", {}))
+    err_names = [n for n in err_names if n in first.signals]
     if err_names:
-        stacked(err_names, lambda r, n: r.signals[n] if n in r.signals else None, {}, "tracking_error.png")
+        stacked(group_by_unit(err_names, u), lambda r, n: r.signals.get(n), "tracking_error.png", "Tracking errors")
     # control inputs
-    stacked(first.input_names, lambda r, n: r.inputs[:, first.input_names.index(n)], limits, "control_input.png")
+    stacked(group_by_unit(first.input_names, u), lambda r, n: r.inputs[:, r.input_names.index(n)]
+            if n in r.input_names else None, "control_input.png", "Control inputs")
     # monitored signals that are neither states nor inputs (e.g. the applied voltage u = sat(v))
     sig_lim = [n for n in limits if n in first.signals and n not in first.state_names and n not in first.input_names]
     if sig_lim:
-        stacked(sig_lim, lambda r, n: r.signals[n] if n in r.signals else None, limits, "constrained_signals.png")
-    # states against constraints; runs of other controllers may lack a controller state
-    plant_states = [n for n in first.state_names if n in limits] or first.state_names[: min(4, len(first.state_names))]
-    stacked(plant_states, lambda r, n: r.state(n) if n in r.state_names else None, limits, "states.png",
-            limit_label=True)
+        stacked(group_by_unit(sig_lim, u), lambda r, n: r.signals.get(n), "constrained_signals.png",
+                "Constrained signals")
+    # every plant state, grouped by unit and magnitude
+    plant_names = list(runs[0].plant.state_names) if runs else [n for n in first.state_names]
+    ctrl_names = list(runs[0].controller.state_names) if runs else []
+    if not runs:  # without the run, states after the first 8 are taken as controller states
+        plant_names, ctrl_names = first.state_names[:8], first.state_names[8:]
+    scale = {n: float(np.nanmax(np.abs(first.state(n)))) if first.time.size else 0.0 for n in first.state_names}
+
+    def state_trace(r: Any, n: str) -> np.ndarray | None:
+        return r.state(n) if n in r.state_names else None
+
+    stacked(group_by_unit(plant_names, u, scale), state_trace, "states.png", "Plant states")
+    ctrl_names = [n for n in ctrl_names if n in first.state_names]
+    if ctrl_names:
+        panels = group_by_unit(ctrl_names, u, scale)
+        left = panels[_MAX_CONTROLLER_PANELS:]
+        n_left = sum(len(p[1]) for p in left)
+        note = (f"{n_left} of {len(ctrl_names)} controller states not drawn; all are in the trajectory CSV"
+                if n_left else "")
+        stacked(panels[:_MAX_CONTROLLER_PANELS], state_trace, "controller_states.png",
+                "Controller states", note=note)
     return files
+
+
+def plot_result(result: Any, names: Sequence[str] | None = None, *, run: Any = None,
+                units: Mapping[str, str] | None = None, limits: Mapping[str, float] | None = None) -> Any:
+    """One run's states (or ``names``) against time, one panel per unit; returns the Figure.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    names : sequence of str, optional
+        States, inputs, outputs or signals to draw (default: the plant states
+        when ``run`` is given, else every state).
+    run : Run, optional
+        Source of the units, the plant name and the constraints.
+    units : mapping, optional
+        ``name -> unit`` (overrides those of ``run``).
+    limits : mapping, optional
+        ``name -> limit`` (default: the constraints in ``result.metrics``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    u: dict[str, str] = dict(run_units(run)) if run is not None else {}
+    u.update(units or {})
+    if names is None:
+        names = list(run.plant.state_names) if run is not None else list(result.state_names)
+    cols, arrays = result.columns()
+    table = dict(zip(cols, arrays))
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise KeyError(f"{missing[0]!r} is not recorded in run {result.label!r}")
+    lims = dict(limits) if limits is not None else {c["name"]: c["limit"]
+                                                    for c in result.metrics.get("constraints", [])}
+    scale = {n: float(np.nanmax(np.abs(table[n]))) if len(table[n]) else 0.0 for n in names}
+    panels = group_by_unit(list(names), u, scale)
+    fig = new_figure(9.0, 1.1 + 2.2 * len(panels))
+    axes = fig.subplots(len(panels), 1, squeeze=False, sharex=True)[:, 0]
+    transient = float(result.metrics.get("transient_s") or 0.0) or None
+    for ax, (unit, group) in zip(axes, panels):
+        draw_time_panel(ax, [(n, result.time, table[n]) for n in group], unit=unit, ylabel=", ".join(group),
+                        limits=lims, transient=transient)
+    axes[-1].set_xlabel("t [s]")
+    who = f"{run.plant.name} plant, " if run is not None else ""
+    fig.suptitle(f"Run {result.label}: {who}{len(names)} signals in {len(panels)} panels (grouped by unit)",
+                 fontsize=10)
+    return fig
