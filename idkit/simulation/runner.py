@@ -116,12 +116,23 @@ class SimulationResult:
         names, cols = self.columns()
         write_csv(path, names, cols)
 
-    def plot(self, names: Sequence[str] | None = None, ax: Any = None) -> Any:
-        """Plot signals or states against time; returns the matplotlib Axes."""
-        import matplotlib.pyplot as plt  # the caller's backend (inline in notebooks)
+    def plot(self, names: Sequence[str] | None = None, ax: Any = None, run: Any = None) -> Any:
+        """Plot signals or states against time.
 
+        Parameters
+        ----------
+        names : sequence of str, optional
+            What to draw (default: the states).
+        ax : matplotlib Axes, optional
+            Draw the curves on it and return it.  Without it a Figure with one
+            panel per unit is returned (:func:`idkit.reporting.plots.plot_result`).
+        run : Run, optional
+            The run of this result: units, plant states, limits and transient.
+        """
         if ax is None:
-            _, ax = plt.subplots(figsize=(7, 3.5))
+            from idkit.reporting.plots import plot_result
+
+            return plot_result(self, names, run=run)
         df = self.to_pandas()
         for n in names or self.state_names:
             ax.plot(df.index, df[n], label=n)
