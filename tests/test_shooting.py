@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from idkit.identification.estimator import identify, make_dataset
+from idkit.identification.initial import resolve_initial_state
 from idkit.identification.logs import Log
 from idkit.identification.shooting import identify_multiple_shooting
 from idkit.models import get_model
@@ -82,8 +83,10 @@ def test_far_start_reaches_the_truth(model, logs):
 def test_agrees_with_levenberg_marquardt(model, logs):
     """Same discrete model, same minimum: values within 1 % of a standard deviation, same intervals."""
     ds = logs[0][0]
-    ms = identify_multiple_shooting(model, ds, fixed=FIXED, compile=False)
+    ms = identify_multiple_shooting(model, ds, fixed=FIXED, compile=False,
+                                    initial_states=[resolve_initial_state(model, ds.outputs)])
     lm = identify(model, ds, fixed=FIXED, starts=1)
+    assert ms.initial_states[0]["states"]["x1"]["source"] == "log:x"
     assert ms.solver["success"] and lm.solver["success"]
     for n in FREE:
         k = ms.names.index(n)

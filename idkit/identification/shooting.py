@@ -7,8 +7,8 @@ Signature (stable; ``identify(..., method="multiple-shooting")`` and
                                fit_x0=True, x0=None, fix_x0=(), free_x0=(),
                                substeps=None, allow_unidentifiable=False, max_iter=200,
                                progress=None, compile=None, noise=None,
-                               nodes_every=None, hessian="gauss-newton", tol=1e-10
-                               ) -> IdentificationResult
+                               nodes_every=None, hessian="gauss-newton", tol=1e-10,
+                               initial_states=None) -> IdentificationResult
 
 ``data`` is one :class:`~idkit.identification.estimator.Dataset` or a list of
 them (several experiments: parameters shared, each log with its own initial
@@ -16,7 +16,8 @@ state and noise levels; logs may measure different outputs).  The keywords up
 to ``noise`` mean what they mean for
 :func:`~idkit.identification.estimator.identify` (initial states resolved by
 :func:`~idkit.identification.initial.resolve_initial_state`); the last three
-are this estimator's own.
+are this estimator's own, and ``initial_states`` takes initial states already
+resolved (as :func:`identify` resolves them) instead of ``x0``/``fix_x0``/``free_x0``.
 
 The NLP (Bock's multiple shooting for ODE parameter estimation):
 
@@ -45,6 +46,15 @@ The integration is the open-loop simulator's (:attr:`OpenLoop.step
 <idkit.identification.openloop.OpenLoop>`: the same RK4 step, substeps and
 input reconstruction), so both estimators fit the same discrete model; the
 dynamics come from ``Model.f``/``Model.h`` through it.
+
+The NLP's derivatives (gradient, constraint Jacobian, Hessian) are generated as
+C and compiled once per structure (model step and outputs, free set and
+scales, log lengths, nodes, Hessian kind), cached by
+:func:`idkit.simulation.compile.cached_library_from_sources` under a key of
+the serialized step function: no code is generated on a cache hit.  The log's
+numbers (samples, weights, fixed values, state scales) are parameters of the
+NLP, not constants of the code.  ``compile=False`` keeps CasADi's virtual
+machine.
 
 Initial guess of the nodes: a state that an output measures directly starts
 at the measured samples, the others at a single-shooting simulation at the
@@ -190,7 +200,7 @@ def identify_multiple_shooting(
     substeps: int | None = None, allow_unidentifiable: bool = False, max_iter: int = 200,
     progress: Callable[[str], None] | None = None, compile: bool | None = None,
     noise: Mapping[str, float] | None = None, nodes_every: int | None = None, hessian: str = "gauss-newton",
-    tol: float = 1e-10,
+    tol: float = 1e-10, initial_states: Sequence[InitialState] | None = None,
 ) -> IdentificationResult:
     """Fit the free parameters of ``model`` to one or several logs by multiple shooting (IPOPT).
 
@@ -234,6 +244,11 @@ def identify_multiple_shooting(
         Hessian of the Lagrangian given to IPOPT.
     tol : float
         IPOPT's ``tol`` and ``constr_viol_tol``.
+    initial_states : sequence of InitialState, optional
+        Initial states already resolved by
+        :func:`~idkit.identification.initial.resolve_initial_state` (one per
+        log, e.g. by :func:`identify`); then ``fit_x0``, ``x0``, ``fix_x0``
+        and ``free_x0`` are not used.
 
     Returns
     -------
@@ -270,9 +285,14 @@ def identify_multiple_shooting(
             raise DataError(f"--noise {k}: model {model.name} has no output {k!r}")
         if not (math.isfinite(v) and v > 0):
             raise DataError(f"--noise {k}={v}: must be positive")
-    inits: list[InitialState] = [
-        resolve_initial_state(model, d.outputs, values=v, fit_x0=fit_x0, fix=fix_x0, free=free_x0, where=d.path)
-        for d, v in zip(datasets, _est._per_log(x0, len(datasets), "x0"))]
+    if initial_states is not None:
+        inits = list(initial_states)
+        if len(inits) != len(datasets) or not all(isinstance(i, InitialState) for i in inits):
+            raise DataError(f"initial_states: give one InitialState per log ({len(datasets)} logs)")
+    else:
+        inits = [resolve_initial_state(model, d.outputs, values=v, fit_x0=fit_x0, fix=fix_x0, free=free_x0,
+                                       where=d.path)
+                 for d, v in zip(datasets, _est._per_log(x0, len(datasets), "x0"))]
     p_start = table.vector({**fixed_d, **start_d})
     lo0, hi0 = initial_bounds(model, p_start)
     subs = [int(substeps) if substeps is not None else
