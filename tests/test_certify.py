@@ -216,3 +216,83 @@ def test_non_strict_condition_at_zero_margin_verifies(toy_module):
     # c slightly negative: the design point is refuted
     neg = certify(_problem(toy_module, case="loose", c=-1e-12))
     assert neg["verdict"] == "refuted"
+
+
+# ------------------------------------------------------------------- dual numbers and the monotone box check
+def _fd(f, x, i, h=1e-6):
+    xp, xm = list(x), list(x)
+    xp[i] += h
+    xm[i] -= h
+    return (f(xp) - f(xm)) / (2 * h)
+
+
+@pytest.mark.parametrize("expr", [
+    lambda v, o: v[0] ** 3 * v[1] - 2 * v[0] / v[1] + 1,
+    lambda v, o: o.sqrt(v[0] * v[1] + 1) - o.exp(-v[0]) * o.log(v[1] + 2),
+    lambda v, o: (v[0] + 1) ** 1.5 / (1 + v[1] ** 2) - o.abs(v[0] - 3 * v[1]),
+    lambda v, o: o.min(v[0], 2 * v[1]) + o.max(v[0] ** 2, v[1]),
+])
+def test_dual_derivatives_match_finite_differences(expr):
+    import flint
+    from idkit.certification.conditions import DUAL, FLOAT, Dual
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        x = [float(rng.uniform(0.2, 2.0)), float(rng.uniform(0.2, 2.0))]
+        with flint.ctx.workprec(256):
+            d = expr([Dual.variable(flint.arb(x[0]), 0, 2), Dual.variable(flint.arb(x[1]), 1, 2)], DUAL)
+        f = lambda y: float(expr(y, FLOAT))
+        assert abs(float(d.v.mid()) - f(x)) < 1e-12 * max(1, abs(f(x)))
+        for i in range(2):
+            fd = _fd(f, x, i)
+            ball = d.d[i][0]
+            if abs(x[0] - 3 * x[1]) < 1e-3 or abs(x[0] - 2 * x[1]) < 1e-3 or abs(x[0] ** 2 - x[1]) < 1e-3:
+                continue  # at a kink
+            assert abs(float(ball.mid()) - fd) < 1e-5 * max(1, abs(fd))
+
+
+def test_monotone_box_check_is_sound_and_at_least_as_strong_as_plain_intervals():
+    from idkit.certification.conditions import FLOAT, check_box, check_box_plain
+
+    conds = [
+        Condition("poly", "k1 - k1^2 b/2 - 0.3 k2 > 0", lambda v, o: v["k1"] - v["k1"] ** 2 * v["b"] / 2 - 0.3 * v["k2"]),
+        Condition("mins", "min(k1, k2) - 0.5 > 0", lambda v, o: o.min(v["k1"], v["k2"]) - o.const("0.5")),
+        Condition("ratio", "sqrt(k2/k1) < 2", lambda v, o: 2 - o.sqrt(v["k2"] / v["k1"])),
+        Condition("bump", "(k1 - 1.5)^2 + 0.1 > k2/20", lambda v, o: (v["k1"] - 1.5) ** 2 + o.const("0.1") - v["k2"] / 20),
+    ]
+    rng = np.random.default_rng(3)
+    point = {"k1": 1.0, "k2": 1.0, "b": 0.05}
+    n_true = n_false = 0
+    for _ in range(60):
+        a1, a2 = sorted(rng.uniform(0.3, 3.0, 2))
+        b1, b2 = sorted(rng.uniform(0.3, 3.0, 2))
+        box = {"k1": (Fraction(a1), Fraction(a2)), "k2": (Fraction(b1), Fraction(b2))}
+        for c in conds:
+            new, plain = check_box(c, point, box), check_box_plain(c, point, box)
+            if plain.holds is True:
+                assert new.holds is True
+            pts = [{"k1": float(x), "k2": float(y), "b": 0.05}
+                   for x, y in zip(rng.uniform(a1, a2, 200), rng.uniform(b1, b2, 200))]
+            pts += [{"k1": x, "k2": y, "b": 0.05} for x in (a1, (a1 + a2) / 2, a2) for y in (b1, (b1 + b2) / 2, b2)]
+            vals = [float(c.margin(p, FLOAT)) for p in pts]
+            if new.holds is True:
+                n_true += 1
+                assert min(vals) > 0
+                assert new.lower <= min(vals) + 1e-12
+            elif new.holds is False:
+                n_false += 1
+                # a point of the box violates (the refutation evaluates a corner or an edge midpoint exactly)
+                assert min(vals) <= 1e-9
+    assert n_true > 20 and n_false > 20
+
+
+def test_min_kink_keeps_monotonicity_provable():
+    # min(k1, k2) on a box touching 0: monotone in both gains (derivatives in {0, 1}), so the worst
+    # corner (0, 0) is evaluated exactly and the strict condition is refuted, not left undecided
+    from idkit.certification.conditions import check_box
+
+    c = Condition("kpd", "min(k1, k2) > 0", lambda v, o: o.min(v["k1"], v["k2"]), variables=("k1", "k2"))
+    r = check_box(c, {"k1": 1.0, "k2": 1.0}, {"k1": (Fraction(0), Fraction(5)), "k2": (Fraction(0), Fraction(7))})
+    assert r.holds is False
+    r = check_box(c, {"k1": 1.0, "k2": 1.0}, {"k1": (Fraction(1, 10**6), Fraction(5)), "k2": (Fraction(1, 3), Fraction(7))})
+    assert r.holds is True and abs(r.lower - 1e-6) < 1e-12
