@@ -42,13 +42,20 @@ import sun2018_rk4  # noqa: E402
 
 def best(fn, repeat: int) -> tuple[float, object]:
     """Smallest wall time of ``repeat`` calls, and the last result."""
+    t, _, out = timed(fn, repeat)
+    return t, out
+
+
+def timed(fn, repeat: int) -> tuple[float, float, object]:
+    """Smallest wall time and median CPU time of ``repeat`` calls, and the last result."""
     out = None
-    ts = []
+    ts, cs = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         ts.append(time.perf_counter() - t0)
-    return min(ts), out
+        cs.append(time.process_time() - c0)
+    return min(ts), float(np.median(cs)), out
 
 
 def main() -> None:
@@ -68,11 +75,12 @@ def main() -> None:
     run = mod.runs(design)[0]
     n = int(round(run.t_final / run.dt))
     first = simulate_run(run)  # cold: builds and compiles the driver
-    t_id, res = best(lambda: simulate_run(run), args.repeat)
+    t_id, c_id, res = timed(lambda: simulate_run(run), args.repeat)
     integ = min(simulate_run(run).metrics["integration_s"] for _ in range(args.repeat))
     lib = cbaseline.compile_c(Path(tmp.name))
-    t_c, (rec_c, met_c) = best(lambda: cbaseline.run_c(lib, n, run.dt), args.repeat)
-    t_py, (rows_py, met_py) = best(lambda: sun2018_rk4.run(n, run.dt, cbaseline.SUN2018_PAR, cbaseline.SUN2018_Z0), 2)
+    t_c, c_c, (rec_c, met_c) = timed(lambda: cbaseline.run_c(lib, n, run.dt), args.repeat)
+    t_py, c_py, (rows_py, met_py) = timed(
+        lambda: sun2018_rk4.run(n, run.dt, cbaseline.SUN2018_PAR, cbaseline.SUN2018_Z0), 2)
     vm = simulate_run(run, compile=False).metrics["wall_s"]
     d_c = float(np.max(np.abs(rec_c[:, :3] - res.states)))
     d_py = float(np.max(np.abs(np.array(rows_py)[:, :3] - res.states)))
@@ -84,8 +92,10 @@ def main() -> None:
     print(f"  plain-Python loop (floats, math):       {t_py * 1e3:8.1f} ms")
     print(f"  CasADi VM block runner (no compiler):   {vm * 1e3:8.1f} ms")
     r_c, r_py = t_id / t_c, t_py / t_id
-    print(f"  idkit / C:       {r_c:6.2f} x   (target <= 1.5 x: {'met' if r_c <= 1.5 else 'MISSED'})")
-    print(f"  Python / idkit:  {r_py:6.1f} x   (target >= 25 x: {'met' if r_py >= 25 else 'MISSED'})")
+    print(f"  idkit / C:       {r_c:6.2f} x wall, {c_id / c_c:.2f} x CPU (median)   "
+          f"(target <= 1.5 x: {'met' if r_c <= 1.5 else 'MISSED'})")
+    print(f"  Python / idkit:  {r_py:6.1f} x wall, {c_py / c_id:.1f} x CPU (median)   "
+          f"(target >= 25 x: {'met' if r_py >= 25 else 'MISSED'})")
     print(f"  max |state difference|: vs C {d_c:.1e}, vs Python {d_py:.1e}; "
           f"sum e^2: idkit {res.metrics['tracking_rmse']['e'] ** 2 * n:.12g}, C {met_c[0]:.12g}, "
           f"Python {met_py['sse']:.12g}")
@@ -94,13 +104,14 @@ def main() -> None:
     ns = args.samples
     k1, k2 = rng.uniform(1, 3, ns), rng.uniform(1, 3, ns)
     simulate_samples(run, gains={"k1": k1[:2], "k2": k2[:2]})  # compile the metrics-only driver
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     mc = simulate_samples(run, gains={"k1": k1, "k2": k2}, threads=cores)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     floor = t_c * ns / cores
     print(f"{ns} gain samples (k1, k2 ~ U[1, 3]), one compiled call, {cores} threads: {wall:.2f} s "
           f"({ns / wall:.0f} runs/s); C floor t_C x {ns} / {cores} = {floor:.2f} s: {wall / floor:.2f} x "
-          f"(target <= 1.5 x: {'met' if wall / floor <= 1.5 else 'MISSED'}); "
+          f"(target <= 1.5 x: {'met' if wall / floor <= 1.5 else 'MISSED'}); CPU {cpu:.2f} s = "
+          f"{cpu / (ns * c_c):.2f} x {ns} C runs; "
           f"x2 <= 1.5 violated in {np.mean(mc['constraint_max']['x2'] > 1.5) * 100:.1f} % of samples")
 
     print(f"\nper-step cost, first run of every design file (horizon capped at {args.max_steps} steps):")
