@@ -121,3 +121,31 @@ def test_compiled_nlp_matches_virtual_machine(model, logs):
     for n in FREE:
         k = cc.names.index(n)
         assert abs(cc.values[k] - vm.values[k]) < 1e-3 * vm.std[k], n
+
+
+@pytest.mark.slow
+def test_coverage_on_independent_logs(model):
+    """60 noise realisations of an independent-simulator log: pooled 95 % coverage, no wrong minimum.
+
+    Every fit starts at the model defaults (15-40 % off the truth) with the
+    initial state fitted.  360 parameter intervals: under correct intervals
+    the pooled coverage is 95 % with a standard deviation of about 1.2 %
+    (more with the correlation inside a fit), so the band 92-97.5 % of the
+    issue is 2 standard deviations wide on each side.
+    """
+    clean = piezo_log(n=1500, input_seed=11, noise_seed=0, sigma=0.0)
+    inside = total = 0
+    for seed in range(60):
+        x = clean["x"] + 5e-3 * np.random.default_rng(100 + seed).standard_normal(clean["x"].size)
+        ds = make_dataset(model, Log(f"cov_{seed}.csv", clean["t"], {"u": clean["u"], "x": x}))
+        res = identify_multiple_shooting(model, ds, fixed=FIXED)
+        assert res.solver["success"], (seed, res.solver["reasons"])
+        for n in FREE:
+            k = res.names.index(n)
+            z = (res.values[k] - TRUE_OFF[n]) / res.std[k]
+            assert abs(z) < 5, (seed, n, z)  # a wrong minimum reported as converged would show here
+            inside += bool(res.ci_low[k] <= TRUE_OFF[n] <= res.ci_high[k])
+            total += 1
+    cover = inside / total
+    print(f"pooled 95 % coverage {cover:.3f} ({inside}/{total})")
+    assert 0.92 <= cover <= 0.975

@@ -70,7 +70,10 @@ IPOPT's return status is recorded but not trusted.  The fit is called
 2. it is stationary for the single-shooting output error: the Gauss-Newton
    decrement ``r'J (J'J)^+ J'r / r'r`` of the single-shooting Jacobian
    (:class:`~idkit.identification.problem.StackedProblem`, variables held at a
-   bound excluded) is below ``1e-8``, the test of the LM estimator;
+   bound excluded) is below ``1e-8``, the test of the LM estimator.  A fitted
+   initial state on its declared bound is held there (reported ``at_bound``,
+   no interval); when the bound depends on the parameters the test and the
+   covariance are taken on the bound, ``x0 = b(p)`` (``_reduce_on_bounds``);
 
 and the acceptance checks of the LM estimator pass (lack of fit, declared
 constraints, initial-state bounds, intervals; :mod:`idkit.identification.verdict`),
@@ -155,6 +158,48 @@ def _segment(model: Model, ol: OpenLoop, k: int) -> ca.Function:
     X = ol.step.mapaccum("ms_steps", k)(x, W, ca.repmat(p, 1, k))
     Y = m.h.map(k)(T, X, U, ca.repmat(p, 1, k))
     return ca.Function("ms_segment", [x, W, T, U, p], [X[:, k - 1], Y])
+
+
+def _reduce_on_bounds(model: Model, prob: StackedProblem, theta: np.ndarray, J: np.ndarray,
+                      scales: list[np.ndarray], free: list[str], fixed: Mapping[str, float]
+                      ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Single-shooting Jacobian with fitted initial states that sit on a declared bound held there.
+
+    A state within ``1e-6`` of its scale from a bound is held (as the LM
+    estimator holds variables at a bound: no interval, excluded from the
+    stationarity test and the covariance).  When the bound is an expression of
+    the parameters (Lemma 1 of 000), moving the parameters moves the state
+    along it, ``x0 = b(p)``: its column is folded into the parameter columns,
+    ``J_p + J_x0 db/dtheta``, so the stationarity test and the covariance are
+    those of the problem on the bound.  Returns ``(J, held, names)``.
+    """
+    J = np.array(J, dtype=float, copy=True)
+    held = np.zeros(theta.size, dtype=bool)
+    names: list[str] = []
+    nf = len(free)
+    p_hat = prob.params(theta)
+    lo, hi = initial_bounds(model, p_hat)
+    for ie, (q, o, sx, th) in enumerate(zip(prob.parts, prob.offsets, scales, prob.split(theta))):
+        x0v = q.x0(th)
+        col = o
+        for i, s_name in enumerate(model.state_names):
+            if not q.x0_free[i]:
+                continue
+            for side, b in ((0, lo[i]), (1, hi[i])):
+                if not (math.isfinite(b) and abs(x0v[i] - b) < 1e-6 * sx[i]):
+                    continue
+                held[col] = True
+                names.append(s_name if len(prob.parts) == 1 else f"{s_name} of log {ie + 1}")
+                expr = model.initial_bounds[s_name][side]
+                if nf and ca.depends_on(expr, model.p):
+                    t = ca.SX.sym("t", nf)
+                    pv = ca.vertcat(*[par.from_scaled(t[free.index(par.name)]) if par.name in free
+                                      else ca.SX(float(fixed[par.name])) for par in model.parameters])
+                    db = ca.Function("db", [t], [ca.jacobian(ca.substitute(expr, model.p, pv), t)])
+                    J[:, :nf] += np.outer(J[:, col], np.asarray(db(theta[:nf])).ravel())
+                break
+            col += 1
+    return J, held, names
 
 
 def _decrement(J: np.ndarray, r: np.ndarray, active: np.ndarray) -> float:
@@ -349,7 +394,6 @@ def identify_multiple_shooting(
     theta0 = theta_ss[:nf]
     zs, lbz, ubz, z0 = [th], [plb], [pub], [theta0]
     g_cont, g_bnd, res_parts, scales, node_off = [], [], [], [], []
-    bnd_names: list[str] = []
     # declared initial-state bounds: constants become variable bounds of node 0, expressions of the
     # parameters become constraints; infinite sides are dropped
     const_b: list[tuple[int, int, float]] = []   # (state index, side 0 lower / 1 upper, value)
@@ -405,7 +449,6 @@ def identify_multiple_shooting(
             if q.x0_free[i]:
                 b = fn(pvec)
                 g_bnd.append((S[i, 0] - b) / sxs[i] if side == 0 else (b - S[i, 0]) / sxs[i])
-                bnd_names.append(model.state_names[i] + ("" if len(logs) == 1 else f" of {lg.data.path}"))
         y0 = m.h(t0s, S[:, 0], u0s, pvec)
         keep = np.flatnonzero(mask).tolist()
         Ysim = ca.horzcat(y0[lg.out_idx], Y[lg.out_idx, :][:, keep])
@@ -533,18 +576,15 @@ def identify_multiple_shooting(
     ms_reasons: list[str] = [] if finite else [
         f"IPOPT returned no finite point ({sinfo['ipopt_status']}); the values reported are the start values"]
     max_defect = gap = dec = math.inf
+    x0_at_bound: list[str] = []
     r, J = prob.eval(theta, True)
     if finite and np.all(np.isfinite(r)) and np.all(np.isfinite(J)):
         gv, r_ms = (np.asarray(a).ravel() for a in aux_fn(zk, wv))
         cont = gv[:n_cont]
         max_defect = float(np.max(np.abs(cont))) if cont.size else 0.0
-        for nm, slack in zip(bnd_names, gv[n_cont:]):
-            if slack < 1e-6:
-                # a bound that depends on the parameters couples them with the initial state: the
-                # estimate sits on the boundary, where the Gauss-Newton intervals do not apply
-                ms_reasons.append(f"fitted initial state {nm} at its declared bound (slack {slack:.1e} of its scale)")
         gap = float(np.max(np.abs(r - r_ms)))  # both weighted, output-major per log: in noise levels
-        active = active_set(theta, J.T @ r, prob.lb, prob.ub)
+        J, held, x0_at_bound = _reduce_on_bounds(model, prob, theta, J, scales, free_l, fixed_d)
+        active = active_set(theta, J.T @ r, prob.lb, prob.ub) | held
         try:
             dec = _decrement(J, r, active)
         except np.linalg.LinAlgError:
@@ -583,7 +623,7 @@ def identify_multiple_shooting(
         "status": "converged" if not reasons else "rejected", "success": not reasons, "local_status": status,
         "reasons": reasons, "iterations": int(iters), "gn_decrement": float(dec), "max_defect": float(max_defect),
         "ss_gap": float(gap), "ipopt_status": sinfo["ipopt_status"], "ipopt_success": sinfo["ipopt_success"],
-        "nodes": int(sum(lg.K for lg in logs)), "nodes_every": [lg.k for lg in logs],
+        "nodes": int(sum(lg.K for lg in logs)), "nodes_every": [lg.k for lg in logs], "x0_at_bound": x0_at_bound,
         "wall_s": float(_time.perf_counter() - t_start),
         "method": f"multiple shooting (CasADi NLP, IPOPT, {hessian} Hessian)"})
     for key in ("starts_tried", "starts_reached_best", "last_step"):
