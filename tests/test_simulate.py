@@ -212,7 +212,8 @@ def test_input_rate_is_the_exact_derivative_of_the_law():
     assert np.max(np.abs((res.state("w") - res.state("w")[0]) - (uu - uu[0]))) < 1e-9
 
 
-def test_divergence_is_reported_not_hidden():
+@pytest.mark.parametrize("compile", [False, None])
+def test_divergence_is_reported_not_hidden(compile):
     # x' = x^2 from x(0) = 1 blows up at t = 1: maxima must not be reported as finite numbers
     b = ModelBuilder("blowup")
     x = b.state("x", initial=1.0)
@@ -221,7 +222,7 @@ def test_divergence_is_reported_not_hidden():
     b.output("y", x)
     plant = b.build()
     run = Run("blowup", plant, _zero_controller(plant), {}, t_final=2.0, dt=1e-3, errors={"e": x})
-    m = simulate_run(run, compile=False).metrics
+    m = simulate_run(run, compile=compile).metrics
     assert m["finite"] is False
     assert 0.9 < m["diverged_at_s"] < 1.1
     assert m["tracking_max_after_transient"]["e"] is None and m["tracking_rmse"]["e"] is None
@@ -317,3 +318,16 @@ def test_compiled_driver_matches_the_block_integrator(path, overrides, label, ho
     again = simulate_run(replace(run, label="again"))
     assert again.metrics["compile_s"] == 0.0
     assert np.array_equal(again.states, a.states)
+
+
+def test_delay_leaving_its_declared_range_is_an_error_not_a_wrong_read():
+    # tau(t) = 0.5 + 0.3 cos(3t) is declared within [0.4, 0.6] but starts at 0.8: the compiled driver
+    # must refuse to read outside the history it keeps
+    from idkit.simulation.compile import compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    plant = _delay_plant(lambda t: 0.5 + 0.3 * ca.cos(3 * t), a=1.0, tau_min=0.4, tau_max=0.6)
+    run = Run("tv_bad", plant, _zero_controller(plant), {}, t_final=1.0, dt=1e-2)
+    with pytest.raises(ModelError, match="outside the kept history"):
+        simulate_run(run)

@@ -188,7 +188,9 @@ CASADI_SYMBOL_EXPORT int idk_simulate(int ns, int nthreads, int n_steps, int eve
 }
 """
 
-_ERRORS = {-1: "out of memory", -2: "delay history read ahead of the run (internal sizing error)",
+_ERRORS = {-1: "out of memory",
+           -2: "a delayed argument was read outside the kept history (a time-varying delay outside its "
+               "declared [tau_min, tau_max]?)",
            -3: "internal size limit exceeded", -4: "the step function failed"}
 
 
