@@ -3,7 +3,17 @@
 Writes ``DIR/metrics.json`` (one entry per controller run), ``DIR/trajectory.csv``
 (the first run, the paper's controller) and ``DIR/trajectory_<label>.csv`` for
 every run, and PNG plots.  With ``--gains cert.json`` the paper's controller is
-also run at every corner of the certificate's verified gain box.  ``DIR`` is
+also run at every corner of the certificate's verified gain box; the
+certificate must verify for this design (it is re-derived from its embedded
+design, which must equal the simulated one), else exit 2.  Each corner's gains
+are recorded in ``metrics.json`` and ``box_envelope.png`` draws the corner runs
+as an envelope around the design point's run.
+
+Each run's step is chosen by refinement (:func:`refined_run`: ``dt`` against
+``dt/2``, halved up to six times until two steps agree); ``--fixed-step``
+runs at the design's ``dt`` only.  Exit code 1 when any run is numerically
+unreliable (no half-step agreement, divergence, a broken invariant) or
+violates a constraint; 0 only when every run passes.  ``DIR`` is
 built beside its final place and renamed into it: an existing non-empty
 ``DIR`` is refused unless ``--force`` (which replaces it whole), and every run
 is sized first against ``--max-memory`` (exit code 4 when over).
@@ -17,6 +27,7 @@ import math
 import os
 import shutil
 from dataclasses import replace
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -25,43 +36,185 @@ import numpy as np
 from idkit.errors import DataError
 from idkit.jsonio import staged_directory, write_json_atomic
 
-__all__ = ["main", "box_corner_runs"]
+__all__ = ["main", "box_corner_runs", "refined_run"]
 
 
 def _outputs(result: Any) -> dict[str, np.ndarray]:
     return {n: result.outputs[:, i] for i, n in enumerate(result.output_names)}
 
 
-def box_corner_runs(run: Any, cert_path: str) -> list[Any]:
-    """Runs of ``run``'s controller at the corners of a certificate's gain box."""
-    from idkit.jsonio import read_json
+def _inward(lo: Fraction, hi: Fraction) -> tuple[float, float]:
+    """Floats inside ``[lo, hi]`` nearest to its ends (a corner run never leaves the certified box)."""
+    a, b = float(lo), float(hi)
+    if Fraction(a) < lo:
+        a = math.nextafter(a, math.inf)
+    if Fraction(b) > hi:
+        b = math.nextafter(b, -math.inf)
+    return a, b
+
+
+def box_corner_runs(run: Any, cert_path: str, design: Any) -> tuple[list[Any], dict[str, Any]]:
+    """Runs of ``run``'s controller at the corners of a certificate's verified gain box.
+
+    The certificate must verify for this design: it is re-derived from its
+    embedded design (:func:`idkit.certification.verify.verify_certificate`),
+    which must equal ``design``, and its gain box must be verified.  Corner
+    gains are the box's exact ends rounded inwards to floats.
+
+    Parameters
+    ----------
+    run : Run
+        The design point's run of the paper's controller.
+    cert_path : str
+        The certificate.
+    design : dataclass
+        The validated design being simulated.
+
+    Returns
+    -------
+    (list of Run, dict)
+        The corner runs (labels ``<label>_corner<i>``) and a record for
+        ``metrics.json``: the certificate, its box and every corner's gains.
+
+    Raises
+    ------
+    DataError
+        Malformed certificate, one that does not verify for this design, or
+        one without a verified gain box (exit 2).
+    """
+    from idkit.certification.verify import verify_certificate
+    from idkit.design import design_to_dict
+    from idkit.jsonio import read_json, to_jsonable
 
     cert = read_json(cert_path, what="certificate")
-    try:
-        box = cert["gain_set"]["box"]
-    except (KeyError, TypeError) as exc:
-        raise DataError(f"not a certificate with gain_set.box ({exc})", file=cert_path) from None
-    if not box:
-        return []
-    if not isinstance(box, dict):
-        raise DataError("gain_set.box is not a table of gain intervals", file=cert_path, column="gain_set.box")
-    for n, iv in box.items():
-        if not (isinstance(iv, list) and len(iv) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                              and math.isfinite(v) for v in iv) and iv[0] <= iv[1]):
-            raise DataError("needs [lo, hi] with finite numbers lo <= hi", file=cert_path, column=f"gain_set.box.{n}")
-    names = sorted(box)
+    problems = verify_certificate(cert, design_data=to_jsonable(design_to_dict(design)), source=cert_path)
+    if problems:
+        more = f" (and {len(problems) - 1} more; run idkit verify)" if len(problems) > 1 else ""
+        raise DataError(f"the certificate does not verify for this design: {problems[0]}{more}", file=cert_path)
+    gs = cert["gain_set"]
+    if gs.get("verified") is not True or not gs.get("box_exact"):
+        raise DataError(f"the certificate has no verified gain box ({gs.get('reason', 'none')})", file=cert_path,
+                        column="gain_set")
+    names = list(gs["split_order"])
     if len(names) > 12:
         raise DataError(f"gain box has {len(names)} gains: 2^{len(names)} corners is too many to run (at most 12)",
                         file=cert_path, column="gain_set.box")
     unknown = [n for n in names if n not in run.controller.gains and n not in run.plant.parameters]
     if unknown:
         raise DataError(f"gain {unknown[0]!r} is not a gain of {run.controller.name}", file=cert_path)
-    out = []
-    for i, corner in enumerate(itertools.product(*[box[n] for n in names])):
+    ends = {n: _inward(Fraction(gs["box_exact"][n][0]), Fraction(gs["box_exact"][n][1])) for n in names}
+    out, corners = [], []
+    for i, corner in enumerate(itertools.product(*[ends[n] for n in names])):
         g = dict(run.gains)
         g.update({n: float(v) for n, v in zip(names, corner)})
-        out.append(replace(run, label=f"{run.label}_corner{i}", gains=g))
+        label = f"{run.label}_corner{i}"
+        out.append(replace(run, label=label, gains=g))
+        corners.append({"label": label, "gains": {n: float(v) for n, v in zip(names, corner)}})
+    info = {"certificate": os.path.abspath(cert_path), "sha256": (cert.get("integrity") or {}).get("sha256"),
+            "verified": True, "box_exact": gs["box_exact"], "corners": corners}
+    return out, info
+
+
+def _scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for key in ("tracking_rmse", "tracking_max_after_transient", "control_energy"):
+        for k, v in (m.get(key) or {}).items():
+            if isinstance(v, (int, float)):
+                out[f"{key}.{k}"] = float(v)
+    for c in m.get("constraints") or []:
+        if isinstance(c.get("max"), (int, float)):
+            out[f"constraint.{c['name']}"] = float(c["max"])
     return out
+
+
+def _agreement(coarse: Any, fine: Any) -> tuple[float, float, str]:
+    """(worst relative difference of the outputs, of the reported metrics, and what it is)."""
+    worst_o, what = 0.0, ""
+    if coarse.outputs.shape == fine.outputs.shape and fine.outputs.size:
+        diff = np.abs(coarse.outputs - fine.outputs)
+        scale = np.nanmax(np.abs(fine.outputs), axis=0) + 1e-12
+        rel = np.nanmax(diff, axis=0) / scale
+        k = int(np.nanargmax(rel))
+        worst_o, what = float(rel[k]), f"output {fine.output_names[k]}"
+    else:
+        return math.inf, math.inf, "trajectories on different grids"
+    a, b = _scalar_metrics(coarse.metrics), _scalar_metrics(fine.metrics)
+    worst_m = 0.0
+    for k, v in b.items():
+        if k in a:
+            r = abs(a[k] - v) / max(abs(v), 1e-9)
+            if r > worst_m:
+                worst_m, mwhat = r, k
+    if worst_m > worst_o:
+        what = mwhat
+    return worst_o, worst_m, what
+
+
+def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max_halvings: int = 6
+                ) -> tuple[Any, dict[str, Any]]:
+    """Simulate ``run`` with its step chosen by refinement (half-step agreement).
+
+    The run is simulated at ``dt`` and at ``dt/2`` (recording on the same time
+    grid); when the two agree, the ``dt/2`` result is kept, else the step is
+    halved again (``dt/2`` against ``dt/4``...), at most ``max_halvings`` times.
+    Agreement: both runs finite, the finer one breaks no invariant, every plant
+    output differs by at most ``tol`` times its largest magnitude over the run,
+    and every reported figure (tracking RMSE and maximum after the transient,
+    control energy, each constrained signal's maximum) by at most ``tol``
+    relative.  Internal states (controller states, hysteresis) are not
+    compared: on the papers' discontinuous laws (dead bands, saturation,
+    hysteresis switching on sign(u')) they converge slowly, and the figures
+    reported are what must be right.
+
+    Parameters
+    ----------
+    run : Run
+        The run (its ``dt`` is the first step tried).
+    compile : bool or None
+        Passed to :func:`idkit.simulation.runner.simulate_run`.
+    tol : float
+        Relative agreement required.
+    max_halvings : int
+        Most halvings of ``dt``.
+
+    Returns
+    -------
+    (SimulationResult, dict)
+        The kept result (its ``metrics["integration_reliable"]`` is False when
+        no pair agreed) and the refinement record ``{dt_design, dt_used,
+        halvings, agreement_outputs, agreement_metrics, tolerance, reliable, reason}``.
+    """
+    from idkit.simulation.runner import simulate_run
+
+    dt0, every0 = float(run.dt), max(1, int(run.record_every))
+    coarse = simulate_run(run, compile=compile)
+    rec: dict[str, Any] = {"dt_design": dt0, "tolerance": tol, "halvings": 0, "agreement_outputs": None,
+                           "agreement_metrics": None}
+    what = ""
+    for k in range(1, max_halvings + 1):
+        fine_run = replace(run, dt=dt0 / 2 ** k, record_every=every0 * 2 ** k)
+        fine = simulate_run(fine_run, compile=compile)
+        rec.update(halvings=k, dt_used=fine_run.dt)
+        finite = bool(coarse.metrics["finite"] and fine.metrics["finite"])
+        inv = all(v["holds"] for v in fine.metrics["invariants"])
+        if finite:
+            ro, rm, what = _agreement(coarse, fine)
+            rec.update(agreement_outputs=ro, agreement_metrics=rm)
+            if ro <= tol and rm <= tol and inv:
+                rec.update(reliable=True, reason=f"dt = {fine_run.dt:g} s and {2 * fine_run.dt:g} s agree: outputs "
+                                                  f"to {ro:.2g}, reported figures to {rm:.2g} (tolerance {tol:g})")
+                fine.metrics["step_refinement"] = rec
+                return fine, rec
+        coarse = fine
+    if rec["agreement_outputs"] is None:
+        reason = f"the run is not finite down to dt = {rec.get('dt_used', dt0):g} s"
+    else:
+        reason = (f"no half-step agreement down to dt = {rec.get('dt_used', dt0):g} s (worst: {what}, relative "
+                  f"{max(rec['agreement_outputs'], rec['agreement_metrics']):.3g} > {tol:g})")
+    rec.update(reliable=False, reason=reason)
+    coarse.metrics["step_refinement"] = rec
+    coarse.metrics["integration_reliable"] = False
+    return coarse, rec
 
 
 def main(argv: list[str]) -> int:
@@ -76,6 +229,8 @@ def main(argv: list[str]) -> int:
                     help="with --params: also run at every corner of the identified 95 %% intervals")
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    ap.add_argument("--fixed-step", action="store_true",
+                    help="run at the design's dt only (no half-step refinement; reliability then unchecked)")
     ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
     ap.add_argument("--max-memory", default=None, metavar="SIZE",
                     help="refuse runs estimated above SIZE (4G, 500M; default half the RAM)")
@@ -92,27 +247,45 @@ def main(argv: list[str]) -> int:
 
     mod, design = load_design(args.design, design_sets(args.design, args.set, args.params))
     runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners)
+    box_info = None
     if args.gains:
-        runs += box_corner_runs(runs[0], args.gains)
+        corner_runs, box_info = box_corner_runs(runs[0], args.gains, design)
+        runs += corner_runs
     for run in runs:  # sized before the first one runs
         check_budget(estimate_run(run), budget, what=f"run {run.label}")
     results = []
+    failed: list[str] = []
     for run in runs:
-        res = simulate_run(run, compile=False if args.no_compile else None)
+        if args.fixed_step:
+            res = simulate_run(run, compile=False if args.no_compile else None)
+        else:
+            res, _ = refined_run(run, compile=False if args.no_compile else None)
         results.append((run, res))
         m = res.metrics
+        if run.gains and "_corner" in run.label:
+            m["gains"] = {k: float(v) for k, v in run.gains.items()}
         errs = ", ".join(f"{k} rmse {v:.4g}" for k, v in m["tracking_rmse"].items() if v is not None)
         if not m["finite"]:
             errs = f"DIVERGED at t = {m['diverged_at_s']:.4g} s"
         broken = [v["name"] for v in m["invariants"] if not v["holds"]]
         if broken:
-            errs += f"; NUMERICALLY UNRELIABLE: the trajectory breaks {', '.join(broken)} (reduce dt)"
+            errs += f"; NUMERICALLY UNRELIABLE: the trajectory breaks {', '.join(broken)}"
+        ref = m.get("step_refinement")
+        if ref is not None and not ref["reliable"]:
+            errs += f"; NUMERICALLY UNRELIABLE: {ref['reason']}"
+        elif ref is not None:
+            errs += f"; dt {ref['dt_used']:g} s"
         viol = [c["name"] for c in m["constraints"] if c["violated"]]
+        if viol or not m["integration_reliable"]:
+            failed.append(run.label)
         print(f"{run.label:>14}: {errs}; constraints violated: {viol or 'none'}; {m['wall_s']:.2f} s")
     out = Path(args.out)
     with staged_directory(out, ".idkit-sim-", force=args.force) as tmp:
         metrics = {"design": os.path.abspath(args.design), "scenario": mod.NAME, "overrides": args.set,
-                   "runs": {run.label: res.metrics for run, res in results}}
+                   "runs": {run.label: res.metrics for run, res in results},
+                   "all_pass": not failed, "failed_runs": failed}
+        if box_info is not None:
+            metrics["gain_box"] = box_info
         write_json_atomic(tmp / "metrics.json", metrics, indent=2)
         for run, res in results:
             res.to_csv(tmp / f"trajectory_{run.label}.csv")
@@ -125,5 +298,14 @@ def main(argv: list[str]) -> int:
             limits = {c["name"]: c["limit"] for c in main_runs[0][1].metrics["constraints"]}
             refs = [n for n, _ in results[0][0].controller.reference_names]
             plot_runs([s for _, s in main_runs], {r.label: _outputs(s) for r, s in main_runs}, refs, limits, tmp)
+            corner_res = [s for r, s in results if "_corner" in r.label]
+            if corner_res:
+                from idkit.reporting.plots import plot_box_envelope
+
+                plot_box_envelope(results[0][1], corner_res, tmp, run=results[0][0], limits=limits)
     print(f"wrote {out}/metrics.json, {out}/trajectory.csv and plots")
+    if failed:
+        print(f"FAILED: {len(failed)} of {len(results)} runs are numerically unreliable or violate a constraint: "
+              f"{', '.join(failed[:8])}{' ...' if len(failed) > 8 else ''}")
+        return 1
     return 0

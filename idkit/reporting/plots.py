@@ -19,7 +19,7 @@ import numpy as np
 from idkit.reporting.style import group_by_unit, legend_outside, new_figure, save_png, true_intervals
 from idkit.reporting.units import label, run_units
 
-__all__ = ["plot_runs", "plot_result", "draw_time_panel"]
+__all__ = ["plot_runs", "plot_result", "draw_time_panel", "plot_box_envelope"]
 
 _MAX_CONTROLLER_PANELS = 8
 
@@ -259,3 +259,72 @@ def plot_result(result: Any, names: Sequence[str] | None = None, *, run: Any = N
     fig.suptitle(f"Run {result.label}: {who}{len(names)} signals in {len(panels)} panels (grouped by unit)",
                  fontsize=10)
     return fig
+
+
+def plot_box_envelope(center: Any, corners: Sequence[Any], out_dir: str | Path, *, run: Any = None,
+                      limits: Mapping[str, float] | None = None, name: str = "box_envelope.png") -> Path:
+    """The runs at the corners of a certified gain box as an envelope around the design point's run.
+
+    One panel per tracking error, plant input and plant state: the design
+    point's trajectory as a line, the pointwise minimum and maximum over the
+    corner runs shaded (each corner also drawn thinly), limits as dashed lines.
+
+    Parameters
+    ----------
+    center : SimulationResult
+        The run at the design point.
+    corners : sequence of SimulationResult
+        The runs at the box corners (on the same time grid as ``center``).
+    out_dir : path
+        Directory of the PNG.
+    run : Run, optional
+        The design point's run (units and plant states are taken from it).
+    limits : mapping, optional
+        ``name -> limit`` drawn as ``+-limit``.
+    name : str
+        File name.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    u: dict[str, str] = dict(run_units(run)) if run is not None else {}
+    err_names = [n for n in center.metrics.get("tracking_rmse", {}) if n in center.signals]
+    plant = list(run.plant.state_names) if run is not None else list(center.state_names[:8])
+
+    def traces(r: Any) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {n: np.asarray(r.signals[n], float) for n in err_names if n in r.signals}
+        for n in r.input_names:
+            out[n] = r.inputs[:, r.input_names.index(n)]
+        for n in plant:
+            if n in r.state_names:
+                out[n] = r.state(n)
+        return out
+
+    c = traces(center)
+    cs = [traces(r) for r in corners]
+    names = list(c)
+    fig = new_figure(9.5, 1.0 + 1.9 * len(names))
+    axes = fig.subplots(len(names), 1, squeeze=False, sharex=True)[:, 0]
+    for ax, n in zip(axes, names):
+        ys = [t[n] for t in cs if n in t and t[n].shape == c[n].shape]
+        if ys:
+            Y = np.vstack(ys)
+            finite = np.all(np.isfinite(Y), axis=0)
+            lo = np.where(finite, np.nanmin(np.where(np.isfinite(Y), Y, np.nan), axis=0), np.nan)
+            hi = np.where(finite, np.nanmax(np.where(np.isfinite(Y), Y, np.nan), axis=0), np.nan)
+            ax.fill_between(center.time, lo, hi, color="tab:blue", alpha=0.25, lw=0,
+                            label=f"envelope of {len(ys)} corner runs")
+            for y in ys:
+                ax.plot(center.time, y, color="tab:blue", lw=0.3, alpha=0.4)
+        ax.plot(center.time, c[n], color="k", lw=1.1, label="design point")
+        lim = (limits or {}).get(n)
+        if lim is not None:
+            for s in (-1, 1):
+                ax.axhline(s * lim, color="tab:red", ls="--", lw=0.8)
+        ax.set_ylabel(label(n, u.get(n)))
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{center.label}: the design point and the corners of the certified gain box", fontsize=10)
+    return save_png(fig, Path(out_dir) / name)
