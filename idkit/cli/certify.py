@@ -160,7 +160,7 @@ def certify_main(argv: list[str]) -> int:
     ap.add_argument("--no-box", action="store_true", help="skip the gain-box search")
     ap.add_argument("--no-lmi", action="store_true", help="skip the LMI form")
     args = ap.parse_args(argv)
-    check_output_file(args.out or str(Path(args.design).with_suffix(".cert.json")))  # before any work
+    check_output_file(args.out if args.out is not None else str(Path(args.design).with_suffix(".cert.json")))
     if args.plots is not None and (not args.plots.strip() or (Path(args.plots).exists()
                                                                and not Path(args.plots).is_dir())):
         from idkit.errors import OutputError

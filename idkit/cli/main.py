@@ -80,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         with _sigterm_as_interrupt():
             return int(getattr(importlib.import_module(module), func)(rest) or 0)
     except IdkitError as exc:
-        print(f"idkit {cmd}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        one_line = " ".join(str(exc).splitlines())  # always one line, spaces inside kept
+        print(f"idkit {cmd}: error: {one_line}", file=sys.stderr)
         return exc.exit_code
     except Terminated:
         print(f"idkit {cmd}: terminated (SIGTERM); nothing written", file=sys.stderr)

@@ -11,8 +11,9 @@ array is allocated.
 What the simulator holds (see :mod:`idkit.simulation.runner`):
 
 * the recorded trajectory, ``n_steps / record_every + 1`` rows of every state,
-  input, output and signal, about three times over (the blocks, the stacked
-  array, the table written to CSV);
+  input, output and signal: the array and, while it is written as CSV, its
+  text (measured: about 70 bytes a cell at the peak of ``to_csv``; 96 are
+  counted);
 * for every delayed argument the grid history and its rates, ``n_steps + 1``
   values each, for each sample run at once (a Monte Carlo chunk);
 * per-sample metrics, a few dozen floats each.
@@ -34,7 +35,7 @@ __all__ = ["Estimate", "estimate_run", "check_budget", "parse_size", "physical_m
 
 #: Default budget as a fraction of the physical memory.
 DEFAULT_FRACTION = 0.5
-_RECORD_COPIES = 3
+_BYTES_PER_RECORDED_CELL = 96  # float array + CSV text while writing (measured peak ~72 B/cell, sun2018 and li2020)
 _FIXED_OVERHEAD = 64 * 2**20  # CasADi functions, compiled libraries, the interpreter's own arrays
 
 
@@ -140,7 +141,7 @@ def estimate_run(run: Any, *, samples: int = 1, chunk: int | None = None, record
              + len(plant.signals) + len(ctrl.signals) + len(run.errors) + 1)
     every = max(1, int(getattr(run, "record_every", 1)))
     rows = steps // every + 1
-    traj = _RECORD_COPIES * 8 * rows * n_rec if record else 0
+    traj = _BYTES_PER_RECORDED_CELL * rows * n_rec if record else 0
     at_once = max(1, min(int(samples), int(chunk) if chunk else int(samples)))
     history = 2 * 8 * (steps + 2) * n_delay * at_once
     n_met = 2 * len(run.errors) + len(plant.inputs) + len(plant.states) + len(ctrl.states) + len(run.constraints)
