@@ -4,19 +4,33 @@
 results of the four steps; :func:`figures` writes the PNG figures on their
 own (the notebooks use it too); :func:`markdown_to_html` is a small converter
 for the subset of Markdown the report uses (headings, paragraphs, lists,
-tables, images, code), so no extra dependency is needed.
+tables, images, links, code), so no extra dependency is needed.
+
+The report is written for a reader who did not run the study: it starts with
+the outcome of each step, gives every number with its unit
+(:mod:`idkit.reporting.units`), explains each figure in one sentence, states
+each choice of the pipeline file (quoting the comment its author wrote beside
+it), and links to the files it sits beside and to the documentation.
 """
 from __future__ import annotations
 
 import html
 import math
+import os
 import re
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["figures", "write_report", "markdown_to_html", "certificate_lines", "fraction_table"]
+from idkit.reporting.style import save_png
+from idkit.reporting.units import DIMENSIONLESS, metric_units, run_units
+
+__all__ = ["figures", "write_report", "markdown_to_html", "certificate_lines", "fraction_table", "fit_of",
+           "pipeline_comments", "docs_dir"]
+
+_DOCS = (("docs/pipeline.md", "the pipeline and the Monte Carlo"), ("docs/identification.md", "identification"),
+         ("docs/certificates.md", "certificates"), ("docs/reproductions.md", "what each paper claims and what idkit measures"))
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
@@ -32,16 +46,75 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def _with_unit(v: Any, unit: str | None, digits: int = 4) -> str:
+    s = _fmt(v, digits)
+    return s if unit in (None, "", DIMENSIONLESS) or s == "-" else f"{s} {unit}"
+
+
+def _unit_cell(unit: str | None) -> str:
+    return unit if unit else "(not declared)"
+
+
 def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(_fmt(c).replace("|", "\\|") for c in r) + " |" for r in rows]
     return lines
 
 
+def docs_dir() -> Path | None:
+    """The ``docs/`` folder of the idkit source tree, or None for an installed package without it."""
+    d = Path(__file__).resolve().parents[2] / "docs"
+    return d if d.is_dir() else None
+
+
+def fit_of(identification: Mapping[str, Any], base: str | Path | None = None) -> tuple[Any, str]:
+    """Measured and simulated outputs of an identification (``result.json``), for the fit figures.
+
+    The model is simulated with the estimates on the first log of the
+    identification (``info.data_files``) with its hold, through
+    :func:`idkit.api.predict` (the initial state is fitted again, as ``idkit
+    predict`` does).
+
+    Parameters
+    ----------
+    identification : mapping
+        ``result.json`` content.
+    base : path, optional
+        Folder a relative log path is relative to.
+
+    Returns
+    -------
+    (Prediction or None, str)
+        The prediction, or None and the reason it could not be made.
+    """
+    from idkit.errors import DataError, DesignError, ModelError
+
+    info = identification.get("info", {})
+    files = list(info.get("data_files") or ([info["data"]] if info.get("data") else []))
+    if not files:
+        return None, "the result names no log"
+    path = Path(files[0])
+    if not path.is_absolute() and base is not None:
+        path = Path(base) / path
+    if not path.exists():
+        return None, f"the log {files[0]} is not found"
+    try:
+        from idkit.api import predict
+        from idkit.results import report_from_json
+
+        rep = report_from_json(identification, None)
+        pred = predict(identification["model"], rep, str(path), options=dict(info.get("options") or {}),
+                       hold=(info.get("holds") or [info.get("hold")])[0])
+    except (DataError, DesignError, ModelError, KeyError, TypeError, ValueError) as exc:
+        return None, f"the model could not be re-simulated on the log ({exc})"
+    return pred, ""
+
+
 def figures(out_dir: str | Path, *, nominal: Any = None, mc_metrics: Mapping[str, Any] | None = None,
             samples: Any = None, summary: Mapping[str, Any] | None = None,
             identification: Mapping[str, Any] | None = None,
-            references: Sequence[str] = ()) -> dict[str, Path]:
+            references: Sequence[str] = (), run: Any = None, units: Mapping[str, str] | None = None,
+            prediction: Any = None, gain_box: Mapping[str, Sequence[float]] | None = None) -> dict[str, Path]:
     """Write the report's PNG figures; returns ``{key: path}``.
 
     Parameters
@@ -49,156 +122,125 @@ def figures(out_dir: str | Path, *, nominal: Any = None, mc_metrics: Mapping[str
     out_dir : path
         Folder of the PNG files.
     nominal : SimulationResult, optional
-        Nominal closed loop: ``nominal_tracking.png`` (errors and references,
-        input) is drawn.
+        Nominal closed loop: ``nominal_tracking.png`` (tracked outputs and
+        references, errors, inputs, with limits and the transient).
     mc_metrics : dict, optional
         Monte Carlo metrics (:func:`idkit.simulation.runner.simulate_samples` layout):
-        ``mc_tracking.png`` (histograms of max |e| after the transient and
-        RMSE, with the bounds of ``summary``) and ``mc_constraints.png``.
+        ``mc_tracking.png`` and ``mc_constraints.png`` (histograms on axes chosen
+        from the data, bounds drawn or named when off scale).
     samples : Samples, optional
         With ``mc_metrics``: ``mc_gains.png``, the gain (or first two
-        parameter) samples marked by whether every bound was met.
+        parameter) samples marked by whether every bound was met, with ``gain_box``.
     summary : dict, optional
-        From :func:`idkit.simulation.montecarlo.summarize` (bounds drawn on the histograms).
+        From :func:`idkit.simulation.montecarlo.summarize` (bounds).
     identification : dict, optional
-        Identification result: ``identified.png``, relative 95 % intervals.
+        Identification result: ``identified.png`` (estimates and 95 % intervals in their units).
     references : sequence of str
-        Recorded reference signals drawn (dashed) with the first plant state.
+        Recorded reference signals.
+    run : Run, optional
+        The nominal run (units, plant and controller names).
+    units : mapping, optional
+        ``name -> unit`` (default: :func:`idkit.reporting.units.run_units` of ``run``).
+    prediction : Prediction, optional
+        :func:`fit_of`'s prediction: ``fit.png`` (measured against simulated) and
+        ``residuals.png`` (with the residual analysis of ``identification``).
+    gain_box : mapping, optional
+        Certified box drawn on ``mc_gains.png``.
     """
-    from matplotlib.figure import Figure  # no pyplot: leaves the caller's backend (e.g. a notebook's) alone
-
-    class plt:  # noqa: N801 - the two pyplot calls used below, on bare Figures
-        @staticmethod
-        def subplots(*args: Any, figsize: Any = None, **kw: Any) -> tuple[Any, Any]:
-            fig = Figure(figsize=figsize)
-            return fig, fig.subplots(*args, **kw)
-
-        @staticmethod
-        def close(fig: Any) -> None:
-            return None
+    from idkit.reporting import study_plots as sp
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    u: dict[str, str] = dict(run_units(run)) if run is not None else {}
+    u.update(units or {})
     files: dict[str, Path] = {}
 
     def save(fig: Any, key: str) -> None:
-        p = out / f"{key}.png"
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files[key] = p
-
-    if nominal is not None:
-        errs = [n for n in nominal.metrics.get("tracking_rmse", {}) if n in nominal.signals]
-        fig, axes = plt.subplots(2 + bool(nominal.input_names), 1, figsize=(7.5, 7), sharex=True)
-        ax = axes[0]
-        shown = False
-        for n in references:
-            if n in nominal.signals:
-                ax.plot(nominal.time, nominal.signals[n], "k--", lw=1, label=f"{n} (reference)")
-                shown = True
-        for n in nominal.state_names[:1]:
-            ax.plot(nominal.time, nominal.state(n), lw=1.2, label=n)
-        ax.set_ylabel("output")
-        if shown or nominal.state_names:
-            ax.legend(fontsize=8, loc="best")
-        for n in errs:
-            axes[1].plot(nominal.time, nominal.signals[n], lw=1, label=n)
-        axes[1].set_ylabel("tracking error")
-        if errs:
-            axes[1].legend(fontsize=8, loc="best")
-        if nominal.input_names:
-            for i, n in enumerate(nominal.input_names):
-                axes[2].plot(nominal.time, nominal.inputs[:, i], lw=1, label=n)
-            axes[2].set_ylabel("input")
-            axes[2].legend(fontsize=8, loc="best")
-        axes[-1].set_xlabel("t [s]")
-        for a in axes:
-            a.grid(True, alpha=0.3)
-        fig.suptitle(f"nominal closed loop ({nominal.label})", fontsize=10)
-        save(fig, "nominal_tracking")
-
-    if mc_metrics is not None:
-        fin = np.asarray(mc_metrics["finite"], dtype=bool)
-        names = list(mc_metrics["tracking_rmse"])
-        if names:
-            fig, axes = plt.subplots(len(names), 2, figsize=(8, 2.8 * len(names)), squeeze=False)
-            for i, n in enumerate(names):
-                for j, (src, key, lab) in enumerate((("tracking_max_after_transient", "tracking", "max |e| after transient"),
-                                                     ("tracking_rmse", "rmse", "RMSE"))):
-                    x = np.asarray(mc_metrics[src][n], dtype=float)[fin]
-                    x = x[np.isfinite(x)]
-                    ax = axes[i, j]
-                    if x.size:
-                        ax.hist(x, bins=min(40, max(5, x.size // 5)), color="C0", alpha=0.8)
-                    b = (summary or {}).get(key, {}).get(n)
-                    if b:
-                        ax.axvline(b["bound"], color="C3", ls="--", label=f"bound {b['bound']:g}")
-                        ax.legend(fontsize=8)
-                    ax.set_xlabel(f"{lab} of {n}")
-                    ax.set_ylabel("samples")
-                    ax.grid(True, alpha=0.3)
-            fig.suptitle(f"Monte Carlo: {fin.size} samples ({int(np.sum(~fin))} non-finite)", fontsize=10)
-            save(fig, "mc_tracking")
-        cons = list(mc_metrics.get("limits", {}))
-        bounds = dict((summary or {}).get("state_bounds", {}))
-        if cons or bounds:
-            items = [(n, np.asarray(mc_metrics["constraint_max"][n], dtype=float), mc_metrics["limits"][n])
-                     for n in cons]
-            items += [(n, np.asarray(mc_metrics["state_max_abs"][n], dtype=float), b["bound"])
-                      for n, b in bounds.items()]
-            fig, axes = plt.subplots(1, len(items), figsize=(3.6 * len(items), 3), squeeze=False)
-            for ax, (n, x, lim) in zip(axes[0], items):
-                x = x[fin & np.isfinite(x)]
-                if x.size:
-                    ax.hist(x, bins=min(40, max(5, x.size // 5)), color="C2", alpha=0.8)
-                ax.axvline(lim, color="C3", ls="--", label=f"limit {lim:g}")
-                ax.set_xlabel(f"max |{n}|")
-                ax.legend(fontsize=8)
-                ax.grid(True, alpha=0.3)
-            save(fig, "mc_constraints")
-        if samples is not None:
-            pairs = list(samples.gains) or list(samples.params)
-            if len(pairs) >= 1:
-                ok = fin.copy()
-                for key, src in (("tracking", "tracking_max_after_transient"), ("rmse", "tracking_rmse")):
-                    for n, b in (summary or {}).get(key, {}).items():
-                        ok &= np.asarray(mc_metrics[src][n]) <= b["bound"]
-                for n in cons:
-                    ok &= np.asarray(mc_metrics["constraint_max"][n]) <= mc_metrics["limits"][n]
-                for n, b in bounds.items():
-                    ok &= np.asarray(mc_metrics["state_max_abs"][n]) <= b["bound"]
-                src = samples.gains if samples.gains else samples.params
-                xs = np.asarray(src[pairs[0]])
-                ys = np.asarray(src[pairs[1]]) if len(pairs) > 1 else np.asarray(mc_metrics["tracking_rmse"][names[0]]) \
-                    if names else np.zeros_like(xs)
-                fig, ax = plt.subplots(figsize=(5.5, 4.2))
-                ax.scatter(xs[ok], ys[ok], s=10, c="C0", label=f"all bounds met ({int(ok.sum())})")
-                ax.scatter(xs[~ok], ys[~ok], s=14, c="C3", marker="x", label=f"some bound missed ({int((~ok).sum())})")
-                ax.set_xlabel(pairs[0])
-                ax.set_ylabel(pairs[1] if len(pairs) > 1 else (f"RMSE of {names[0]}" if names else ""))
-                ax.legend(fontsize=8)
-                ax.grid(True, alpha=0.3)
-                ax.set_title("samples" + (" (gains from the certified box)" if samples.gains else ""), fontsize=10)
-                save(fig, "mc_gains")
+        if fig is not None:
+            files[key] = save_png(fig, out / f"{key}.png")
 
     if identification is not None:
-        free = [(n, e) for n, e in identification["parameters"].items() if not e["fixed"] and e.get("ci95")]
-        if free:
-            fig, ax = plt.subplots(figsize=(7, 0.45 * len(free) + 1.2))
-            for i, (n, e) in enumerate(free):
-                v = e["value"]
-                lo, hi = e["ci95"]
-                ax.errorbar([0.0], [i], xerr=[[100 * (v - lo) / abs(v)], [100 * (hi - v) / abs(v)]], fmt="o",
-                            color="C0", capsize=4)
-            ax.set_yticks(range(len(free)))
-            ax.set_yticklabels([n for n, _ in free])
-            ax.set_xlabel("95 % interval relative to the estimate [%]")
-            ax.axvline(0, color="k", lw=0.5)
-            ax.grid(True, alpha=0.3)
-            ax.set_title("identified parameters", fontsize=10)
-            save(fig, "identified")
+        pu = dict(u)
+        if run is not None and identification.get("model") == run.plant.name:
+            pu.update({p.name: p.unit for p in run.plant.parameters})
+        save(sp.plot_identified(identification, pu), "identified")
+        if prediction is not None:
+            analysis = {}
+            ds = (identification.get("residuals") or {}).get("datasets") or []
+            if ds:
+                analysis = dict(ds[0].get("outputs") or {})
+            noise = dict(identification.get("info", {}).get("noise_std") or {})
+            save(sp.plot_fit(prediction.time, prediction.measured, prediction.predicted, units=pu, noise_std=noise,
+                             nrmse=prediction.nrmse_percent,
+                             title=f"Identification of {identification.get('model')}: measured outputs and the "
+                                   "model simulated with the estimates"), "fit")
+            save(sp.plot_residuals(prediction.time, prediction.measured, prediction.predicted, units=pu,
+                                   analysis=analysis), "residuals")
+    if nominal is not None and run is not None:
+        save(sp.plot_nominal(nominal, run, references, u), "nominal_tracking")
+    if mc_metrics is not None:
+        save(sp.plot_mc_histograms(mc_metrics, summary, u, "tracking"), "mc_tracking")
+        save(sp.plot_mc_histograms(mc_metrics, summary, u, "constraints"), "mc_constraints")
+        if samples is not None:
+            ok = sp.samples_meeting_bounds(mc_metrics, summary)
+            save(sp.plot_mc_gains(samples, ok, gain_box, u), "mc_gains")
     return files
+
+
+def pipeline_comments(path: str | Path) -> dict[str, str]:
+    """Comments a pipeline file's author wrote beside (or just above) each key, as Markdown: ``"table.key" -> text``.
+
+    The file is read as text (never executed).  A key with a comment on its
+    own line gives that line quoted as code (``t_final = 2.0  # s: ...``);
+    otherwise the comment lines right above the key are joined and the
+    assignment quoted after them.  Keys without a comment are absent.
+
+    Parameters
+    ----------
+    path : path
+        The pipeline TOML file.
+    """
+    try:
+        lines = Path(path).read_text().splitlines()
+    except OSError:
+        return {}
+    out: dict[str, str] = {}
+    table = ""
+    above: list[str] = []
+    for ln in lines:
+        st = ln.strip()
+        m = re.match(r"^\[([A-Za-z0-9_.]+)\]", st)
+        if m:
+            table, above = m.group(1), []
+            continue
+        if st.startswith("#"):
+            above.append(st.lstrip("#").strip())
+            continue
+        m = re.match(r"^([A-Za-z0-9_]+)\s*=\s*(.*)$", st)
+        if m and table:
+            key = f"{table}.{m.group(1)}"
+            rest = m.group(2)
+            hash_at = _comment_start(rest)
+            if hash_at >= 0:  # the line itself, quoted: its comment often starts with the value's unit
+                out[key] = f"`{st}`"
+            elif above:
+                out[key] = " ".join(above).strip() + f" (`{st}`)"
+        above = [] if st else above
+    return out
+
+
+def _comment_start(s: str) -> int:
+    """Index of a ``#`` that starts a comment (outside quotes), or -1."""
+    quote = ""
+    for i, c in enumerate(s):
+        if quote:
+            if c == quote:
+                quote = ""
+        elif c in "\"'":
+            quote = c
+        elif c == "#":
+            return i
+    return -1
 
 
 def certificate_lines(cert: Mapping[str, Any]) -> list[str]:
@@ -226,25 +268,93 @@ def certificate_lines(cert: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def fraction_table(summary: Mapping[str, Any]) -> list[str]:
-    """Markdown table of the fraction of Monte Carlo samples meeting each constraint and bound."""
+def fraction_table(summary: Mapping[str, Any], units: Mapping[str, str] | None = None) -> list[str]:
+    """Markdown table of the fraction of Monte Carlo samples meeting each constraint and bound.
+
+    Parameters
+    ----------
+    summary : mapping
+        :func:`idkit.simulation.montecarlo.summarize` output.
+    units : mapping, optional
+        ``name -> unit`` of the constrained signals and errors.
+    """
+    u = dict(units or {})
     rows: list[list[Any]] = [["finite run", "-", "-", f"{100 * summary['finite']:.1f} %"]]
     for n, c in summary.get("constraints", {}).items():
-        rows.append([f"constraint max {n}", f"<= {c['limit']:g}", c["worst"], f"{100 * c['fraction_met']:.1f} %"])
-    for n, c in summary.get("state_bounds", {}).items():
-        rows.append([f"max abs {n}", f"<= {c['bound']:g}", c["worst"], f"{100 * c['fraction_met']:.1f} %"])
-    for n, c in summary.get("tracking", {}).items():
-        rows.append([f"max abs {n} after transient", f"<= {c['bound']:g}", c["worst"],
+        rows.append([f"constraint max {n}", f"<= {_with_unit(c['limit'], u.get(n))}", _with_unit(c["worst"], u.get(n)),
                      f"{100 * c['fraction_met']:.1f} %"])
+    for n, c in summary.get("state_bounds", {}).items():
+        rows.append([f"max abs {n}", f"<= {_with_unit(c['bound'], u.get(n))}", _with_unit(c["worst"], u.get(n)),
+                     f"{100 * c['fraction_met']:.1f} %"])
+    for n, c in summary.get("tracking", {}).items():
+        rows.append([f"max abs {n} after transient", f"<= {_with_unit(c['bound'], u.get(n))}",
+                     _with_unit(c["worst"], u.get(n)), f"{100 * c['fraction_met']:.1f} %"])
     for n, c in summary.get("rmse", {}).items():
-        rows.append([f"RMSE of {n}", f"<= {c['bound']:g}", c["worst"], f"{100 * c['fraction_met']:.1f} %"])
+        rows.append([f"RMSE of {n}", f"<= {_with_unit(c['bound'], u.get(n))}", _with_unit(c["worst"], u.get(n)),
+                     f"{100 * c['fraction_met']:.1f} %"])
     return _table(["requirement", "bound", "worst sample", "samples meeting it"], rows)
+
+
+def _figure(L: list[str], figs: Mapping[str, Path], key: str, caption: str, sentence: str) -> None:
+    if key in figs:
+        L += [f"![{caption}]({key}.png)", "", f"*Figure ({key}.png):* {sentence}", ""]
+
+
+def _fit_lines(identification: Mapping[str, Any], units: Mapping[str, str]) -> list[str]:
+    """Fit table (RMSE, noise, their ratio, NRMSE) and the sentence that reads the NRMSE."""
+    fit = identification.get("fit", {})
+    rmse = fit.get("rmse") or {}
+    if not rmse:
+        return []
+    nrmse = fit.get("nrmse_percent") or {}
+    noise = identification.get("info", {}).get("noise_std") or {}
+    rows, lines = [], []
+    high = []
+    for n, v in rmse.items():
+        nz = noise.get(n)
+        ratio = v / nz if nz else None
+        nr = nrmse.get(n)
+        spread = 100 * v / nr if nr else None  # std of the measured output
+        rows.append([n, _unit_cell(units.get(n)), v, nz, ratio, spread, nr])
+        if nr is not None and nr > 20 and ratio is not None and ratio < 1.2:
+            high.append((n, nr, spread, nz, units.get(n)))
+    lines += _table(["output", "unit", "RMSE", "noise std (estimated)", "RMSE / noise", "std of the measured output",
+                     "NRMSE [%]"], rows) + [""]
+    lines += ["NRMSE = RMSE / standard deviation of the measured output, in %. It reads as the share of the "
+              "output's variation the model leaves unexplained *only* when the noise is small against that "
+              "variation. RMSE / noise close to 1 means the residual is as large as the measurement noise: the "
+              "model explains everything but the noise.", ""]
+    for n, nr, spread, nz, unit in high:
+        lines += [f"- {n}: NRMSE {nr:.3g} % is not a failed fit. Its RMSE equals the noise level "
+                  f"({_with_unit(nz, unit)}) and the measured {n} itself varies by only "
+                  f"{_with_unit(spread, unit)} (std), so the noise is most of the signal; the residual test "
+                  f"below checks that what is left is white noise."]
+    if high:
+        lines.append("")
+    return lines
+
+
+def _residual_lines(identification: Mapping[str, Any]) -> list[str]:
+    ds = (identification.get("residuals") or {}).get("datasets") or []
+    if not ds:
+        return []
+    rows = []
+    for n, a in (ds[0].get("outputs") or {}).items():
+        w = a.get("whiteness") or {}
+        cc = a.get("cross_correlation") or {}
+        cmax = max((c.get("max_abs", 0.0) for c in cc.values()), default=None)
+        cband = max((c.get("bound99", 0.0) for c in cc.values()), default=None)
+        rows.append([n, a.get("fit_percent"), w.get("p_value"), {True: "yes", False: "NO"}.get(w.get("white"), "-"),
+                     cmax, cband])
+    return _table(["output", "fit [%]", "whiteness p-value", "white at 1 %", "max |cross-corr. with inputs|",
+                   "99 % band"], rows) + [""]
 
 
 def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str, Any],
                  certificate: Mapping[str, Any], run: Any, nominal: Any, montecarlo: Mapping[str, Any],
                  mc_metrics: Mapping[str, Any], samples: Any, description: str = "", pipeline_file: str = "",
-                 fmt: str = "both", plots: bool = True, timings: Mapping[str, float] | None = None) -> Path:
+                 fmt: str = "both", plots: bool = True, timings: Mapping[str, float] | None = None,
+                 prediction: Any = None, link_base: str | Path | None = None) -> Path:
     """Write ``report.md`` (and ``report.html`` for ``fmt`` "html"/"both") with its figures into ``out_dir``.
 
     Parameters
@@ -252,7 +362,8 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
     out_dir : path
         Folder of the report and its figures.
     title, description, pipeline_file : str
-        Heading, introduction and the pipeline file named in the report.
+        Heading, introduction and the pipeline file named in the report (its
+        comments are quoted as the reasons of the choices).
     identification, certificate : dict
         ``identification.json`` and ``certificate.json`` contents.
     run, nominal : Run, SimulationResult
@@ -269,6 +380,13 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
         Draw the figures.
     timings : dict, optional
         Wall time per step [s].
+    prediction : Prediction, optional
+        Measured against simulated outputs of the identification (default:
+        computed by :func:`fit_of` from the log the result names).
+    link_base : path, optional
+        Folder the report will finally sit in, for the relative links to the
+        docs (default: ``out_dir``; the pipeline writes into a staging folder
+        beside the final one, which gives the same relative links).
 
     Returns
     -------
@@ -277,89 +395,179 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
     """
     out = Path(out_dir)
     summary = montecarlo["summary"]
+    u = run_units(run)
+    pu = dict(u)
+    if identification.get("model") == run.plant.name:
+        pu.update({p.name: p.unit for p in run.plant.parameters})
+    base = Path(pipeline_file).resolve().parent if pipeline_file else None
+    why_no_fit = ""
+    if prediction is None and plots:
+        prediction, why_no_fit = fit_of(identification, base)
     figs = figures(out, nominal=nominal, mc_metrics=mc_metrics, samples=samples, summary=summary,
-                   identification=identification,
-                   references=[n for n, _ in run.controller.reference_names]) if plots else {}
+                   identification=identification, references=[n for n, _ in run.controller.reference_names],
+                   run=run, units=pu, prediction=prediction, gain_box=montecarlo.get("gain_box")) if plots else {}
+    notes = pipeline_comments(pipeline_file) if pipeline_file else {}
+    mu = metric_units(run, nominal.metrics)
+    m = nominal.metrics
     L: list[str] = [f"# {title}", ""]
     if description:
         L += [description.strip(), ""]
+
+    # at a glance
+    verdict = identification.get("verdict") or {}
+    viol = [c["name"] for c in m["constraints"] if c["violated"]]
+    L += ["## At a glance", ""]
+    L += [f"- **Identification**: {'accepted' if verdict.get('accepted', True) else 'REJECTED'}"
+          + (f" ({'; '.join(verdict.get('reasons') or [])})" if verdict.get("reasons") else "")
+          + f"; {sum(not e['fixed'] for e in identification['parameters'].values())} parameters estimated.",
+          f"- **Certificate**: {str(certificate.get('verdict', '?')).upper()}"
+          + (" with a verified gain box." if certificate.get("gain_set", {}).get("verified") else "."),
+          f"- **Nominal closed loop**: " + ", ".join(f"{k} RMSE {_with_unit(v, mu['tracking_rmse'].get(k))}"
+                                                  for k, v in m["tracking_rmse"].items())
+          + f"; constraints violated: {', '.join(viol) if viol else 'none'}.",
+          f"- **Monte Carlo**: {montecarlo['n']} samples; "
+          + "; ".join(f"{n} met by {100 * c['fraction_met']:.1f} %"
+                      for grp in ("constraints", "state_bounds", "tracking", "rmse")
+                      for n, c in summary.get(grp, {}).items())
+          + f"; finite {100 * summary['finite']:.1f} %.", ""]
     if pipeline_file:
         L += [f"Pipeline file: `{pipeline_file}`. Reproduce: `idkit run {pipeline_file} --out DIR`.", ""]
-    if timings:
-        L += ["Wall times: " + ", ".join(f"{k.replace('_s', '')} {v:.1f} s" for k, v in timings.items()), ""]
 
     # 1. identification
     info = identification.get("info", {})
     L += ["## 1. Identification", "",
           f"Model `{identification.get('model')}` fitted to `{info.get('data')}` ({info.get('samples')} samples, "
-          f"hold {info.get('hold')}).", ""]
+          f"input hold {info.get('hold')}"
+          + (f": {notes['identify.hold']}" if notes.get("identify.hold") else "") + ").", ""]
+    if notes.get("identify.free"):
+        L += [f"Why these parameters are free: {notes['identify.free']}", ""]
     rows = []
     for n, e in identification["parameters"].items():
         if e["fixed"]:
             continue
         ci = e.get("ci95") or [None, None]
-        rows.append([n, e["value"], e.get("std"), ci[0], ci[1]])
-    L += _table(["parameter", "estimate", "std", "95 % low", "95 % high"], rows) + [""]
+        rel = 100 * max(e["value"] - ci[0], ci[1] - e["value"]) / abs(e["value"]) if ci[0] is not None and e["value"] \
+            else None
+        rows.append([n, _unit_cell(pu.get(n)), e["value"], e.get("std"), ci[0], ci[1], rel])
+    L += _table(["parameter", "unit", "estimate", "std", "95 % low", "95 % high", "+- [% of estimate]"], rows) + [""]
     fixed = [n for n, e in identification["parameters"].items() if e["fixed"]]
     if fixed:
         pars = identification["parameters"]
-        L += ["Fixed: " + ", ".join(f"{n} = {_fmt(pars[n]['value'])}" for n in fixed) + ".", ""]
-    fit = identification.get("fit", {})
-    if fit.get("rmse"):
-        L += ["Fit: " + ", ".join(f"{n} RMSE {_fmt(v)} (NRMSE {_fmt(fit['nrmse_percent'].get(n), 3)} %)"
-                                  for n, v in fit["rmse"].items()) + ".", ""]
+        L += ["Held at the model's nominal values: " + ", ".join(f"{n} = {_with_unit(pars[n]['value'], pu.get(n))}"
+                                                             for n in fixed) + ".", ""]
+    L += _fit_lines(identification, pu)
     sol = identification.get("solver", {})
     ident = identification.get("identifiability", {})
-    L += [f"Solver: {sol.get('status')} after {sol.get('iterations')} iterations (success {_fmt(sol.get('success'))}); "
-          f"condition number of the scaled sensitivities {_fmt(ident.get('condition_number'))}.", ""]
-    if "identified" in figs:
-        L += ["![identified parameters](identified.png)", ""]
+    L += [f"Solver: {sol.get('status')} after {sol.get('iterations')} iterations; condition number of the scaled "
+          f"sensitivities {_fmt(ident.get('condition_number'))} (the identifiability check before the fit).", ""]
+    _figure(L, figs, "identified", "identified parameters",
+            "each free parameter's estimate with its 95 % Gauss-Newton interval, in the parameter's own unit.")
+    _figure(L, figs, "fit", "measured against simulated",
+            "the measured outputs (grey) and the model simulated with the estimates on the same input (orange); "
+            "the legend gives each output's RMSE against its noise level.")
+    if plots and "fit" not in figs and why_no_fit:
+        L += [f"No measured-against-simulated figure: {why_no_fit}.", ""]
+    L += _residual_lines(identification)
+    _figure(L, figs, "residuals", "residuals",
+            "measured minus simulated over time (left) and the residual's autocorrelation (right): bars inside the "
+            "green 99 % band mean the residual is white, i.e. the model left no structure unexplained.")
 
     # 2. certificate
-    L += ["## 2. Certificate (with the identified intervals)", ""] + certificate_lines(certificate) + [""]
+    L += ["## 2. Certificate (with the identified intervals)", "",
+          "The paper's gain conditions are checked over the identified 95 % intervals instead of the paper's "
+          "parameter ranges; each margin is positive when its condition holds, and the verdict is proved in "
+          "ball arithmetic, not read from floating point.", ""] + certificate_lines(certificate) + [""]
 
     # 3. nominal closed loop
-    m = nominal.metrics
     L += ["## 3. Closed loop at the design gains", "",
           f"Run `{run.label}` ({run.controller.name} on {run.plant.name}), {run.t_final:g} s at dt = {run.dt:g} s, "
           f"plant at the identified values.", ""]
-    rows = [[n, v, m["tracking_max_after_transient"].get(n)] for n, v in m["tracking_rmse"].items()]
-    L += _table(["error", "RMSE", f"max after {m['transient_s']:g} s"], rows) + [""]
+    for key, what in (("simulate.t_final", "Horizon"), ("design.overrides", "Step size"),
+                      ("design.identified_into", "Identified values used")):
+        if notes.get(key):
+            L += [f"- {what}: {notes[key]}"]
+    if any(notes.get(k) for k in ("simulate.t_final", "design.overrides", "design.identified_into")):
+        L.append("")
+    rows = [[n, _unit_cell(mu["tracking_rmse"].get(n)), v, m["tracking_max_after_transient"].get(n)]
+            for n, v in m["tracking_rmse"].items()]
+    L += _table(["error", "unit", "RMSE", f"max after the {m['transient_s']:g} s transient"], rows) + [""]
     if m["constraints"]:
-        L += _table(["constraint", "limit", "max", "violated"],
-                    [[c["name"], c["limit"], c["max"], c["violated"]] for c in m["constraints"]]) + [""]
-    L += [f"Control energy: {', '.join(f'{k} {_fmt(v)}' for k, v in m['control_energy'].items())}; "
-          f"finite: {_fmt(m['finite'])}; integration {m['integration_s']:.2f} s.", ""]
-    if "nominal_tracking" in figs:
-        L += ["![nominal closed loop](nominal_tracking.png)", ""]
+        L += _table(["constraint", "unit", "limit", "max", "violated"],
+                    [[c["name"], _unit_cell(mu["constraints"].get(c["name"], u.get(c["name"]))), c["limit"], c["max"],
+                      c["violated"]] for c in m["constraints"]]) + [""]
+    L += ["Control energy (integral of u^2 dt): "
+          + ", ".join(f"{k} {_with_unit(v, mu['control_energy'].get(k))}" for k, v in m["control_energy"].items())
+          + f"; finite: {_fmt(m['finite'])}.", ""]
+    _figure(L, figs, "nominal_tracking", "nominal closed loop",
+            f"the tracked output against its reference (dashed), the tracking error and the input over the "
+            f"{run.t_final:g} s run; the grey band is the {m['transient_s']:g} s transient left out of the "
+            "'max after transient' figures, red dotted lines are limits.")
 
-    # 3b. Monte Carlo
+    # 4. Monte Carlo
     par = montecarlo["parameters"]
     L += ["## 4. Monte Carlo", "",
-          f"{montecarlo['n']} samples (seed {montecarlo['seed']}), {montecarlo['t_final']:g} s each, "
-          f"{montecarlo['backend']}, {montecarlo['chunks']} chunks, {montecarlo['wall_s']:.1f} s.", "",
-          f"- Plant parameters {', '.join(par['names']) or 'none'}: normal around the estimates with "
+          f"{montecarlo['n']} samples (seed {montecarlo['seed']}), {montecarlo['t_final']:g} s each.", ""]
+    if abs(float(montecarlo["t_final"]) - float(run.t_final)) > 1e-12:
+        reason = notes.get("montecarlo.t_final")
+        L += [f"- Horizon: each sample runs {montecarlo['t_final']:g} s, the nominal run {run.t_final:g} s "
+              f"(pipeline `[montecarlo] t_final` against `[simulate] t_final`). "
+              + (f"The pipeline file gives the reason: {reason}." if reason else
+                 "The pipeline file gives no reason for the difference.")
+              + f" The requirements after the {m['transient_s']:g} s transient are measured over the shorter window."]
+    L += [f"- Plant parameters {', '.join(par['names']) or 'none'}: normal around the estimates with "
           + ("the identification's covariance" if par["source"] == "covariance" else
              "independent components from the reported standard deviations (the identification gave no covariance)")
           + (f", truncated to the model bounds ({par['rejected']} draws rejected)" if par.get("rejected") else "")
           + ".",
           "- Gains: " + (", ".join(f"{g} uniform in [{_fmt(lo)}, {_fmt(hi)}]" for g, (lo, hi) in
                                    montecarlo["gain_box"].items()) + " (the certified box)"
-                         if montecarlo["gain_box"] else "at the design values (no certified box sampled)") + ".", ""]
-    L += fraction_table(summary) + [""]
+                         if montecarlo["gain_box"] else "at the design values (no certified box sampled)") + "."]
+    for key, what in (("montecarlo.samples", "Number of samples"), ("montecarlo.tracking_bounds", "Requirement"),
+                      ("montecarlo.processes", "Execution")):
+        if notes.get(key):
+            L += [f"- {what}: {notes[key]}"]
+    L.append("")
+    L += fraction_table(summary, u) + [""]
     pct = summary.get("percentiles", {})
     for src, lab in (("tracking_rmse", "RMSE"), ("tracking_max_after_transient", "max |e| after transient")):
         for n, (p5, p50, p95) in pct.get(src, {}).items():
-            L.append(f"- {lab} of {n}: 5 % {_fmt(p5)}, median {_fmt(p50)}, 95 % {_fmt(p95)}")
+            un = u.get(n)
+            L.append(f"- {lab} of {n}: 5 % {_with_unit(p5, un)}, median {_with_unit(p50, un)}, "
+                     f"95 % {_with_unit(p95, un)}")
     L.append("")
-    for key, cap in (("mc_tracking", "Monte Carlo tracking"), ("mc_constraints", "Monte Carlo constraints"),
-                     ("mc_gains", "samples")):
-        if key in figs:
-            L += [f"![{cap}]({key}.png)", ""]
-    L += ["## Files", "",
-          "`identification.json`, `certificate.json` (re-check: `idkit verify certificate.json`), "
-          "`nominal_metrics.json`, `nominal_trajectory.csv`, `montecarlo.json`, `montecarlo_samples.csv` "
-          "(one row per sample: drawn values and metrics).", ""]
+    _figure(L, figs, "mc_tracking", "Monte Carlo tracking",
+            "how the samples' tracking errors are distributed (axis chosen from the data, logarithmic when they "
+            "span decades); the requirement is drawn, or named when it lies far off the scale.")
+    _figure(L, figs, "mc_constraints", "Monte Carlo constraints",
+            "the largest value each sample reached of each constrained signal, against its limit.")
+    _figure(L, figs, "mc_gains", "Monte Carlo samples",
+            "where the sampled gains lie in the certified box (blue rectangle), marked by whether the sample met "
+            "every requirement (the draws are uniform on linear scales, so on log axes they gather at the upper ends).")
+
+    # files and docs
+    L += ["## Files and documentation", ""]
+    here = [("identification.json", "the identification result (`idkit predict --params` reads it)"),
+            ("certificate.json", "the certificate (re-check: `idkit verify certificate.json`)"),
+            ("nominal_metrics.json", "metrics of the nominal run"),
+            ("nominal_trajectory.csv", "the nominal trajectory, one column per signal"),
+            ("montecarlo.json", "the Monte Carlo set-up and summary"),
+            ("montecarlo_samples.csv", "one row per sample: drawn values and metrics")]
+    for f, what in here:
+        if (out / f).exists():
+            L.append(f"- [{f}]({f}): {what}")
+    for key in figs:
+        L.append(f"- [{key}.png]({key}.png)")
+    dd = docs_dir()
+    if dd is not None:
+        rel_from = Path(link_base) if link_base is not None else out
+        for f, what in _DOCS:
+            target = dd.parent / f
+            if target.exists():
+                L.append(f"- [{f}]({Path(os.path.relpath(target, rel_from.resolve())).as_posix()}): {what}")
+    L.append("")
+    if timings:
+        L += ["Wall times: " + ", ".join(f"{k.replace('_s', '')} {v:.1f} s" for k, v in timings.items())
+              + f"; Monte Carlo backend {montecarlo.get('backend')}, {montecarlo.get('chunks')} chunks.", ""]
     text = "\n".join(L)
     md = out / "report.md"
     md.write_text(text)
@@ -372,11 +580,13 @@ def _inline(s: str) -> str:
     s = html.escape(s, quote=False)
     s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
     s = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
+    s = re.sub(r"(?<![*\w])\*([^*\s][^*]*)\*(?![*\w])", r"<em>\1</em>", s)
+    s = re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", lambda m: f"<a href='{m.group(2)}'>{m.group(1)}</a>", s)
     return s
 
 
 def markdown_to_html(text: str, title: str = "report") -> str:
-    """Render the Markdown subset of the report (headings, lists, tables, images, paragraphs) as HTML."""
+    """Render the Markdown subset of the report (headings, lists, tables, images, links, paragraphs) as HTML."""
     out = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'>", f"<title>{html.escape(title)}</title>",
            "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}"
            "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:2px 8px}"
