@@ -32,7 +32,17 @@ def new_figure(width: float, height: float) -> Any:
 
 
 def legend_outside(ax: Any, fontsize: float = 8, **kw: Any) -> Any:
-    """Legend to the right of ``ax`` (outside the data area); none when nothing is labelled."""
+    """Legend to the right of ``ax`` (outside the data area); none when nothing is labelled.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+        The axes.
+    fontsize : float
+        Font size of the entries.
+    **kw
+        Passed to ``Axes.legend``.
+    """
     handles, labels = ax.get_legend_handles_labels()
     if not handles:
         return None

@@ -135,7 +135,17 @@ def per_second(unit: str, power: int = 1) -> str:
 
 
 def power_unit(unit: str, power: int = 2, times_second: bool = False) -> str:
-    """``unit^power`` (optionally times s), written plainly: ``V`` -> ``V^2 s``; dimensionless stays ``-``/``s``."""
+    """``unit^power`` (optionally times s), written plainly: ``V`` -> ``V^2 s``; dimensionless stays ``-``/``s``.
+
+    Parameters
+    ----------
+    unit : str
+        The unit.
+    power : int
+        Exponent.
+    times_second : bool
+        Multiply by s (an integral over time).
+    """
     if unit in ("", DIMENSIONLESS):
         return "s" if times_second else DIMENSIONLESS
     base = unit if all(c.isalnum() for c in unit) else f"({unit})"
