@@ -10,7 +10,12 @@
 * the CAREX collection (tests/carex_cases.py, examples 1-19; 20 with ``--carex20``):
   solve_riccati against scipy.linalg.solve_continuous_are, per example and in total.
 
-Run: ``.venv/bin/python benchmarks/bench_certify.py [--carex20]``
+* whole certificates (``idkit certify``, end to end in a fresh process: imports, the scenario's
+  measurement run, box search and final verification, then ``idkit verify``) of the output-feedback
+  li2020 design and of teleop, against the code of commit ``c7d6a6e`` (exported by ``git archive``
+  into a temporary folder and run the same way, in the same run); the boxes found are compared.
+
+Run: ``.venv/bin/python benchmarks/bench_certify.py [--carex20] [--certificates-only] [--no-baseline]``
 """
 from __future__ import annotations
 
@@ -92,5 +97,55 @@ def main() -> None:
     carex_table("--carex20" in sys.argv[1:])
 
 
+CERT_DESIGNS = ("design/li2020_piezo_of.toml", "design/teleop_bnftsmc.toml")
+BASELINE = "c7d6a6e"
+
+
+def _timed(cmd: list[str], cwd: Path, pythonpath: Path) -> tuple[float, int]:
+    import os
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=str(pythonpath))
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    return time.perf_counter() - t0, proc.returncode
+
+
+def certificate_table(baseline: bool = True) -> None:
+    """``idkit certify`` of the OF and teleop designs: this code against commit c7d6a6e, same run."""
+    import json
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="idkit-bench-") as tmp:
+        old = Path(tmp) / "old"
+        old.mkdir()
+        if baseline:
+            subprocess.run(f"git archive {BASELINE} | tar -x -C {old}", shell=True, cwd=root, check=True)
+        print(f"\n{'design':<28} {'certify [s]':>12} {'verify [s]':>11} {'old ' + BASELINE + ' [s]':>17} "
+              f"{'speed-up':>9} {'box rel. diff':>14}  verdicts")
+        for d in CERT_DESIGNS:
+            new_out = Path(tmp) / (Path(d).stem + ".new.json")
+            t_new, rc_new = _timed([sys.executable, "-m", "idkit.cli.main", "certify", d, "--out", str(new_out)],
+                                   root, root)
+            t_ver, rc_ver = _timed([sys.executable, "-m", "idkit.cli.main", "verify", str(new_out)], root, root)
+            new = json.loads(new_out.read_text())
+            t_old, diff, v_old = float("nan"), float("nan"), "-"
+            if baseline:
+                old_out = Path(tmp) / (Path(d).stem + ".old.json")
+                t_old, _ = _timed([sys.executable, "-m", "idkit.cli", "certify", d, "--out", str(old_out)],
+                                  old, old)
+                oc = json.loads(old_out.read_text())
+                v_old = oc["verdict"]
+                nb, ob = new["gain_set"].get("box") or {}, oc["gain_set"].get("box") or {}
+                diff = max((abs(nb[g][i] - ob[g][i]) / max(abs(ob[g][i]), 1e-12) for g in ob if g in nb
+                            for i in (0, 1)), default=float("nan"))
+            print(f"{Path(d).stem:<28} {t_new:>12.2f} {t_ver:>11.2f} {t_old:>17.2f} {t_old / t_new:>9.1f} "
+                  f"{diff:>14.2g}  new {new['verdict']} (verify rc {rc_ver}), old {v_old}")
+
+
 if __name__ == "__main__":
-    main()
+    if "--certificates-only" not in sys.argv:
+        main()
+    certificate_table(baseline="--no-baseline" not in sys.argv)

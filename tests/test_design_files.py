@@ -70,7 +70,9 @@ def test_simulate_cli_writes_outputs(tmp_path):
     out = tmp_path / "sim"
     proc = subprocess.run([sys.executable, "-m", "idkit.cli.main", "simulate", str(ROOT / "design/sun2018_blf.toml"),
                            "--out", str(out), "--set", "simulation.t_final=2.0"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
+    # exit 1: the paper's design violates its own constraint |x2| < k_c2 = 1.5 (x2 reaches 1.83; blf.kb2 of the
+    # certificate fails too); the outputs are written all the same
+    assert proc.returncode == 1 and "violate a constraint" in proc.stdout, proc.stderr
     for f in ("metrics.json", "trajectory.csv", "outputs.png", "tracking_error.png", "control_input.png",
               "states.png"):
         assert (out / f).exists(), f
@@ -78,7 +80,7 @@ def test_simulate_cli_writes_outputs(tmp_path):
     for key in ("tracking_rmse", "tracking_max_after_transient", "control_energy", "state_max_abs",
                 "constraints", "dt", "steps", "wall_s"):
         assert key in m
-    assert m["steps"] == 2000
+    assert m["step_refinement"]["dt_design"] == 0.001 and m["steps"] == round(2.0 / m["dt"])  # dt by refinement
     import pandas as pd
 
     df = pd.read_csv(out / "trajectory.csv")
