@@ -51,7 +51,17 @@ def legend_outside(ax: Any, fontsize: float = 8, **kw: Any) -> Any:
 
 
 def save_png(fig: Any, path: str | Path, dpi: int = 110) -> Path:
-    """Write ``fig`` as PNG to ``path`` atomically (``<name>.tmp.png`` then rename)."""
+    """Write ``fig`` as PNG to ``path`` atomically (``<name>.tmp.png`` then rename).
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+        The figure.
+    path : path
+        Target file (its folder is created).
+    dpi : int
+        Resolution.
+    """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(p.stem + ".tmp.png")
