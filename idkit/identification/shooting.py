@@ -279,7 +279,9 @@ def identify_multiple_shooting(
     progress : callable, optional
         Called with a line before and after each IPOPT solve.
     compile : bool, optional
-        Compile the single-shooting sensitivities used by the checks and the covariance.
+        Compile the NLP's derivatives (cached per structure) and the
+        single-shooting sensitivities of the checks (default: when a C
+        compiler is available); ``False`` keeps CasADi's virtual machine.
     noise : mapping, optional
         ``{output: sigma}`` instead of the estimate from the data.
     nodes_every : int, optional
