@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -253,6 +253,41 @@ class Model:
             input_delays=dict(self.input_delays), signals=dict(self.signals), description=self.description,
             invariants=dict(self.invariants),
         )
+
+    def to_statespace(self, x0: Sequence[float] | None = None, u0: Sequence[float] | None = None,
+                      params: Mapping[str, float] | None = None, t0: float = 0.0) -> "Any":
+        """The linearisation at ``(x0, u0)`` as a python-control ``StateSpace`` (optional extra ``control``).
+
+        Parameters
+        ----------
+        x0 : sequence of float, optional
+            State (default: the model's initial state).
+        u0 : sequence of float, optional
+            Input (default: 0).
+        params : mapping, optional
+            Parameter values by name (default: the nominal values).
+        t0 : float
+            Time at which to evaluate.
+
+        Returns
+        -------
+        control.StateSpace
+            ``dx' = A dx + B du``, ``dy = C dx + D du`` with the model's state, input and output names.
+
+        Raises
+        ------
+        ModelError
+            When python-control is not installed (``pip install 'idkit[control]'``).
+        """
+        try:
+            import control
+        except ImportError:
+            raise ModelError("to_statespace needs python-control: pip install 'idkit[control]' (or 'control')") from None
+        x = self.x0 if x0 is None else np.asarray(x0, float)
+        u = np.zeros(self.nu) if u0 is None else np.asarray(u0, float)
+        A, B, C, D = linearize(self, x, u, self.parameters.vector(params), t0)
+        return control.ss(A, B, C, D, states=self.state_names, inputs=self.input_names, outputs=self.output_names,
+                          name=self.name)
 
 
 def linearize(
