@@ -62,6 +62,7 @@ def plot_identified(identification: Mapping[str, Any], units: Mapping[str, str] 
                 transform=ax.transAxes, fontsize=7.5, va="center")
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4), useOffset=False)
         ax.grid(True, axis="x", alpha=0.3)
+    axes[-1].set_xlabel("value, in the unit named on the left of each row")
     fig.suptitle(f"Identified parameters of {identification.get('model', '?')}: estimate and 95 % interval "
                  "(each row in its own unit)", fontsize=10)
     return fig
