@@ -136,6 +136,13 @@ def _observer_error(design: Design) -> dict[str, float]:
             "x2_tilde_sup": float(np.max(np.abs(res.signals["x2_tilde"])))}
 
 
+def _midpoint(v: object) -> float:
+    """A plant value from an identified entry: the midpoint of ``(lo, hi)``, or the number itself."""
+    if isinstance(v, (tuple, list)):
+        return 0.5 * (float(v[0]) + float(v[1]))
+    return float(v)  # type: ignore[arg-type]
+
+
 @records_origin(NAME)
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Remark 5 at the design point, the largest admissible ``beta``, and Omega of (55).
@@ -152,7 +159,7 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
     cert = design.certification
     check_box_gains(cert.box_gains, g)
     plant_vals = {"M": design.plant.M, "D": design.plant.D, "F": design.plant.F, "mu1": design.plant.mu1}
-    plant_vals.update({k: float(v) for k, v in (identified or {}).items() if k in plant_vals})
+    plant_vals.update({k: _midpoint(v) for k, v in (identified or {}).items() if k in plant_vals})
     ref = reference_values(design.reference)
     ini, est = design.initial, design.initial_estimates
     z1_0 = ini.x1 - ref["xd0"]

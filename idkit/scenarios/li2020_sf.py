@@ -94,6 +94,13 @@ def runs(design: Design) -> list[Run]:
     return scheme_runs(design, state_feedback, controller_gains(design), _initial(design), "li2020_sf")
 
 
+def _midpoint(v: object) -> float:
+    """A plant value from an identified entry: the midpoint of ``(lo, hi)``, or the number itself."""
+    if isinstance(v, (tuple, list)):
+        return 0.5 * (float(v[0]) + float(v[1]))
+    return float(v)  # type: ignore[arg-type]
+
+
 @records_origin(NAME)
 def certification(design: Design, identified: dict | None = None) -> CertificationProblem:
     """Remark 4 and the positivity of the gains at the design point (Theorem 1).
@@ -105,7 +112,7 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
     check_box_gains(design.certification.box_gains, point)
     pl = design.plant
     if identified:
-        pl = Plant(**{**pl.__dict__, **{k: float(v) for k, v in identified.items() if k in pl.__dict__}})
+        pl = Plant(**{**pl.__dict__, **{k: _midpoint(v) for k, v in identified.items() if k in pl.__dict__}})
     tb = theta_bound(pl.beta, pl.chi, pl.n, design.initial.theta)
     findings = [
         "Remark 4 makes (25) negative definite only where (14) holds, i.e. |xi| >= sigma; inside the dead band "
