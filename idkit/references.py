@@ -109,7 +109,7 @@ def csv_reference(path: str, column: str, *, time_column: str = "t", scale: floa
     from idkit.errors import DataError
     from idkit.identification.logs import read_log
 
-    log = read_log(path, time_column=time_column, required=[column])
+    log = read_log(path, time_column=time_column, required=[column], min_samples=2)
     t = [float(v) for v in log.time]
     y = [offset + scale * float(v) for v in log.columns[column]]
     if len(t) < 2:
