@@ -85,8 +85,8 @@ def _compare(title: str, model: Any, ds: Any, truth: dict[str, float], **kw: Any
     if lm["ok"] and sh["ok"]:
         d = max(abs(sh["res"].value(n) - lm["res"].value(n)) / lm["res"].std[lm["res"].names.index(n)]
                 for n in truth)
-        print(f"  ratio shoot (cached) / lm: {sh['wall'] / lm['wall']:.1f}x slower; / lm-ms8: "
-              f"{sh['wall'] / lm8['wall']:.2f}x; largest |shoot - lm| = {d:.1e} standard deviations", flush=True)
+        print(f"  time ratio shoot (cached) / lm {sh['wall'] / lm['wall']:.2f}, shoot / lm-ms8 "
+              f"{sh['wall'] / lm8['wall']:.2f}; largest |shoot - lm| = {d:.1e} standard deviations", flush=True)
     else:
         print(f"  converged: lm {lm['ok']}, lm-ms8 {lm8['ok']}, shoot {sh['ok']}", flush=True)
 
