@@ -201,8 +201,9 @@ def test_gain_slices(tmp_path, captured):
     mod, design = load_design(ROOT / "design" / "li2020_piezo_sf.toml")
     prob = mod.certification(design)
     box = certify(prob, lmi=False)["gain_set"]["box"]
-    files = slices_mod.plot_gain_slices(prob, box, tmp_path, n_grid=30, max_pairs=6)
-    assert len(files) == 6 and all(Path(f).exists() for f in files)
+    prob = dataclasses.replace(prob, box_gains=("K", "Kv", "c1", "c2"))  # K-Kv first: it has infeasible parts
+    files = slices_mod.plot_gain_slices(prob, box, tmp_path, n_grid=30, max_pairs=3)
+    assert len(files) == 3 and all(Path(f).exists() for f in files)
     for fig, p in captured:
         png_not_blank(p)
         check_figure(fig)

@@ -196,7 +196,7 @@ def plot_gain_slices(problem: Any, box: Mapping[str, Sequence[float]] | None, ou
         fixed = ", ".join(f"{g} = {pt[g]:.4g}" for g in others)
         ax.set_title(f"{problem.design}: slice {a}-{b}" + (f"\nfixed at the design point: {fixed}" if fixed else ""),
                      fontsize=9)
-        ax.grid(True, which="both", alpha=0.25)
+        ax.grid(True, which="major", alpha=0.3)
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5, borderaxespad=0.0)
         if read:
             shown = [f"{n} = {pt[n]:.4g}" for n in read if n in pt]
