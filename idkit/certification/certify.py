@@ -15,21 +15,25 @@ into the content of ``cert.json``:
   by coordinate ascent on the log-volume (each face pushed out by bisection),
   verified by interval bisection: the box is split (midpoints, dimension
   ``depth mod d``) until :func:`idkit.certification.conditions.check_box` proves every
-  condition on every piece.  The pieces are stored as binary paths so a
-  verifier can rebuild them exactly and check that they tile the box
-  (prefix-free code with Kraft sum exactly 1);
+  condition on every piece (``check_box`` fixes the gains in which a margin is
+  provably monotone at their worst end, so most boxes need one piece).  The
+  pieces are stored as binary paths so a verifier can rebuild them exactly and
+  check that they tile the box (prefix-free code with Kraft sum exactly 1);
+  ``faces`` says what bounds each face (a condition, the search limit, the
+  scenario's box limit);
 * ``verdict``: ``certified`` (every condition proved, every Riccati equation
   has an exactly verified positive-definite stabilising solution, every
   closed-loop matrix exactly Hurwitz), ``refuted`` (a condition is disproved
   rigorously, or a Riccati equation provably has no stabilising solution, or
   its stabilising solution is not positive definite), else ``inconclusive``;
+* ``scenario``, ``design_data``, ``plant_parameters``, ``identified``,
+  ``idkit_version``: what the certificate was derived from;
 * ``findings``: plain sentences;
 * ``integrity``: SHA-256 of the canonical JSON of everything else.
 
-:func:`verify_certificate` re-checks a certificate from its contents alone.
-The hash only detects careless edits (anyone can recompute it); the real check
-is the exact re-computation from the stored rationals and the recomputation
-of the verdict from the stored claims.
+:func:`verify_certificate` (:mod:`idkit.certification.verify`) rebuilds the
+problem from the embedded design and re-proves every claim; the hash only
+detects careless edits (anyone can recompute it).
 """
 from __future__ import annotations
 
@@ -610,9 +614,9 @@ def plot_slices(problem: CertificationProblem, box: Mapping[str, Sequence[float]
                 *, n_grid: int = 120, max_pairs: int = 6) -> list[str]:
     """2-D slices of the feasible region (float margins) for pairs of box gains, with the point and the box.
 
-    Each slice varies two gains over the box enlarged by its own width on
-    each side (or +-50 % of the point without a box), the others fixed at the
-    design point; shaded where every condition holds in floating point.
+    Each slice varies two gains, the others fixed at the design point, and is
+    drawn by :func:`idkit.reporting.slices.plot_gain_slices` (log axes for
+    positive gains, the failing conditions named in each infeasible region).
 
     Parameters
     ----------
@@ -632,61 +636,6 @@ def plot_slices(problem: CertificationProblem, box: Mapping[str, Sequence[float]
     list of str
         The PNG paths written (``<design>_slice_<a>_<b>.png``).
     """
-    import matplotlib
+    from idkit.reporting.slices import plot_gain_slices  # drawing lives in reporting (log axes, failing conditions)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    gains = list(problem.box_gains)
-    pt = {k: float(Fraction(v)) if isinstance(v, str) else float(v) for k, v in problem.point.items()}
-    pairs = [(a, b) for i, a in enumerate(gains) for b in gains[i + 1:]][:max_pairs]
-    files = []
-
-    def rng(g: str) -> tuple[float, float]:
-        if box is not None:
-            lo, hi = box[g]
-            w = max(hi - lo, 1e-12)
-            return lo - w, hi + w
-        x = pt[g]
-        d = 0.5 * abs(x) if x else 1.0
-        return x - d, x + d
-
-    for a, b in pairs:
-        xa, xb = np.linspace(*rng(a), n_grid), np.linspace(*rng(b), n_grid)
-        Z = np.full((n_grid, n_grid), np.nan)
-        for i, vb in enumerate(xb):
-            for j, va in enumerate(xa):
-                v = dict(pt)
-                v[a], v[b] = float(va), float(vb)
-                m = math.inf
-                for c in problem.conditions:
-                    try:
-                        m = min(m, float(c.margin(v, FLOAT)))
-                    except (ZeroDivisionError, ValueError, OverflowError):
-                        m = -math.inf
-                Z[i, j] = m
-        fig, ax = plt.subplots(figsize=(5, 4.2))
-        feas = np.where(np.isfinite(Z), (Z > 0).astype(float), 0.0)
-        ax.contourf(xa, xb, feas, levels=[-0.5, 0.5, 1.5], colors=["#f2d7d5", "#d5f5e3"])
-        if np.any(np.isfinite(Z)):
-            ax.contour(xa, xb, np.nan_to_num(Z, nan=-1.0, neginf=-1.0), levels=[0.0], colors="k", linewidths=0.8)
-        if box is not None:
-            (la, ha), (lb, hb) = box[a], box[b]
-            ax.add_patch(Rectangle((la, lb), ha - la, hb - lb, fill=False, ec="tab:blue", lw=1.6,
-                                   label="certified box"))
-        ax.plot([pt[a]], [pt[b]], "r*", ms=11, label="paper's point")
-        ax.set_xlabel(a)
-        ax.set_ylabel(b)
-        ax.set_title(f"{problem.design}: feasible set (green), slice {a}-{b}", fontsize=9)
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        f = out / f"{problem.design}_slice_{a}_{b}.png"
-        tmp = f.with_suffix(".tmp.png")
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        tmp.replace(f)
-        files.append(str(f))
-    return files
+    return plot_gain_slices(problem, box, out_dir, n_grid=n_grid, max_pairs=max_pairs)
