@@ -297,7 +297,8 @@ def main(argv: list[str]) -> int:
             main_runs = [(r, s) for r, s in results if "_corner" not in r.label]
             limits = {c["name"]: c["limit"] for c in main_runs[0][1].metrics["constraints"]}
             refs = [n for n, _ in results[0][0].controller.reference_names]
-            plot_runs([s for _, s in main_runs], {r.label: _outputs(s) for r, s in main_runs}, refs, limits, tmp)
+            plot_runs([s for _, s in main_runs], {r.label: _outputs(s) for r, s in main_runs}, refs, limits, tmp,
+                      runs=[r for r, _ in main_runs])
             corner_res = [s for r, s in results if "_corner" in r.label]
             if corner_res:
                 from idkit.reporting.plots import plot_box_envelope
