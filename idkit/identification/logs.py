@@ -73,8 +73,12 @@ def _where_row(i: int) -> str:
 
 #: A log cell: a plain decimal number (ASCII digits, optional sign, point and exponent; no ``_``).
 _NUMBER = re.compile(r"[ \t]*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*")
+#: Characters of a block the fast path may parse.
+_CHARS = re.compile(r"[0-9eE.,+\-\r\n]*")
 #: Largest cell accepted (Python's csv module refuses larger fields).
 MAX_CELL = 128 * 1024
+#: Characters read per block.
+_BLOCK_CHARS = 1 << 20
 
 
 def _bad_cell(p: str, i: int, header: list[str], row: list[str]) -> DataError:
@@ -92,13 +96,35 @@ def _bad_cell(p: str, i: int, header: list[str], row: list[str]) -> DataError:
     return DataError(f"{_where_row(i)}: bad cell", file=p)
 
 
+def _fast_block(lines: list[str], ncol: int) -> np.ndarray | None:
+    """A block of plain-number rows parsed in C, or None when it needs the row-by-row reader.
+
+    Only digits, signs, points, exponents, commas and newlines pass the character
+    check (so no ``nan``, ``inf``, ``1_0``, hexadecimal, blanks or quotes); numpy's
+    reader then refuses malformed numbers, empty cells and ragged rows, and blank
+    lines (which it would skip) are looked for explicitly.
+    """
+    text = "".join(lines)
+    ok = bool(_CHARS.fullmatch(text)) and text[0] not in "\r\n" and "\n\n" not in text and "\n\r\n" not in text
+    del text
+    if not ok:
+        return None
+    try:
+        block = np.loadtxt(lines, delimiter=",", dtype=float, ndmin=2, comments=None)
+    except ValueError:
+        return None
+    return block if block.shape[1] == ncol else None
+
+
 def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str] = (),
              min_samples: int = MIN_SAMPLES) -> Log:
     """Read and validate a CSV log, streaming.
 
-    The file is parsed row by row into one float array (8 bytes a cell), so
-    memory stays within a few times the file size, and the first bad cell is
-    reported as soon as it is read.  A UTF-8 byte-order mark is accepted.  A
+    The file is read in blocks of about 1 MB: a block of plain numbers is
+    parsed by numpy's C reader, and a block that is not (or that the reader
+    refuses) is parsed row by row to name its first bad cell; the values are
+    kept as floats (8 bytes a cell), so memory stays within a few times the
+    file size.  A UTF-8 byte-order mark is accepted.  A
     cell is a plain decimal number: ``1_0``, ``nan``, ``inf``, hexadecimal and
     non-ASCII digits are refused.
 
@@ -116,7 +142,7 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
     Returns
     -------
     Log
-        Columns are views into one array (no copies).
+        Columns are rows of one column-major array (no copies).
 
     Raises
     ------
@@ -138,20 +164,17 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
         raise DataError("permission denied (cannot read)", file=p) from None
     except OSError as exc:
         raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
-    buf = array("d")
+    blocks: list[np.ndarray] = []
     n = 0
     blank_run = 0
     with fh:
-        reader = csv.reader(fh)
         try:
-            try:
-                first = next(reader)
-            except StopIteration:
-                first = None
-            while first is not None and not any(c.strip() for c in first):
-                first = next(reader, None)
-            if first is None:
+            line = fh.readline()
+            while line and not line.strip():
+                line = fh.readline()
+            if not line:
                 raise DataError("empty file (no header row)", file=p)
+            first = next(csv.reader([line]), [])
             header = [h.strip() for h in first]
             if len(set(header)) != len(header):
                 dup = sorted({h for h in header if header.count(h) > 1})[0]
@@ -162,18 +185,32 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
                                     column=name)
             ncol = len(header)
             match = _NUMBER.fullmatch
-            for row in reader:
-                if not any(c.strip() for c in row):
-                    blank_run += 1  # blank lines are allowed only at the end
+            while True:
+                lines = fh.readlines(_BLOCK_CHARS)
+                if not lines:
+                    break
+                if not lines[-1].endswith("\n"):
+                    lines[-1] += "\n"
+                block = _fast_block(lines, ncol) if not blank_run else None
+                if block is not None:  # the common case: the block parsed by numpy's C reader
+                    n += block.shape[0]
+                    blocks.append(block)
                     continue
-                if blank_run:
-                    raise DataError(f"{_where_row(n + 1)}: blank line inside the data", file=p)
-                n += 1
-                if len(row) != ncol:
-                    raise DataError(f"{_where_row(n)}: has {len(row)} cells, header has {ncol}", file=p)
-                if not all(map(match, row)):
-                    raise _bad_cell(p, n, header, row)
-                buf.extend(map(float, row))
+                buf = array("d")
+                for row in csv.reader(lines):  # row by row, to name the first bad cell
+                    if not any(c.strip() for c in row):
+                        blank_run += 1  # blank lines are allowed only at the end
+                        continue
+                    if blank_run:
+                        raise DataError(f"{_where_row(n + 1)}: blank line inside the data", file=p)
+                    n += 1
+                    if len(row) != ncol:
+                        raise DataError(f"{_where_row(n)}: has {len(row)} cells, header has {ncol}", file=p)
+                    if not all(map(match, row)):
+                        raise _bad_cell(p, n, header, row)
+                    buf.extend(map(float, row))
+                if len(buf):
+                    blocks.append(np.frombuffer(buf, dtype=float).reshape(-1, ncol))
         except csv.Error as exc:
             raise DataError(f"{_where_row(n + 1)}: not CSV: {exc} (a cell may hold at most 128 KiB)", file=p) \
                 from None
@@ -183,14 +220,17 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
             raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
     if n < min_samples:
         raise DataError(f"too few samples: {n} data rows, need at least {min_samples}", file=p)
-    arr = np.frombuffer(buf, dtype=float).reshape(n, ncol)
-    finite = np.isfinite(arr)
-    if not finite.all():  # a plain number too large for a float (1e999)
-        i, j = (int(v) for v in np.argwhere(~finite)[0])
-        raise DataError(f"{_where_row(i + 1)}: not a finite number (overflows a float)", file=p, column=header[j])
-    del finite
-    arr = np.ascontiguousarray(arr.T)  # one contiguous row per column
-    del buf
+    arr = np.empty((ncol, n))  # one contiguous row per column, filled block by block
+    k = 0
+    for block in blocks:
+        bad = ~np.isfinite(block)
+        if bad.any():  # a plain number too large for a float (1e999)
+            i, j = (int(v) for v in np.argwhere(bad)[0])
+            raise DataError(f"{_where_row(k + i + 1)}: not a finite number (overflows a float)", file=p,
+                            column=header[j])
+        arr[:, k:k + block.shape[0]] = block.T
+        k += block.shape[0]
+    del blocks
     it = header.index(time_column)
     t = arr[it]
     dt = np.diff(t)

@@ -1,0 +1,306 @@
+"""Nothing half-done: atomic output folders, SIGTERM clean-up, a compile cache that cannot poison a run,
+requests sized before they run, and logs read in bounded memory."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from idkit.errors import BudgetError, DataError, OutputError
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+# ----------------------------------------------------------------------------------------- output folders
+def test_staged_directory_replaces_whole_or_not_at_all(tmp_path):
+    from idkit.jsonio import staged_directory
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "trajectory_stale.csv").write_text("old\n")
+    with pytest.raises(OutputError, match="not empty.*--force"):
+        with staged_directory(out):
+            pass
+    with pytest.raises(RuntimeError):
+        with staged_directory(out, force=True) as tmp:
+            (tmp / "metrics.json").write_text("{}")
+            raise RuntimeError("fails part-way")
+    assert sorted(p.name for p in out.iterdir()) == ["trajectory_stale.csv"]  # the old folder, untouched
+    with staged_directory(out, force=True) as tmp:
+        (tmp / "metrics.json").write_text("{}")
+        (tmp / "sub").mkdir()
+        (tmp / "sub" / "a.csv").write_text("1\n")
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "sub"]  # no stale file merged in
+    assert (out / "metrics.json").stat().st_mode & 0o777 == 0o666 & ~_umask()
+    assert out.stat().st_mode & 0o777 == 0o777 & ~_umask()
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no staging or old folder left
+
+
+def _umask() -> int:
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
+def test_stale_staging_folders_of_killed_runs_are_removed(tmp_path):
+    from idkit.jsonio import staged_directory
+
+    dead = subprocess.run([PY, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)  # a process that has ended
+    stale = tmp_path / f".idkit-sim-out.{pid}.abc"
+    stale.mkdir()
+    (stale / "metrics.json").write_text('{"partial')
+    alive = tmp_path / f".idkit-sim-out.{os.getppid()}.xyz"  # a running process: left alone
+    alive.mkdir()
+    with staged_directory(tmp_path / "out", ".idkit-sim-") as tmp:
+        (tmp / "x").write_text("1")
+    assert not stale.exists() and alive.exists() and (tmp_path / "out" / "x").exists()
+
+
+def test_output_checks_before_work(tmp_path):
+    from idkit.jsonio import check_output_dir, check_output_file
+
+    f = tmp_path / "f.txt"
+    f.write_text("x")
+    for bad, phrase in (("", "empty"), (str(f), "existing file"), (str(f / "sub"), "is a file")):
+        with pytest.raises(OutputError, match=phrase):
+            check_output_dir(bad)
+    for bad, phrase in (("", "empty"), (str(tmp_path), "directory"), (str(f / "x.json"), "is a file")):
+        with pytest.raises(OutputError, match=phrase):
+            check_output_file(bad)
+    assert check_output_dir(tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"  # parents made later
+    assert not (tmp_path / "new").exists()
+
+
+def test_simulate_refuses_a_non_empty_out_and_force_replaces_it(tmp_path):
+    from idkit.cli.main import main
+
+    out = tmp_path / "o"
+    args = ["simulate", str(ROOT / "design/sun2018_blf.toml"), "--out", str(out), "--no-plots",
+            "--set", "simulation.t_final=0.05", "--set", "simulation.transient=0.01"]
+    assert main(args) == 0
+    (out / "trajectory_stale.csv").write_text("from another run\n")
+    assert main(args) == 2
+    assert (out / "trajectory_stale.csv").exists()
+    assert main(args + ["--force"]) == 0
+    assert not (out / "trajectory_stale.csv").exists()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert {f"trajectory_{k}.csv" for k in metrics["runs"]} | {"trajectory.csv", "metrics.json"} == \
+        {p.name for p in out.iterdir()}
+
+
+# ----------------------------------------------------------------------------------------- SIGTERM
+_STAGER = """
+import os, signal, sys, time
+from pathlib import Path
+import idkit.cli.main as cli
+from idkit.jsonio import staged_directory
+
+def stage(argv):
+    with staged_directory(argv[0], ".idkit-sim-") as tmp:
+        (tmp / "metrics.json").write_text('{"half')
+        Path(argv[1]).write_text("staging")
+        time.sleep(30)
+    return 0
+
+sys.modules["fake_cmd"] = type(sys)("fake_cmd")
+sys.modules["fake_cmd"].main = stage
+cli.COMMANDS["stage"] = ("fake_cmd", "main", "test")
+sys.exit(cli.main(["stage", sys.argv[1], sys.argv[2]]))
+"""
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_sigterm_cleans_up_as_sigint(tmp_path, sig, code):
+    out, flag = tmp_path / "out", tmp_path / "flag"
+    p = subprocess.Popen([PY, "-c", _STAGER, str(out), str(flag)], stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not flag.exists() and time.time() - t0 < 60:
+        time.sleep(0.05)
+    assert flag.exists()
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == code, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["flag"]  # no out, no .idkit-sim-* folder
+
+
+@pytest.mark.slow
+def test_monte_carlo_workers_end_with_their_parent(tmp_path):
+    script = textwrap.dedent(f"""
+        import sys
+        import numpy as np
+        from idkit.simulation.montecarlo import RunSpec, Samples, run_local
+        import idkit.cli.main as cli
+        def mc(argv):
+            spec = RunSpec.from_file({str(ROOT / 'design/sun2018_blf.toml')!r}, ["simulation.t_final=20"])
+            n = 400
+            s = Samples(n=n, params={{}}, gains={{"k1": np.linspace(1, 3, n)}}, rejected=0)
+            run_local(spec, s, processes=2, chunk_size=2, progress=False)
+            return 0
+        sys.modules["mc_cmd"] = type(sys)("mc_cmd"); sys.modules["mc_cmd"].main = mc
+        cli.COMMANDS["mc"] = ("mc_cmd", "main", "test")
+        sys.exit(cli.main(["mc"]))
+    """)
+    p = subprocess.Popen([PY, "-c", script], stderr=subprocess.PIPE, text=True)
+    workers: list[int] = []
+    t0 = time.time()
+    while time.time() - t0 < 60 and len(workers) < 2:
+        time.sleep(0.5)
+        out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(p.pid)], capture_output=True, text=True).stdout
+        workers = [int(x) for x in out.split()]
+    assert workers, "no worker processes started"
+    time.sleep(2)
+    p.send_signal(signal.SIGTERM)
+    p.communicate(timeout=60)
+    assert p.returncode == 143
+    time.sleep(1.5)
+    alive = [w for w in workers if os.path.exists(f"/proc/{w}") and "zombie" not in
+             Path(f"/proc/{w}/status").read_text().lower()]
+    assert not alive, f"workers still running: {alive}"
+
+
+# ----------------------------------------------------------------------------------------- compile cache
+def _small_fn():
+    import casadi as ca
+
+    x = ca.SX.sym("x", 3)
+    return ca.Function("idk_cache_probe", [x], [ca.sin(x) * ca.exp(x[0]) + ca.dot(x, x)])
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    from idkit.simulation.compile import compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    d = tmp_path / "cache"
+    d.mkdir()
+    monkeypatch.setenv("IDKIT_CACHE", str(d))
+    return d
+
+
+def _eval(f):
+    return np.array(f(np.array([0.1, -0.2, 0.3]))).ravel()
+
+
+_PROBE = """
+import json, sys
+import casadi as ca
+import numpy as np
+from idkit.simulation.compile import compiled
+x = ca.SX.sym("x", 3)
+fn = ca.Function("idk_cache_probe", [x], [ca.sin(x) * ca.exp(x[0]) + ca.dot(x, x)])
+f, info = compiled(fn)
+v = np.array(f(np.array([0.1, -0.2, 0.3]))).ravel()
+print(json.dumps({"info": info, "value": v.tolist()}))
+"""
+
+
+def _probe(cache: Path) -> tuple[dict, str]:
+    p = subprocess.run([PY, "-c", _PROBE], capture_output=True, text=True, env={**os.environ, "IDKIT_CACHE": str(cache)},
+                       timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]  # no SIGBUS, no traceback
+    return json.loads(p.stdout), p.stderr
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", pytest.param("group-writable", marks=pytest.mark.slow),
+                                    pytest.param("no-checksum", marks=pytest.mark.slow)])
+def test_cache_recovers_from_truncated_garbage_and_planted_libraries(cache, damage):
+    """Each damage as a later process meets it: the library is checked, compiled again, and runs."""
+    fn = _small_fn()
+    ref = _eval(fn)  # CasADi's virtual machine in this process
+    first, _ = _probe(cache)
+    assert first["info"]["compiled"] and not first["info"]["cache_hit"]
+    np.testing.assert_allclose(first["value"], ref, rtol=1e-14)
+    (lib,) = list(cache.glob("*.so"))
+    side = cache / (lib.name + ".sha256")
+    assert side.exists()
+    if damage == "truncate":
+        lib.write_bytes(lib.read_bytes()[:1000])
+    elif damage == "garbage":
+        lib.write_bytes(os.urandom(lib.stat().st_size))
+    elif damage == "group-writable":
+        os.chmod(lib, 0o775)
+    else:
+        side.unlink()
+    again, err = _probe(cache)
+    assert again["info"]["compiled"] and not again["info"]["cache_hit"]  # compiled again, not loaded
+    np.testing.assert_allclose(again["value"], ref, rtol=1e-14)
+    if damage != "no-checksum":  # a library idkit never stored is replaced quietly
+        assert "warning" in err and lib.name in err and len(err.strip().splitlines()) == 1, err
+    third, err = _probe(cache)
+    assert third["info"]["cache_hit"] and err == ""
+
+
+def test_unsafe_cache_folder_falls_back_to_the_virtual_machine(cache, capfd):
+    from idkit.simulation.compile import _warn, compiled
+
+    _warn.cache_clear()
+    os.chmod(cache, 0o777)
+    fn = _small_fn()
+    f, info = compiled(fn)
+    assert not info["compiled"] and f is fn
+    err = capfd.readouterr().err
+    assert "writable by group or others" in err and "virtual machine" in err
+    assert list(cache.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------------------- sizing
+def test_memory_estimate_bounds_the_measured_peak_and_refuses_huge_runs(tmp_path):
+    from idkit.scenario import load_design
+    from idkit.simulation.budget import check_budget, estimate_run, parse_size
+    from idkit.simulation.runner import simulate_run
+
+    mod, d = load_design(str(ROOT / "design/sun2018_blf.toml"), ["simulation.t_final=40", "simulation.transient=1"])
+    run = mod.runs(d)[0]
+    simulate_run(run)  # compile outside the measurement
+    tracemalloc.start()
+    res = simulate_run(run)
+    res.to_csv(tmp_path / "t.csv")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    est = estimate_run(run)
+    assert peak <= est.total - est.fixed <= 4 * peak, (peak, est)
+    long = mod.runs(load_design(str(ROOT / "design/sun2018_blf.toml"), ["simulation.t_final=1e5"])[1])[0]
+    with pytest.raises(BudgetError, match=r"needs about [0-9.]+ GiB .*1e\+08 steps.*over the memory budget"):
+        check_budget(estimate_run(long), parse_size("8G"))
+    assert parse_size("1.5k") == 1536 and parse_size("2GiB") == 2 * 2**30 and parse_size("100") == 100
+
+
+# ----------------------------------------------------------------------------------------- logs
+def test_log_reading_memory_is_bounded_and_a_bom_is_accepted(tmp_path):
+    from idkit.identification.logs import read_log
+
+    n = 200_000
+    rng = np.random.default_rng(0)
+    t = np.arange(n) * 1e-3
+    u, x = rng.standard_normal(n), rng.standard_normal(n)
+    p = tmp_path / "big.csv"
+    with open(p, "w", encoding="utf-8") as fh:
+        fh.write("\ufefft,u,x\n")
+        for a, b, c in zip(t, u, x):
+            fh.write(f"{a:.3f},{b:.4f},{c:.4f}\n")
+    size = p.stat().st_size
+    tracemalloc.start()
+    log = read_log(p)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert log.n == n and log.time_column == "t"  # the BOM is not part of the first column's name
+    ref = [float(f"{v:.4f}") for v in u]  # Python's own parsing of the same text
+    assert np.array_equal(log.columns["u"], ref) and np.array_equal(log.time, [float(f"{v:.3f}") for v in t])
+    assert peak <= 5 * size, (peak, size)
+    with open(p, "a") as fh:
+        fh.write(f"{n * 1e-3:.3f},0.1,1_0\n")
+    with pytest.raises(DataError, match=rf"column 'x': data row {n + 1}.*not a number: '1_0'"):
+        read_log(p)
