@@ -120,3 +120,21 @@ def test_markdown_links_and_pipeline_comments(tmp_path):
     f.write_text('[a]\nx = "#not a comment"\ny = 2  # why y\n# two\n# lines\nz = 3\n\nw = 4\n')
     c = pipeline_comments(f)
     assert c == {"a.y": "`y = 2  # why y`", "a.z": "two lines (`z = 3`)"}
+
+
+def test_tables_carry_units():
+    from idkit.reporting.tables import box_table, metrics_table, parameters_table
+    from idkit.simulation.runner import simulate_run
+
+    mod, design = load_design(ROOT / "design" / "li2020_piezo_sf.toml")
+    run = dataclasses.replace(mod.runs(design)[0], t_final=0.2)
+    res = simulate_run(run)
+    df = metrics_table({run.label: res}, runs={run.label: run})
+    assert "rmse e [m]" in df.columns and "energy v [V^2 s]" in df.columns
+    assert df.loc[run.label, "rmse e [m]"] == pytest.approx(res.metrics["tracking_rmse"]["e"])
+    ident = {"parameters": {"M": {"value": 2.0, "std": 0.1, "ci95": [1.8, 2.2], "fixed": False},
+                            "n": {"value": 1.0, "std": None, "ci95": None, "fixed": True}}}
+    pt = parameters_table(ident, run.plant)
+    assert pt.loc["M", "unit"] == "kg" and pt.loc["M", "+- % of estimate"] == pytest.approx(10.0)
+    bt = box_table({"gain_set": {"box": {"c1": [0.1, 1.0]}}, "point": {"c1": 0.4}}, {"c1": "1/s"})
+    assert bt.loc["c1", "unit"] == "1/s" and bt.loc["c1", "design"] == 0.4
