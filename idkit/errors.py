@@ -16,6 +16,7 @@ __all__ = [
     "OutputError",
     "BudgetError",
     "Terminated",
+    "FitRejectedError",
     "EXIT_CODES",
 ]
 
@@ -26,6 +27,7 @@ EXIT_CODES: dict[str, int] = {
     "bad input": 2,
     "unidentifiable parameters": 3,
     "request exceeds the memory budget": 4,
+    "fit rejected (identification result fails its acceptance checks)": 5,
     "interrupted (SIGINT)": 130,
     "terminated (SIGTERM)": 143,
 }
@@ -130,9 +132,10 @@ class Terminated(KeyboardInterrupt):
 
 class FitRejectedError(IdkitError):
     """An identification result fails its acceptance checks (stationarity, lack of fit,
-    declared constraints, finite steps); the message names the reasons."""
+    declared constraints, finite steps); the message names the reasons (exit code 5: 4 is the
+    memory budget's)."""
 
-    exit_code = 4
+    exit_code = 5
 
     def __init__(self, message: str, reasons: list[str] | None = None) -> None:
         self.reasons = reasons or []

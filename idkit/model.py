@@ -134,6 +134,14 @@ class Model:
         ``name -> (expr, bound)``: ``|expr| <= bound`` holds for the exact solution
         (e.g. Lemma 1 of 000 for the Bouc-Wen state); a simulation that breaks one is
         numerically unreliable, and the simulator says so.
+    initial_bounds : dict
+        ``state name -> (lower, upper)``: bounds on the state at the start of a log
+        (expressions of the parameters or numbers), used when an initial state is
+        fitted (e.g. Lemma 1 of 000 for the Bouc-Wen state).
+    constraints : dict
+        ``name -> (expr, description)``: the model's declared parameter constraints
+        ``expr > 0`` (e.g. ``beta - |chi|`` for Bouc-Wen); an identification result
+        that breaks one is rejected.
     """
 
     name: str
@@ -154,6 +162,8 @@ class Model:
     signals: Mapping[str, ca.SX] = field(default_factory=dict)
     description: str = ""
     invariants: Mapping[str, tuple[ca.SX, ca.SX]] = field(default_factory=dict)
+    initial_bounds: Mapping[str, tuple[ca.SX, ca.SX]] = field(default_factory=dict)
+    constraints: Mapping[str, tuple[ca.SX, str]] = field(default_factory=dict)
 
     # -- sizes and names -------------------------------------------------
     @property
@@ -242,6 +252,7 @@ class Model:
             y=self.y, states=self.states, inputs=self.inputs, outputs=self.outputs,
             parameters=self.parameters, delays=(), input_delays=dict(self.input_delays),
             signals=dict(self.signals), description=self.description, invariants=dict(self.invariants),
+            initial_bounds=dict(self.initial_bounds), constraints=dict(self.constraints),
         )
 
     def with_parameters(self, values: Mapping[str, float]) -> "Model":
@@ -251,7 +262,8 @@ class Model:
             y=self.y, states=self.states, inputs=self.inputs, outputs=self.outputs,
             parameters=self.parameters.with_nominal(values), delays=self.delays,
             input_delays=dict(self.input_delays), signals=dict(self.signals), description=self.description,
-            invariants=dict(self.invariants),
+            invariants=dict(self.invariants), initial_bounds=dict(self.initial_bounds),
+            constraints=dict(self.constraints),
         )
 
     def to_statespace(self, x0: Sequence[float] | None = None, u0: Sequence[float] | None = None,
@@ -355,6 +367,8 @@ class ModelBuilder:
         self._input_delays: dict[str, float] = {}
         self._signals: dict[str, ca.SX] = {}
         self._invariants: dict[str, tuple[ca.SX, ca.SX]] = {}
+        self._initial_bounds: dict[str, tuple[ca.SX, ca.SX]] = {}
+        self._constraints: dict[str, tuple[ca.SX, str]] = {}
         self._built = False
 
     # declarations -------------------------------------------------------
@@ -453,6 +467,37 @@ class ModelBuilder:
         _check_name(name, self._names)
         self._invariants[name] = (ca.SX(expr), ca.SX(bound))
 
+    def initial_bounds(self, state: str, lower: ca.SX | float, upper: ca.SX | float) -> None:
+        """Declare bounds on the value of ``state`` at the start of a log.
+
+        Parameters
+        ----------
+        state : str
+            A declared state.
+        lower, upper : casadi.SX or float
+            Bounds, numbers or expressions of the parameters only (evaluated at
+            the parameter values of the fit).
+        """
+        self._state_symbol(state)
+        if state in self._initial_bounds:
+            raise ModelError(f"initial bounds of {state!r} given twice")
+        self._initial_bounds[state] = (ca.SX(lower), ca.SX(upper))
+
+    def constraint(self, name: str, expr: ca.SX, description: str = "") -> None:
+        """Declare a parameter constraint ``expr > 0`` (e.g. ``beta - |chi|`` of Bouc-Wen).
+
+        Parameters
+        ----------
+        name : str
+            Identifier, e.g. ``"beta_gt_abs_chi"``.
+        expr : casadi.SX
+            Expression of the parameters only.
+        description : str
+            The condition as the paper writes it, with its equation.
+        """
+        _check_name(name, self._names)
+        self._constraints[name] = (ca.SX(expr), description)
+
     def _state_symbol(self, name: str) -> ca.SX:
         for sig, s in self._states:
             if sig.name == name:
@@ -479,6 +524,10 @@ class ModelBuilder:
         _check_free(y, ca.vertcat(self.t, x, u, p), f"model {self.name}: outputs")
         for dl in self._delays:
             _check_free(dl.expr, ca.vertcat(self.t, x, p), f"model {self.name}: delayed {dl.name}")
+        for sname, (lo, hi) in self._initial_bounds.items():
+            _check_free(ca.vertcat(lo, hi), p, f"model {self.name}: initial bounds of {sname}")
+        for cname, (ce, _) in self._constraints.items():
+            _check_free(ce, p, f"model {self.name}: constraint {cname}")
         self._built = True
         table = ParameterTable(tuple(pp for pp, _ in self._params))
         return Model(
@@ -486,7 +535,8 @@ class ModelBuilder:
             states=tuple(sig for sig, _ in self._states), inputs=tuple(sig for sig, _, _ in self._inputs),
             outputs=tuple(sig for sig, _ in self._outputs), parameters=table, delays=tuple(self._delays),
             input_delays=dict(self._input_delays), signals=dict(self._signals), description=self.description,
-            invariants=dict(self._invariants),
+            invariants=dict(self._invariants), initial_bounds=dict(self._initial_bounds),
+            constraints=dict(self._constraints),
         )
 
 

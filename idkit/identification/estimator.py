@@ -1,47 +1,47 @@
 """Batch grey-box identification by simulation (output) error.
 
-The estimator is a bounded Levenberg-Marquardt on the simulation error of the
-open-loop CasADi simulator (:mod:`idkit.identification.openloop`), with exact sensitivities
-of the whole simulation by CasADi forward AD through ``mapaccum``:
+The estimator fits the free parameters of a model to one or several logs by
+a bounded Levenberg-Marquardt on the simulation error of the open-loop CasADi
+simulator (:mod:`idkit.identification.openloop`), with exact sensitivities of
+the whole simulation by CasADi forward AD:
 
-* decision vector: the free parameters on their declared scale
-  (``Parameter.scale``: ``log`` -> ``log10 p``, ``lin`` -> ``p / |nominal|``),
-  plus, by default, the initial state (a nuisance: logs rarely start at rest);
+* decision vector (:mod:`idkit.identification.problem`): the free parameters
+  on their declared scale (``log`` -> ``log10 p``, ``lin`` -> ``p / |nominal|``),
+  shared by every log, plus each log's own fitted initial-state entries;
+* initial states (:mod:`idkit.identification.initial`): where an output
+  measures a state, its start value is the log's first sample; ``x0=``
+  gives values, ``fix_x0=``/``free_x0=``/``fit_x0=`` hold or fit each state;
+  fitted entries are bounded by the model's declaration (e.g. Lemma 1 of 000
+  for the Bouc-Wen state) and reported with their intervals;
 * residual: measured minus simulated outputs, each output weighted by
-  ``1/sigma_j`` (noise level estimated from the data, re-estimated from the
-  residuals after a first fit when there are several outputs);
-* bounds: the declared bounds, mapped to the scaled variables; steps are
-  projected onto them;
-* convergence is checked here, not taken from a flag: the Gauss-Newton
-  decrement ``r'J (J'J)^+ J'r / r'r`` (the share of the residual the
-  linearised model could still remove) must be below ``1e-8`` or the
-  scaled step below ``1e-8``.
+  ``1/sigma_j`` (noise level estimated from the data, or given, re-estimated
+  from the residuals after a first fit when a log has several outputs);
+* global strategy (:mod:`idkit.identification.multistart`): local fits from
+  the user's start and from space-filling starts, in parallel, stopped once
+  several agree; the result says how many starts reached the best minimum;
+* a long log whose start point fits badly is approached by horizon
+  continuation (fits on the first ``N/64, N/16, N/4`` samples first);
+* verdict (:mod:`idkit.identification.verdict`): ``"converged"`` only when the
+  stationarity test, the lack-of-fit test (residuals at each output's noise
+  level), the model's declared constraints and the finiteness checks all
+  pass; otherwise ``"rejected"`` with the reasons (the CLI exits with 4).
 
 Identifiability is checked *before* fitting: the SVD of the noise-weighted
 output sensitivities to the scaled free parameters at the start point, after
-projecting out what the initial state can explain.  A singular value below
-``1e-7`` of the largest (structural: a direction that leaves the outputs
-unchanged) or below ``1`` (practical: a 1-sigma uncertainty of that
-combination larger than one scaled unit, i.e. a decade for a log parameter or
-100 % of the nominal for a linear one) flags the combination named by the
-right singular vector; :class:`~idkit.errors.UnidentifiableError` is raised
-unless ``allow_unidentifiable``.
+projecting out what the initial states can explain.  A singular value below
+``1e-7`` of the largest (structural) or below ``1`` (practical: a 1-sigma
+uncertainty of that combination larger than one scaled unit) flags the
+combination named by the right singular vector;
+:class:`~idkit.errors.UnidentifiableError` is raised unless
+``allow_unidentifiable``.
 
-After fitting, the Gauss-Newton covariance ``s^2 (J'J)^{-1}`` (``s^2`` the
-weighted residual variance) gives standard deviations and 95 % intervals (on
-the scaled variable, mapped back, so log parameters get multiplicative
-intervals; clipped to the declared bounds).  The inverse is taken by the SVD
-of the column-scaled Jacobian; a parameter with a component along a
-direction of singular value below ``1e-7`` of the largest gets an *infinite*
-standard deviation and its bounds as interval (a pseudo-inverse would report
-zero variance there), and a parameter held at a bound by the data gets none.
-
-Speed: the simulation and its sensitivities are compiled to C once per
-model/substeps/free-set structure (:meth:`OpenLoop.compiled_sensitivities`,
-cached by :mod:`idkit.simulation.compile`), and a long log whose start point fits badly
-is approached by horizon continuation (fits on the first ``N/64, N/16, N/4``
-samples first), which avoids the long curved single-shooting valley of an
-integrating plant (the EHS position integrates the pump flow).
+After fitting, the Gauss-Newton covariance ``s^2 (J'J)^{-1}`` gives standard
+deviations and 95 % intervals (on the scaled variable, mapped back, so log
+parameters get multiplicative intervals; clipped to the declared bounds); a
+parameter along a direction the data do not determine gets an infinite
+standard deviation (see :func:`idkit.identification.lm.covariance`).  The
+residual analysis (:mod:`idkit.identification.residuals`) is in
+``result.residuals``.
 """
 from __future__ import annotations
 
@@ -53,16 +53,26 @@ from typing import Any, Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from idkit.identification.logs import Log, signal_columns
 from idkit.errors import DataError, SolverError, UnidentifiableError
+from idkit.identification.initial import InitialState, initial_bounds, resolve_initial_state
 from idkit.identification.inputs import HOLDS, choose_hold
+from idkit.identification.lm import STRUCT_TOL as _STRUCT_TOL
+from idkit.identification.lm import covariance as _covariance
+from idkit.identification.lm import levenberg_marquardt as _lm
+from idkit.identification.logs import Log, signal_columns
+from idkit.identification.multistart import default_workers, run_starts, sobol_starts
+from idkit.identification.openloop import choose_substeps
+from idkit.identification.problem import ExperimentProblem, StackedProblem
+from idkit.identification.residuals import correlation_matrix, information_criteria, output_analysis
+from idkit.identification.verdict import constraint_margins, decide, lack_of_fit, lack_of_fit_tolerance
 from idkit.model import Model
-from idkit.identification.openloop import OpenLoop, choose_substeps
 
 __all__ = ["Dataset", "IdentificationResult", "make_dataset", "estimate_noise", "identify",
-           "identifiability", "fit_initial_state", "default_fixed"]
+           "identifiability", "fit_initial_state", "default_fixed", "METHODS"]
 
-_STRUCT_TOL = 1e-7
+#: Estimators ``identify(method=...)`` accepts.
+METHODS: tuple[str, ...] = ("lm", "multiple-shooting")
+
 _PRACT_TOL = 1.0
 _Z95 = 1.959963984540054
 
@@ -106,9 +116,24 @@ def make_dataset(model: Model, log: Log, mapping: Mapping[str, str] | None = Non
     ------
     DataError
         Missing input column, no output column, unknown hold, mapping naming
-        an unknown signal or column.
+        an unknown signal or column, clashing columns (one column read as two
+        signals, or a signal that has both a column of its own name and a
+        mapped column), a zero-order hold on a model driven by the input rate.
     """
     mapping = dict(mapping or {})
+    used: dict[str, str] = {}
+    for sig in list(model.input_names) + list(model.output_names):
+        col = mapping.get(sig, sig)
+        if col not in log.columns:
+            continue
+        if col in used:
+            raise DataError(f"column read as two signals, {used[col]} and {sig} (clashing columns; "
+                            f"fix the --map)", file=log.path, column=col)
+        used[col] = sig
+        if sig in mapping and mapping[sig] != sig and sig in log.columns:
+            raise DataError(f"signal {sig} has a column of its own name and is also mapped from column "
+                            f"{mapping[sig]!r} (clashing columns: rename one or drop the --map)",
+                            file=log.path, column=sig)
     known = set(model.input_names) | set(model.output_names)
     for sig, col in mapping.items():
         if sig not in known:
@@ -131,6 +156,12 @@ def make_dataset(model: Model, log: Log, mapping: Mapping[str, str] | None = Non
         if hold == "bandlimited" and not log.uniform:
             raise DataError("band-limited hold needs uniform sampling", file=log.path, column=log.time_column)
         h, why = hold, "user"
+    if h == "zoh" and model.nu and model.uses_input_rate:
+        raise DataError(f"zero-order hold refused for model {model.name}: it is driven by the input rate du/dt, "
+                        f"which a held input makes a Dirac impulse at every sample; the simulator would see "
+                        f"du/dt = 0 between samples and the rate-driven states (e.g. a rate-independent "
+                        f"hysteresis, which jumps at each held step) would never move. Use --hold foh or "
+                        f"bandlimited", file=log.path)
     return Dataset(log.path, log.time, u, outs, h, why)
 
 
@@ -192,7 +223,7 @@ class IdentificationResult:
     std, ci_low, ci_high : ndarray
         Standard deviations and 95 % intervals (``nan``/value for fixed ones).
     x0 : ndarray
-        Initial state used (estimated when ``fit_x0``).
+        Initial state of the first log (fitted entries estimated).
     identifiability : dict
         ``singular_values``, ``condition_number``, ``unidentifiable``.
     fit : dict
@@ -205,6 +236,12 @@ class IdentificationResult:
         ``{"names": [...], "matrix": [[...]]}``: Gauss-Newton covariance, in physical
         units (first-order map from the scaled variables), of the free parameters that
         the data determine (neither at a bound nor undetermined).
+    initial_states : list of dict
+        Per log: ``data`` and, per state, ``value``, ``fixed``, ``source``, ``std``, ``ci95``.
+    residuals : dict
+        Residual analysis (:mod:`idkit.identification.residuals`).
+    verdict : dict
+        ``accepted``, ``reasons``, ``checks`` (:mod:`idkit.identification.verdict`).
     """
 
     model: str
@@ -220,6 +257,22 @@ class IdentificationResult:
     solver: dict[str, Any]
     info: dict[str, Any] = field(default_factory=dict)
     covariance: dict[str, Any] | None = None
+    initial_states: list[dict[str, Any]] = field(default_factory=list)
+    residuals: dict[str, Any] = field(default_factory=dict)
+    verdict: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def accepted(self) -> bool:
+        """Whether every acceptance check passed (``solver["status"] == "converged"``)."""
+        return bool(self.verdict.get("accepted", False))
+
+    def raise_if_rejected(self) -> None:
+        """Raise :class:`~idkit.errors.FitRejectedError` naming the reasons when not accepted."""
+        from idkit.errors import FitRejectedError
+
+        if not self.accepted:
+            reasons = list(self.verdict.get("reasons", ["no verdict"]))
+            raise FitRejectedError("fit rejected: " + "; ".join(reasons), reasons)
 
     def value(self, name: str) -> float:
         """Value of parameter ``name``."""
@@ -246,89 +299,10 @@ class IdentificationResult:
             "x0": [float(v) for v in self.x0],
             "info": self.info,
             "covariance": self.covariance,
+            "initial_states": self.initial_states,
+            "verdict": self.verdict,
+            "residuals": self.residuals,
         }
-
-
-class _Problem:
-    """Residual and Jacobian functions of the scaled decision vector."""
-
-    def __init__(self, model: Model, data: Dataset, free: Sequence[str], fixed: Mapping[str, float],
-                 substeps: int, fit_x0: bool, x0: np.ndarray, weights: np.ndarray,
-                 horizon: int | None = None, compile: bool | None = None) -> None:
-        self.model = model
-        self.table = model.parameters
-        self.free = list(free)
-        self.fit_x0 = fit_x0
-        self.ol = OpenLoop(model, data.time, data.inputs, data.hold, substeps, horizon=horizon)
-        self.out_names = [n for n in model.output_names if n in data.outputs]
-        self.out_idx = [model.output_names.index(n) for n in self.out_names]
-        N = self.ol.n
-        self.Ymeas = np.column_stack([data.outputs[n][:N] for n in self.out_names])  # (N, no)
-        self.weights = np.asarray(weights, dtype=float)
-        pfull = self.table.vector(fixed)
-        self.pbase = pfull
-        self.x0_default = np.asarray(x0, dtype=float)
-        nf = len(self.free)
-        nx = model.nx
-        npar = len(self.table)
-        th = ca.SX.sym("theta", nf + (nx if fit_x0 else 0))
-        aux = ca.SX.sym("aux", npar + nx)  # fixed parameter values, default initial state
-        pe = []
-        for i, par in enumerate(self.table):
-            if par.name in self.free:
-                s = th[self.free.index(par.name)]
-                pe.append(10.0**s if par.scale == "log" else s * par.typical)
-            else:
-                pe.append(aux[i])
-        pvec = ca.vertcat(*pe) if pe else ca.SX(0, 1)
-        x0e = th[nf:] if fit_x0 else aux[npar:]
-        self.aux = np.concatenate([pfull, self.x0_default])
-        self._fast = self.ol.compiled_sensitivities(th, aux, pvec, x0e, compile=compile)
-        self.compile_info = self._fast.info
-        self.n_theta = int(th.numel())
-        self.m = N * len(self.out_idx)
-        lb, ub = [], []
-        for n in self.free:
-            par = self.table[n]
-            if par.scale == "log":
-                lb.append(math.log10(par.lower))
-                ub.append(math.log10(par.upper) if math.isfinite(par.upper) else math.inf)
-            else:
-                lb.append(par.lower / par.typical)
-                ub.append(par.upper / par.typical)
-        lb += [-math.inf] * (self.n_theta - nf)
-        ub += [math.inf] * (self.n_theta - nf)
-        self.lb, self.ub = np.array(lb), np.array(ub)
-
-    def theta0(self, start: Mapping[str, float], x0: np.ndarray) -> np.ndarray:
-        v = [self.table[n].to_scaled(start.get(n, self.pbase[self.table.index(n)])) for n in self.free]
-        if self.fit_x0:
-            v += list(np.asarray(x0, dtype=float))
-        return np.clip(np.array(v, dtype=float), self.lb, self.ub)
-
-    def params(self, theta: np.ndarray) -> np.ndarray:
-        p = self.pbase.copy()
-        for i, n in enumerate(self.free):
-            p[self.table.index(n)] = self.table[n].from_scaled(theta[i])
-        return p
-
-    def x0(self, theta: np.ndarray, default: np.ndarray) -> np.ndarray:
-        return np.asarray(theta[len(self.free):], dtype=float) if self.fit_x0 else default
-
-    def eval(self, theta: np.ndarray, with_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """Weighted residual (output-major, length no*N) and, optionally, its Jacobian."""
-        no, N, nth = len(self.out_idx), self.ol.n, self.n_theta
-        W = self.weights[:, None]
-        if not with_jac:
-            Y = self._fast.outputs(theta, self.aux)[self.out_idx]
-            return ((self.Ymeas.T - Y) * W).ravel(), None
-        Y, dY = self._fast.sensitivities(theta, self.aux)
-        Y = Y[self.out_idx]
-        ny = self.model.ny
-        dY = np.array(dY).reshape(nth, ny, N)[:, self.out_idx, :]  # (nth, no, N)
-        r = ((self.Ymeas.T - Y) * W).ravel()
-        J = -(dY * W[None]).reshape(nth, no * N).T
-        return r, J
 
 
 def identifiability(J: np.ndarray, names: Sequence[str], n_params: int) -> dict[str, Any]:
@@ -391,151 +365,57 @@ def _unidentifiable_message(model: Model, ident: dict[str, Any], measured: Seque
             + ", or measure another output; --allow-unidentifiable overrides")
 
 
-def _continuation_horizons(n: int, cost_per_sample: float) -> list[int]:
-    """Prefix lengths for horizon continuation.
-
-    None when the log is short or the start point is within reach of a plain
-    fit: weighted RMS residual below 100 noise levels (measured: the piezo
-    benchmark start 20-30 % off is at 20 and converges in 6 iterations
-    directly, continuation would triple its cost; the EHS start 20-30 % off is
-    at 670 and crawls for > 100 iterations without it).  Else
-    ``n/64, n/16, n/4`` samples (each >= 200).
-    """
-    if n < 2000 or cost_per_sample < 1e4:
-        return []
-    return [h for h in (n // 64, n // 16, n // 4) if h >= 200]
+def _check_names(model: Model, names: Sequence[str], what: str) -> None:
+    table = model.parameters
+    for n in names:
+        if n in table:
+            continue
+        if n in model.state_names:
+            raise DataError(f"{what} {n}: {n!r} is a state of model {model.name}, not a parameter; give its "
+                            f"initial value with --x0 {n}=VALUE (and --fix-x0 {n} to hold it)")
+        raise DataError(f"unknown parameter {n!r} of model {model.name} (known: {', '.join(table.names)})")
 
 
-def _active(theta: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-    """Variables held at a bound by the gradient ``g = J'r`` of ``|r|^2 / 2`` (descent is ``-g``)."""
-    tol = 1e-10 * np.maximum(1.0, np.abs(theta))
-    return ((theta <= lb + tol) & (g > 0)) | ((theta >= ub - tol) & (g < 0))
+def _per_log(value: Any, n: int, what: str) -> list[Any]:
+    """A per-log option: one value for every log, or a list with one entry per log."""
+    if n > 1 and isinstance(value, (list, tuple)) and len(value) == n and all(
+            v is None or isinstance(v, (Mapping, list, tuple, np.ndarray)) for v in value):
+        return list(value)
+    return [value] * n
 
 
-def _colscale(J: np.ndarray) -> np.ndarray:
-    """Column norms of ``J`` (floored), the Jacobi scaling used by every linear solve here."""
-    d = np.sqrt(np.sum(J * J, axis=0))
-    return np.maximum(d, 1e-300 + 1e-14 * (np.max(d) if d.size else 0.0))
+def _x0_names(model: Model, parts: Sequence[ExperimentProblem]) -> list[str]:
+    names = []
+    for k, q in enumerate(parts):
+        tag = "" if len(parts) == 1 else f"@{k + 1}"
+        names += [f"{s}(0){tag}" for s, f in zip(model.state_names, q.x0_free) if f]
+    return names
 
 
-def _lm(prob: _Problem, theta: np.ndarray, *, max_iter: int, progress: Callable[[str], None] | None,
-        t_start: float, first: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-    """Bounded Levenberg-Marquardt with independent convergence checks.
-
-    Variables at a bound that the gradient pushes outward are held (active
-    set) and excluded from the step and from the convergence measure; all
-    linear algebra is on the Jacobi-scaled Jacobian (column norms), so the
-    initial state in SI units next to log-scaled parameters does not spoil
-    the conditioning.
-    """
-    r, J = prob.eval(theta, True) if first is None else first
-    cost = float(r @ r)
-    lam = 1e-3
-    status = "max_iterations"
-    it = 0
-    dec = math.inf
-    step = math.inf
-    announced = False
-    rel = math.inf
-    for it in range(1, max_iter + 1):
-        g = J.T @ r  # gradient of |r|^2 / 2 (J = dr/dtheta)
-        act = _active(theta, g, prob.lb, prob.ub)
-        fr = ~act
-        d = _colscale(J)
-        Js = J[:, fr] / d[fr]
-        # Gauss-Newton decrement over the inactive variables
-        try:
-            gn = np.linalg.lstsq(Js, r, rcond=1e-12)[0] if Js.shape[1] else np.zeros(0)
-            dec = float(r @ (Js @ gn)) / max(cost, 1e-300) if Js.shape[1] else 0.0
-        except np.linalg.LinAlgError:
-            dec = math.inf
-        if dec < 1e-8 or (step < 1e-8 and it > 1):
-            status = "converged"
-            break
-        A = Js.T @ Js
-        gs = Js.T @ r
-        improved = False
-        for _ in range(30):
-            delta = np.zeros_like(theta)
-            try:
-                delta[fr] = -np.linalg.solve(A + lam * np.eye(A.shape[0]), gs) / d[fr]
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            cand = np.clip(theta + delta, prob.lb, prob.ub)
-            rc, _ = prob.eval(cand, False)
-            cc = float(rc @ rc) if np.all(np.isfinite(rc)) else math.inf
-            if cc < cost:
-                step = float(np.max(np.abs(cand - theta)))
-                theta = cand
-                lam = max(lam / 3, 1e-12)
-                improved = True
-                rel = (cost - cc) / max(cost, 1e-300)
-                cost = cc
-                break
-            lam *= 4
-        if not improved:
-            status = "stalled"
-            break
-        r, J = prob.eval(theta, True)
-        cost = float(r @ r)
-        el = _time.perf_counter() - t_start
-        if progress is not None and el > 2.0:
-            if not announced:
-                progress("identify: fitting (Levenberg-Marquardt, simulation error)")
-                announced = True
-            progress(f"  iter {it:3d}  cost {cost:.6e}  lambda {lam:.1e}  step {step:.1e}  "
-                     f"rel.decrease {rel:.1e}  {el:.1f} s")
-        if rel < 1e-12 and step < 1e-10:
-            status = "converged"
-            break
-    act = _active(theta, J.T @ r, prob.lb, prob.ub)
-    return theta, {"status": status, "iterations": it, "gn_decrement": dec, "last_step": step, "cost": cost,
-                   "J": J, "r": r, "active": act}
+def _stack(model: Model, datasets: Sequence[Dataset], free: Sequence[str], fixed: Mapping[str, float],
+           substeps: Sequence[int], inits: Sequence[InitialState], weights: Sequence[np.ndarray],
+           horizons: Sequence[int | None], compile: bool | None) -> StackedProblem:
+    return StackedProblem([ExperimentProblem(model, d, free, fixed, s, i, w, horizon=h, compile=compile)
+                           for d, s, i, w, h in zip(datasets, substeps, inits, weights, horizons)])
 
 
-def _covariance(J: np.ndarray, s2: float, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton covariance ``s2 (J'J)^{-1}`` by the SVD of the Jacobi-scaled ``J``.
-
-    Directions with a singular value below ``1e-7`` of the largest are not
-    determined by the data: instead of truncating them (a pseudo-inverse
-    would report *zero* variance along them), every variable with a
-    component there gets an infinite variance.  Variables held at a bound
-    (``active``) are excluded and get ``nan``.  Returns ``(cov, undetermined)``.
-    """
-    n = J.shape[1]
-    cov = np.full((n, n), np.nan)
-    und = np.zeros(n, dtype=bool)
-    fr = ~active
-    if not np.any(fr):
-        return cov, und
-    d = _colscale(J[:, fr])
-    _, s, Vt = np.linalg.svd(J[:, fr] / d, full_matrices=False)
-    ok = s > _STRUCT_TOL * s[0]
-    V = Vt[ok].T
-    C = (V / s[ok] ** 2) @ V.T * s2 / np.outer(d, d)
-    bad = np.any(np.abs(Vt[~ok]) > 1e-3, axis=0) if np.any(~ok) else np.zeros(int(fr.sum()), dtype=bool)
-    np.fill_diagonal(C, np.where(bad, np.inf, np.diag(C)))
-    idx = np.flatnonzero(fr)
-    cov[np.ix_(idx, idx)] = C
-    und[idx] = bad
-    return cov, und
-
-
-def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
+def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[str] | None = None,
              fixed: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
-             fit_x0: bool = True, x0: Sequence[float] | None = None, substeps: int | None = None,
-             allow_unidentifiable: bool = False, max_iter: int = 100,
+             fit_x0: bool = True, x0: Any = None, fix_x0: Sequence[str] = (), free_x0: Sequence[str] = (),
+             substeps: int | None = None, allow_unidentifiable: bool = False, max_iter: int = 100,
              progress: Callable[[str], None] | None = None, continuation: bool = True,
-             compile: bool | None = None) -> IdentificationResult:
-    """Fit the free parameters of ``model`` to ``data`` by simulation error.
+             compile: bool | None = None, starts: int | None = None, workers: int | None = None,
+             agree: int = 3, spread: float = 1.0, seed: int = 0, noise: Mapping[str, float] | None = None,
+             method: str = "lm", **method_options: Any) -> IdentificationResult:
+    """Fit the free parameters of ``model`` to one or several logs by simulation error.
 
     Parameters
     ----------
     model : Model
         Plant model (nominal values are the start point unless ``start``).
-    data : Dataset
-        From :func:`make_dataset`.
+    data : Dataset or sequence of Dataset
+        From :func:`make_dataset`; several logs share the parameters, each has
+        its own initial state, and their columns may differ.
     free : sequence of str, optional
         Parameters to estimate (default: all not in ``fixed`` nor in
         :func:`default_fixed`).
@@ -544,42 +424,70 @@ def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
     start : dict, optional
         Start values of free parameters (default: nominal).
     fit_x0 : bool
-        Estimate the initial state as well (default true).
-    x0 : sequence of float, optional
-        Initial state (start value when ``fit_x0``); model default otherwise.
+        Fit the initial states (default true; entries in ``fix_x0`` held).
+    x0 : mapping or sequence, optional
+        ``{state: value}`` (start value when fitted, value when held), or a
+        full vector; for several logs one for all or a list with one per log.
+        Unnamed states start at the log's first sample where an output
+        measures them, else at the model default.
+    fix_x0, free_x0 : sequence of str
+        States held at their value / fitted even when ``fit_x0`` is false.
     substeps : int, optional
-        RK4 steps per sample; chosen by :func:`~idkit.identification.openloop.choose_substeps`
-        when omitted.
+        RK4 steps per sample (chosen per log by
+        :func:`~idkit.identification.openloop.choose_substeps` when omitted).
     allow_unidentifiable : bool
         Fit even when the identifiability check fails.
     max_iter : int
-        Levenberg-Marquardt iterations.
+        Levenberg-Marquardt iterations per local fit.
     progress : callable, optional
-        Called with one line per iteration once the fit has run for 2 s.
+        Called with progress lines.
     continuation : bool
-        When the start point fits badly (weighted RMS residual above 100) on a
-        long log, fit growing prefixes of the log first (``N/64, N/16, N/4``
-        samples) and start the full fit from there.
+        Horizon continuation for a start that fits badly on a long log.
     compile : bool, optional
-        Compile the simulation and its sensitivities with the C compiler
-        (default: when one is available; cached).
+        Compile the simulation and its sensitivities (default: when a C
+        compiler is available; cached).
+    starts : int, optional
+        Multi-start: largest number of starts (default 8; 1 for a single
+        local fit from ``start``).
+    workers : int, optional
+        Processes for the starts (default: the available cores).
+    agree : int
+        Stop once this many starts reached the best minimum.
+    spread : float
+        Half-width, in scaled units, of the box of the space-filling starts.
+    seed : int
+        Seed of the Sobol starts.
+    noise : mapping, optional
+        ``{output: sigma}`` noise levels to use instead of the estimate from the data.
+    method : {"lm", "multiple-shooting"}
+        Estimator; ``"multiple-shooting"`` dispatches to
+        :func:`idkit.identification.shooting.identify_multiple_shooting`.
+    **method_options
+        Passed on to the multiple-shooting estimator.
 
     Raises
     ------
     UnidentifiableError
         When the identifiability check fails and not ``allow_unidentifiable``.
     DataError
-        Unknown parameter names, start values outside bounds.
+        Unknown parameter or state names, start values outside bounds.
     SolverError
         Non-finite simulation at the start point.
     """
     t_start = _time.perf_counter()
     table = model.parameters
+    datasets = [data] if isinstance(data, Dataset) else list(data)
+    if not datasets:
+        raise DataError("no data: give at least one log")
+    if method not in METHODS:
+        raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    if method_options and method != "multiple-shooting":
+        raise DataError(f"unknown options for method {method}: {', '.join(sorted(method_options))}")
     fixed = dict(fixed or {})
     start = dict(start or {})
-    for n in list(fixed) + list(start) + list(free or []):
-        if n not in table:
-            raise DataError(f"unknown parameter {n!r} of model {model.name} (known: {', '.join(table.names)})")
+    _check_names(model, fixed, "--fix")
+    _check_names(model, start, "--start")
+    _check_names(model, list(free or []), "--free")
     if free is None:
         fixed = {**default_fixed(model), **fixed}
         free = [n for n in table.names if n not in fixed]
@@ -595,48 +503,167 @@ def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
         par = table[n]
         if not (par.lower <= v <= par.upper):
             raise DataError(f"value {v:g} of {n} outside its bounds [{par.lower:g}, {par.upper:g}]")
-    x0v = model.x0 if x0 is None else np.asarray(x0, dtype=float)
-    measured = [n for n in model.output_names if n in data.outputs]
-    sig = np.array([estimate_noise(data.outputs[n]) for n in measured])
+    noise = dict(noise or {})
+    for k, v in noise.items():
+        if k not in model.output_names:
+            raise DataError(f"--noise {k}: model {model.name} has no output {k!r}")
+        if not (math.isfinite(v) and v > 0):
+            raise DataError(f"--noise {k}={v}: must be positive")
+    inits = [resolve_initial_state(model, d.outputs, values=v, fit_x0=fit_x0, fix=fix_x0, free=free_x0,
+                                   where=d.path)
+             for d, v in zip(datasets, _per_log(x0, len(datasets), "x0"))]
+    if method == "multiple-shooting":
+        return _dispatch_shooting(model, datasets, free=free, fixed=fixed, start=start, inits=inits,
+                                  allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress,
+                                  noise=noise, **method_options)
+    measured = [[n for n in model.output_names if n in d.outputs] for d in datasets]
+    sig0 = [np.array([noise[n] if n in noise else estimate_noise(d.outputs[n]) for n in ms])
+            for d, ms in zip(datasets, measured)]
     p_start = table.vector({**fixed, **start})
-    if substeps is None:
-        substeps = choose_substeps(model, data.time, data.inputs, data.hold, p_start, x0v)
-    prob = _Problem(model, data, free, fixed, substeps, fit_x0, x0v, 1.0 / sig, compile=compile)
-    theta = prob.theta0(start, x0v)
+    subs = [substeps if substeps is not None else
+            choose_substeps(model, d.time, d.inputs, d.hold, p_start, np.clip(i.value, *initial_bounds(model, p_start)))
+            for d, i in zip(datasets, inits)]
+    weights = [1.0 / s for s in sig0]
+    prob = _stack(model, datasets, free, fixed, subs, inits, weights, [None] * len(datasets), compile)
+    prob.set_x0_bounds(p_start)
+    theta = prob.theta0(start)
     r, J = prob.eval(theta, True)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
-        raise SolverError("simulation at the start point is not finite (check start values, hold, substeps)")
-    ident = identifiability(J, free, len(free))
+        raise SolverError("simulation at the start point is not finite (check start values, initial states, "
+                          "hold, substeps)")
+    nf = len(free)
+    ident = identifiability(J, free, nf)
     if ident["unidentifiable"] and not allow_unidentifiable:
-        raise UnidentifiableError(_unidentifiable_message(model, ident, measured), ident["unidentifiable"])
+        raise UnidentifiableError(_unidentifiable_message(model, ident, sorted({n for m in measured for n in m})),
+                                  ident["unidentifiable"])
     t_check = _time.perf_counter()
-    horizons = _continuation_horizons(prob.ol.n, float(r @ r) / max(r.size, 1)) if continuation else []
-    first = (r, J)
-    for h in horizons:
-        # horizon continuation: single shooting over a long record of an integrating plant (the EHS
-        # position integrates the pump flow) has a long curved valley from a start 20-30 % off;
-        # fits over growing prefixes of the log walk it cheaply (short records, compiled and cached)
-        sub = _Problem(model, data, free, fixed, substeps, fit_x0, x0v, prob.weights, horizon=h, compile=compile)
-        theta, _ = _lm(sub, theta, max_iter=min(max_iter, 15), progress=progress, t_start=t_start)
-        first = None
-    theta, info = _lm(prob, theta, max_iter=max_iter, progress=progress, t_start=t_start, first=first)
-    iters = info["iterations"]
-    if len(measured) > 1:
-        # re-weight by the residual level of each output, then refine (same compiled functions)
-        N = prob.ol.n
-        res_out = (info["r"].reshape(len(measured), N) / prob.weights[:, None])
-        sig2 = np.maximum(np.sqrt(np.mean(res_out**2, axis=1)), 1e-12 * sig)
-        if np.any(np.abs(np.log(sig2 / sig)) > math.log(1.5)):
-            prob.weights = 1.0 / sig2
+    # horizon continuation stages (built once, shared by every start)
+    stages: list[StackedProblem] = []
+    if continuation:
+        qual = [prob.parts[k].ol.n >= 1000 for k in range(len(datasets))]
+        if any(qual):
+            for div in (64, 16, 4):
+                hs = [q.ol.n // div if ok and q.ol.n // div >= 200 else None for q, ok in zip(prob.parts, qual)]
+                if any(h is not None for h in hs):
+                    sub = _stack(model, datasets, free, fixed, subs, inits, weights, hs, compile)
+                    sub.lb, sub.ub = prob.lb.copy(), prob.ub.copy()
+                    stages.append(sub)
+
+    def local(th0: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        try:
+            th = np.clip(np.asarray(th0, dtype=float), prob.lb, prob.ub)
+            r0, J0 = prob.eval(th, True)
+            if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(J0))):
+                return th, {"cost": math.inf, "status": "non-finite start", "iterations": 0}
+            its = 0
+            first: tuple[np.ndarray, np.ndarray] | None = (r0, J0)
+            # the user's start goes through the prefixes only when it fits badly; a space-filling start
+            # always does (cheap screening on short records before the full log)
+            screen = not np.array_equal(th, theta) or float(r0 @ r0) / max(r0.size, 1) >= 1e4
+            if stages and screen:
+                for sub in stages:
+                    th, inf = _lm(sub, th, max_iter=min(max_iter, 15), t_start=t_start)
+                    its += inf["iterations"]
+                first = None
+            th, inf = _lm(prob, th, max_iter=max_iter, t_start=t_start, first=first)
+            its += inf["iterations"]
+            cost = inf["cost"] if inf["status"] != "non-finite" else math.inf
+            return th, {"cost": float(cost), "status": inf["status"], "iterations": its,
+                        "at_noise_level": math.isfinite(cost) and _at_noise_level(prob, inf["r"], sig0)}
+        except (np.linalg.LinAlgError, FloatingPointError, RuntimeError) as exc:  # a start that breaks the simulator
+            return np.asarray(th0, dtype=float), {"cost": math.inf, "status": f"failed: {exc}", "iterations": 0}
+
+    n_starts = 8 if starts is None else int(starts)
+    if n_starts < 1:
+        raise DataError("starts must be >= 1")
+    cons = list(model.constraints.values())
+
+    def feasible(thp: np.ndarray) -> bool:
+        full = np.concatenate([thp, theta[nf:]])
+        p = prob.params(full)
+        return all(float(ca.Function("c", [model.p], [e])(p)) > 0 for e, _ in cons)
+
+    extra = sobol_starts(theta[:nf], prob.lb[:nf], prob.ub[:nf], n_starts - 1, spread=spread, seed=seed,
+                         accept=feasible if cons else None) if nf else []
+    start_list = [theta] + [np.concatenate([e, theta[nf:]]) for e in extra]
+    nw = default_workers() if workers is None else max(1, int(workers))
+    if progress is not None and len(start_list) > 1:
+        progress(f"identify: multi-start, up to {len(start_list)} starts on {min(nw, len(start_list))} "
+                 f"process(es), stopping once {agree} agree")
+    ms = run_starts(local, start_list, workers=nw, agree=max(1, min(agree, len(start_list))))
+    theta = ms["theta"]
+    theta, info = _lm(prob, theta, max_iter=max_iter, progress=progress, t_start=t_start)
+    iters = sum(r_["iterations"] for r_ in ms["runs"]) + info["iterations"]
+    # re-weight each log's outputs by their residual level, then refine (same compiled functions)
+    sig = [s.copy() for s in sig0]
+    if any(len(m) > 1 for m in measured) and info["status"] != "non-finite":
+        blocks = prob.residual_blocks(info["r"])
+        changed = False
+        for k, (q, B) in enumerate(zip(prob.parts, blocks)):
+            if len(measured[k]) < 2:
+                continue
+            res_out = B / q.weights[:, None]
+            s2k = np.maximum(np.sqrt(np.mean(res_out**2, axis=1)), 1e-12 * sig0[k])
+            s2k = np.where([n in noise for n in measured[k]], sig0[k], s2k)
+            if np.any(np.abs(np.log(s2k / sig0[k])) > math.log(1.5)):
+                q.weights = 1.0 / s2k
+                sig[k] = s2k
+                changed = True
+        if changed:
             theta, info = _lm(prob, theta, max_iter=max_iter, progress=progress, t_start=t_start)
             iters += info["iterations"]
-            sig = sig2
+    # declared initial-state bounds depend on the parameters: re-evaluate them at the estimate
+    p_hat = prob.params(theta)
+    lb_old, ub_old = prob.lb.copy(), prob.ub.copy()
+    prob.set_x0_bounds(p_hat)
+    if np.any(info["active"][nf:]) and not (np.allclose(lb_old, prob.lb) and np.allclose(ub_old, prob.ub)):
+        theta, info = _lm(prob, np.clip(theta, prob.lb, prob.ub), max_iter=max_iter, progress=progress,
+                          t_start=t_start)
+        iters += info["iterations"]
+        p_hat = prob.params(theta)
+    return _result(model, datasets, prob, theta, info, free, ident, measured, sig0, sig, subs, inits, ms, iters,
+                   t_start, t_check, fit_x0, allow_unidentifiable, noise)
+
+
+def _at_noise_level(prob: StackedProblem, r: np.ndarray, sig0: Sequence[np.ndarray]) -> bool:
+    """Whether every log's every output passes the lack-of-fit test at the stacked residual ``r``."""
+    for q, B, s0 in zip(prob.parts, prob.residual_blocks(r), sig0):
+        rms = np.sqrt(np.mean((B / q.weights[:, None]) ** 2, axis=1))
+        if not np.all(rms / s0 <= 1.0 + lack_of_fit_tolerance(q.ol.n)):
+            return False
+    return True
+
+
+def _dispatch_shooting(model: Model, datasets: list[Dataset], **kw: Any) -> IdentificationResult:
+    try:
+        from idkit.identification import shooting
+    except ImportError:
+        raise DataError("method multiple-shooting is not available (idkit.identification.shooting is missing)") from None
+    fn = getattr(shooting, "identify_multiple_shooting", None)
+    if fn is None:
+        raise DataError("method multiple-shooting is not available (no identify_multiple_shooting)")
+    inits = kw.pop("inits")
+    x0 = [{s: float(v) for s, v in zip(model.state_names, i.value)} for i in inits]
+    fix = [[s for s, f in zip(model.state_names, i.free) if not f] for i in inits]
+    return fn(model, datasets if len(datasets) > 1 else datasets[0], x0=x0 if len(x0) > 1 else x0[0],
+              fix_x0=fix[0], **kw)
+
+
+def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: np.ndarray, info: dict[str, Any],
+            free: list[str], ident: dict[str, Any], measured: list[list[str]], sig0: list[np.ndarray],
+            sig: list[np.ndarray], subs: list[int], inits: list[InitialState], ms: dict[str, Any], iters: int,
+            t_start: float, t_check: float, fit_x0: bool, allow_unidentifiable: bool,
+            noise: Mapping[str, float]) -> IdentificationResult:
+    table = model.parameters
+    nf = len(free)
     J, r = info["J"], info["r"]
     p_hat = prob.params(theta)
-    x0_hat = prob.x0(theta, x0v)
+    x0s = prob.x0s(theta)
+    finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)) and np.all(np.isfinite(theta)))
     m, nth = J.shape
     s2 = float(r @ r) / max(m - nth, 1)
     cov, undetermined = _covariance(J, s2, info["active"])
+    finite = finite and bool(np.all(np.isfinite(np.diag(cov)[~info["active"] & ~undetermined])))
     std = np.full(len(table), np.nan)
     lo = p_hat.copy()
     hi = p_hat.copy()
@@ -645,7 +672,6 @@ def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
         k = table.index(n)
         par = table[n]
         if info["active"][i]:
-            # held at a bound by the data: no Gauss-Newton interval
             at_bound.append(n)
             std[k], lo[k], hi[k] = math.nan, math.nan, math.nan
             continue
@@ -654,16 +680,10 @@ def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
             std[k], lo[k], hi[k] = math.inf, par.lower, par.upper
             continue
         ss = math.sqrt(max(cov[i, i], 0.0))
-        if par.scale == "log":
-            std[k] = p_hat[k] * math.log(10.0) * ss
-        else:
-            std[k] = par.typical * ss
-        # the interval is clipped to the declared bounds (values outside them are excluded a priori)
+        std[k] = p_hat[k] * math.log(10.0) * ss if par.scale == "log" else par.typical * ss
         with np.errstate(over="ignore"):
             lo[k] = max(par.from_scaled(theta[i] - _Z95 * ss), par.lower)
             hi[k] = min(par.from_scaled(theta[i] + _Z95 * ss), par.upper)
-    # covariance in physical units of the determined free parameters: dp/dtheta is
-    # p ln 10 (log scale) or the nominal magnitude (lin scale)
     det = [i for i, n in enumerate(free) if not info["active"][i] and not undetermined[i]]
     cov_json = None
     if det:
@@ -672,38 +692,89 @@ def identify(model: Model, data: Dataset, *, free: Sequence[str] | None = None,
         C = cov[np.ix_(det, det)] * np.outer(dpdth, dpdth)
         C = 0.5 * (C + C.T)
         cov_json = {"names": [free[i] for i in det], "matrix": C.tolist()}
-    # final fit quality on the unweighted outputs
-    Ysim = prob.ol.outputs(p_hat, x0_hat)[:, prob.out_idx]
-    rmse, nrmse = {}, {}
-    for j, n in enumerate(measured):
-        e = prob.Ymeas[:, j] - Ysim[:, j]
-        rmse[n] = float(np.sqrt(np.mean(e**2)))
-        sd = float(np.std(prob.Ymeas[:, j]))
-        nrmse[n] = float(100.0 * rmse[n] / sd) if sd > 0 else math.nan
+    # initial states with intervals, and the declared bounds at the estimate
+    x0_lo, x0_hi = initial_bounds(model, p_hat)
+    x0_rows, x0_viol = [], []
+    for k, (q, o, x0k, ini) in enumerate(zip(prob.parts, prob.offsets, x0s, inits)):
+        states: dict[str, Any] = {}
+        j = o
+        for i, s in enumerate(model.state_names):
+            e: dict[str, Any] = {"value": float(x0k[i]), "fixed": not bool(q.x0_free[i]), "source": ini.source[i],
+                                 "std": None, "ci95": None,
+                                 "bounds": [float(x0_lo[i]), float(x0_hi[i])]}
+            if q.x0_free[i]:
+                if info["active"][j]:
+                    e["at_bound"] = True
+                elif not undetermined[j] and math.isfinite(cov[j, j]):
+                    sd = math.sqrt(max(cov[j, j], 0.0))
+                    e["std"] = sd
+                    e["ci95"] = [float(max(x0k[i] - _Z95 * sd, x0_lo[i])), float(min(x0k[i] + _Z95 * sd, x0_hi[i]))]
+                tol = 1e-9 * max(1.0, abs(x0k[i]))
+                if not (x0_lo[i] - tol <= x0k[i] <= x0_hi[i] + tol):
+                    x0_viol.append(s if len(prob.parts) == 1 else f"{s} of {datasets[k].path}")
+                j += 1
+            states[s] = e
+        x0_rows.append({"data": datasets[k].path, "states": states})
+    # fit quality and residual analysis, per log
+    fits, analyses, lack, resid_arrays = [], [], [], []
+    for k, (q, thk, d) in enumerate(zip(prob.parts, prob.split(theta), datasets)):
+        Ysim = q.simulate(thk) if finite else np.full_like(q.Ymeas, np.nan)
+        rmse, nrmse, outs = {}, {}, {}
+        for j, n in enumerate(measured[k]):
+            e = q.Ymeas[:, j] - Ysim[:, j]
+            rmse[n] = float(np.sqrt(np.mean(e**2)))
+            sd = float(np.std(q.Ymeas[:, j]))
+            nrmse[n] = float(100.0 * rmse[n] / sd) if sd > 0 else math.nan
+            if finite:
+                outs[n] = output_analysis(q.Ymeas[:, j], Ysim[:, j], q.ol.inputs, model.input_names)
+        fits.append({"data": d.path, "rmse": rmse, "nrmse_percent": nrmse})
+        analyses.append({"data": d.path, "outputs": outs})
+        label = d.path if len(datasets) == 1 else f"log {k + 1} ({d.path})"
+        lack.append((label, lack_of_fit(rmse, dict(zip(measured[k], sig0[k])), q.ol.n)))
+        resid_arrays.append(q.Ymeas - Ysim)
+    names_theta = list(free) + [n for n in _x0_names(model, prob.parts)]
+    residuals: dict[str, Any] = {"datasets": analyses,
+                                 "parameter_correlation": correlation_matrix(cov, names_theta)}
+    if finite:
+        residuals.update(information_criteria(resid_arrays, nth))
+    cons = constraint_margins(model, p_hat)
+    verdict = decide(status=info["status"], finite=finite, lack=lack, constraints=cons, x0_violations=x0_viol,
+                     at_bound=at_bound, undetermined=undet)
+    verdict["multistart"] = {k: ms[k] for k in ("reached_best", "tried", "stopped_early", "runs", "best")}
     wall = _time.perf_counter() - t_start
-    success = (info["status"] == "converged" and not at_bound and not undet
-               and bool(np.all(np.isfinite(std[[table.index(n) for n in free]]))))
-    solver = {"status": info["status"], "success": bool(success), "iterations": int(iters), "wall_s": float(wall),
+    solver = {"status": "converged" if verdict["accepted"] else "rejected", "success": bool(verdict["accepted"]),
+              "local_status": info["status"], "iterations": int(iters), "wall_s": float(wall),
               "gn_decrement": float(info["gn_decrement"]), "last_step": float(info["last_step"]),
-              "method": "levenberg-marquardt (single shooting, CasADi forward AD)"}
+              "rejected_nonfinite_steps": int(info.get("rejected_nonfinite", 0)),
+              "starts_tried": int(ms["tried"]), "starts_reached_best": int(ms["reached_best"]),
+              "reasons": verdict["reasons"],
+              "method": "levenberg-marquardt (single shooting, CasADi forward AD), multi-start"}
     ident_json = {k: ident[k] for k in ("singular_values", "condition_number", "unidentifiable")}
     ident_json["directions"] = ident["directions"]
     ident_json["kinds"] = ident["kinds"]
-    info_json = {"data": data.path, "hold": data.hold, "hold_reason": data.hold_reason, "substeps": int(substeps),
-                 "samples": int(prob.ol.n), "noise_std": {n: float(s) for n, s in zip(measured, sig)},
+    info_json = {"data": datasets[0].path, "data_files": [d.path for d in datasets], "hold": datasets[0].hold,
+                 "hold_reason": datasets[0].hold_reason, "holds": [d.hold for d in datasets],
+                 "substeps": int(subs[0]), "substeps_per_log": [int(s) for s in subs],
+                 "samples": int(prob.parts[0].ol.n), "samples_per_log": [int(q.ol.n) for q in prob.parts],
+                 "noise_std": {n: float(s) for n, s in zip(measured[0], sig0[0])},
+                 "noise_given": sorted(noise), "weights_std": [{n: float(s) for n, s in zip(ms_, sg)}
+                                                               for ms_, sg in zip(measured, sig)],
                  "fit_x0": bool(fit_x0), "state_names": model.state_names, "s2": s2,
                  "allow_unidentifiable": bool(allow_unidentifiable), "at_bound": at_bound,
-                 "undetermined": undet, "compile": prob.compile_info,
+                 "undetermined": undet, "compile": prob.parts[0].compile_info,
                  "timing_s": {"setup": float(t_check - t_start), "fit": float(_time.perf_counter() - t_check)}}
-    return IdentificationResult(model.name, table.names, p_hat, list(free), std, lo, hi, x0_hat, ident_json,
-                                {"rmse": rmse, "nrmse_percent": nrmse}, solver, info_json, cov_json)
+    fit = {"rmse": fits[0]["rmse"], "nrmse_percent": fits[0]["nrmse_percent"], "per_log": fits}
+    return IdentificationResult(model.name, table.names, p_hat, list(free), std, lo, hi, x0s[0], ident_json,
+                                fit, solver, info_json, cov_json, x0_rows, residuals, verdict)
 
 
-def fit_initial_state(model: Model, data: Dataset, params: np.ndarray, *, x0: Sequence[float] | None = None,
+def fit_initial_state(model: Model, data: Dataset, params: np.ndarray, *, x0: Any = None,
                       substeps: int | None = None, max_iter: int = 30) -> np.ndarray:
     """Least-squares initial state of ``model`` on ``data`` with the parameters held at ``params``.
 
-    Used by ``idkit predict`` (logs rarely start at rest); only ``nx`` numbers are fitted.
+    Used by ``idkit predict`` (logs rarely start at rest); only the initial
+    state is fitted, from the log's first samples where an output measures a
+    state, within the model's declared initial-state bounds.
 
     Parameters
     ----------
@@ -713,20 +784,23 @@ def fit_initial_state(model: Model, data: Dataset, params: np.ndarray, *, x0: Se
         The log.
     params : ndarray
         Full parameter vector (held).
-    x0 : sequence of float, optional
-        Start value of the initial state (model default).
+    x0 : mapping or sequence, optional
+        Start values of the initial state (see :func:`identify`).
     substeps : int, optional
         RK4 substeps (automatic choice when omitted).
     max_iter : int
         Levenberg-Marquardt iterations.
     """
-    x0v = model.x0 if x0 is None else np.asarray(x0, dtype=float)
     names = model.parameters.names
-    fixed = dict(zip(names, np.asarray(params, dtype=float)))
+    p = np.asarray(params, dtype=float)
+    fixed = dict(zip(names, p))
+    init = resolve_initial_state(model, data.outputs, values=x0, where=data.path)
+    lo, hi = initial_bounds(model, p)
     measured = [n for n in model.output_names if n in data.outputs]
     sig = np.array([estimate_noise(data.outputs[n]) for n in measured])
     if substeps is None:
-        substeps = choose_substeps(model, data.time, data.inputs, data.hold, np.asarray(params, float), x0v)
-    prob = _Problem(model, data, [], fixed, substeps, True, x0v, 1.0 / sig)
-    theta, _ = _lm(prob, prob.theta0({}, x0v), max_iter=max_iter, progress=None, t_start=_time.perf_counter())
-    return prob.x0(theta, x0v)
+        substeps = choose_substeps(model, data.time, data.inputs, data.hold, p, np.clip(init.value, lo, hi))
+    prob = ExperimentProblem(model, data, [], fixed, substeps, init, 1.0 / sig)
+    prob.set_x0_bounds(p)
+    theta, _ = _lm(prob, prob.theta0({}), max_iter=max_iter)
+    return prob.x0(theta)

@@ -99,6 +99,7 @@ Choices where the text is garbled, inconsistent or silent:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -368,6 +369,11 @@ def build(form: str = "physical", *, lam1: float = 1000.0, lam2: float = 2.0, in
         P1d, P2d = chamber_rates(x, v, P1, P2, u, ud, p, lam1)
         b.ode("dP", P1d - P2d)
         b.signal("F_load", -fs["f1"] + Fd)
+    # a log starts inside the stroke (9); the gauge pressures cannot be below vacuum (-1 atm)
+    b.initial_bounds("x1", -half, half)
+    if form == "physical":
+        b.initial_bounds("p1", -1.01325e5, math.inf)
+        b.initial_bounds("p2", -1.01325e5, math.inf)
     # the same measured outputs in both forms (the log columns of Section 4)
     for nm, e, un in (("x", x, "m"), ("v", v, "m/s"), ("P1", P1, "Pa"), ("P2", P2, "Pa")):
         b.output(nm, e, unit=un, description="measured (Section 4: encoder, pressure transducers)")

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 from typing import Literal
 
+import casadi as ca
+
 from idkit.blocks import boucwen_input_rate, saturation, saturation_slope
 from idkit.errors import ModelError
 from idkit.model import Model, ModelBuilder
@@ -146,6 +148,12 @@ def build(
     # Lemma 1: |theta(t)| <= max(|theta(0)|, (1/(beta + chi))^(1/n)); with theta(0) = 0 (Remark 1)
     # a trajectory beyond it is an integration artefact (fast input rates), reported by the simulator
     b.invariant("lemma1_theta", th, (1.0 / (beta + chi)) ** (1.0 / n))
+    # a log may start mid-experiment, but the stage started from rest at some time, so by Lemma 1 the
+    # Bouc-Wen state at the start of any log obeys the same bound (0.8165 V at Section IV's values)
+    lemma1 = (1.0 / (beta + chi)) ** (1.0 / n)
+    b.initial_bounds("theta", -lemma1, lemma1)
+    # eq. (3) and Lemma 1 need beta > |chi| (the hysteresis loop is bounded and dissipative)
+    b.constraint("beta_gt_abs_chi", beta - ca.fabs(chi), "beta > |chi| (eq. 3, Lemma 1)")
     b.output("x", x1, unit="m", description="position")
     if velocity_output:
         b.output("v" if input == "u" else "x_dot", x2, unit="m/s", description="velocity")

@@ -1,0 +1,112 @@
+"""Acceptance checks of an identification result ("converged" means all of them passed).
+
+* **stationarity**: the local solver's own test (Gauss-Newton decrement below
+  ``1e-8`` or a vanishing step, see :mod:`idkit.identification.lm`);
+* **finite**: the final residual, Jacobian and covariance are finite (no
+  non-finite trial step was ever accepted: the solver refuses them);
+* **lack of fit**: for every log and measured output, the residual RMS is
+  consistent with that output's noise level, ``rms(e) / sigma <= 1 + tol``
+  with ``tol = max(0.1, 5 / sqrt(N))``; ``sigma`` is the noise level estimated
+  from the log itself (third differences,
+  :func:`~idkit.identification.estimator.estimate_noise`) or given by the user.
+  Under a correct model ``rms(e)/sigma`` is 1 to within the scatter of the
+  noise estimate (about ``1.6/sqrt(N)`` relative for white Gaussian noise, so
+  the tolerance is about 3 of its standard deviations, and at least 10 %); a
+  wrong local minimum leaves systematic error and fails it.  (The estimate assumes white measurement
+  noise; coloured noise makes it low and the test strict: give ``noise=``.)
+* **declared constraints** of the model (``expr > 0``, e.g. ``beta > |chi|``)
+  at the estimate, and the declared bounds of fitted initial states at the
+  estimated parameters;
+* **determined**: no free parameter held at a bound or undetermined (no
+  interval).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from idkit.model import Model
+
+__all__ = ["lack_of_fit_tolerance", "lack_of_fit", "constraint_margins", "decide"]
+
+
+def lack_of_fit_tolerance(n: int) -> float:
+    """Allowed excess ``rms(e)/sigma - 1`` for ``n`` samples: ``max(0.1, 5/sqrt(n))``."""
+    return max(0.1, 5.0 / math.sqrt(max(n, 1)))
+
+
+def lack_of_fit(rms: Mapping[str, float], sigma: Mapping[str, float], n: int) -> dict[str, Any]:
+    """Per output ratio ``rms/sigma`` and whether it passes.
+
+    Parameters
+    ----------
+    rms : mapping
+        Residual RMS per output.
+    sigma : mapping
+        Noise level per output.
+    n : int
+        Samples of the log.
+    """
+    tol = lack_of_fit_tolerance(n)
+    out = {}
+    for k, v in rms.items():
+        ratio = float(v / sigma[k]) if sigma[k] > 0 else math.inf
+        out[k] = {"rms_over_noise": ratio, "limit": 1.0 + tol, "passed": bool(ratio <= 1.0 + tol)}
+    return out
+
+
+def constraint_margins(model: Model, p: np.ndarray) -> dict[str, dict[str, Any]]:
+    """Value of every declared constraint ``expr > 0`` at parameters ``p``."""
+    out = {}
+    for name, (expr, desc) in model.constraints.items():
+        v = float(ca.Function("c", [model.p], [expr])(np.asarray(p, dtype=float)))
+        out[name] = {"margin": v, "description": desc, "passed": bool(math.isfinite(v) and v > 0)}
+    return out
+
+
+def decide(*, status: str, finite: bool, lack: Sequence[tuple[str, Mapping[str, Any]]],
+           constraints: Mapping[str, Mapping[str, Any]], x0_violations: Sequence[str],
+           at_bound: Sequence[str], undetermined: Sequence[str]) -> dict[str, Any]:
+    """Combine the checks into ``{"accepted", "reasons", "checks"}``.
+
+    Parameters
+    ----------
+    status : str
+        Local solver status.
+    finite : bool
+        Residual, Jacobian and covariance finite.
+    lack : sequence
+        ``(log name, lack_of_fit(...))`` per log.
+    constraints : mapping
+        :func:`constraint_margins` output.
+    x0_violations : sequence of str
+        Fitted initial states outside their declared bounds at the estimate.
+    at_bound, undetermined : sequence of str
+        Free parameters without an interval.
+    """
+    reasons = []
+    if status != "converged":
+        reasons.append(f"not stationary (solver status {status})")
+    if not finite:
+        reasons.append("non-finite residual, Jacobian or covariance at the estimate")
+    for logname, lf in lack:
+        for out, c in lf.items():
+            if not c["passed"]:
+                reasons.append(f"lack of fit in {out} of {logname}: residual RMS is {c['rms_over_noise']:.3g} "
+                               f"times the noise level (limit {c['limit']:.3g})")
+    for name, c in constraints.items():
+        if not c["passed"]:
+            reasons.append(f"declared constraint {name} ({c['description']}) broken: margin {c['margin']:.3g}")
+    for s in x0_violations:
+        reasons.append(f"initial state {s} outside its declared bounds at the estimate")
+    if at_bound:
+        reasons.append(f"parameters held at a bound (no interval): {', '.join(at_bound)}")
+    if undetermined:
+        reasons.append(f"parameters not determined by the data: {', '.join(undetermined)}")
+    return {"accepted": not reasons, "reasons": reasons,
+            "checks": {"stationary": status == "converged", "finite": bool(finite),
+                       "lack_of_fit": {k: v for k, v in lack}, "constraints": dict(constraints),
+                       "x0_violations": list(x0_violations)}}
