@@ -331,3 +331,20 @@ def test_delay_leaving_its_declared_range_is_an_error_not_a_wrong_read():
     run = Run("tv_bad", plant, _zero_controller(plant), {}, t_final=1.0, dt=1e-2)
     with pytest.raises(ModelError, match="outside the kept history"):
         simulate_run(run)
+
+
+def test_a_failing_compiler_falls_back_to_the_virtual_machine(monkeypatch, tmp_path):
+    # a compiler that rejects everything (CC=false): the run still happens, in CasADi's VM, same states
+    import shutil
+
+    false = shutil.which("false")
+    if false is None:
+        pytest.skip("no 'false' command")
+    run = _sun_run(0.2)
+    ref = simulate_run(run, compile=False)
+    monkeypatch.setenv("CC", false)
+    monkeypatch.setenv("IDKIT_CACHE", str(tmp_path))
+    res = simulate_run(run)
+    assert res.metrics["compiled"] is False
+    assert np.array_equal(res.states, ref.states)
+    assert not list(tmp_path.glob("idk_driver_*.so"))

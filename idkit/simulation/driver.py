@@ -404,7 +404,7 @@ def setup(cl: ClosedLoopSystem, h: float, *, record: bool = True, compile: bool 
     key = structural_key(cl, h, record=record)
     hit = _SETUPS.get(key)
     want_lib = compile is not False and _compile.compiler_available() is not None
-    if hit is not None and (hit.library is not None or not want_lib):
+    if hit is not None and (hit.library is not None or not want_lib or hit.info.get("compile_failed")):
         _SETUPS.move_to_end(key)
         lib_info = {"compiled": want_lib and hit.library is not None, "compile_s": 0.0, "cache_hit": True}
         return DriverSetup(hit.step, hit.layout, hit.e0, hit.library if want_lib else None, hit.pre,
@@ -418,9 +418,10 @@ def setup(cl: ClosedLoopSystem, h: float, *, record: bool = True, compile: bool 
     lib, info = (None, {"compiled": False, "compile_s": 0.0, "cache_hit": False})
     if want_lib:
         lib, info = _library(step, _tau_function(cl, layout))
+    if want_lib and lib is None:
+        info = {**info, "compile_failed": True}  # not retried in this process: the VM runs it
     su = DriverSetup(step, layout, e0, lib, pre, tau_c, info)
-    if lib is not None or not want_lib:
-        _SETUPS[key] = su
-        while len(_SETUPS) > _MAX_SETUPS:
-            _SETUPS.popitem(last=False)
+    _SETUPS[key] = su
+    while len(_SETUPS) > _MAX_SETUPS:
+        _SETUPS.popitem(last=False)
     return su
