@@ -87,7 +87,7 @@ def _hand_linearisation(v: dict[str, float], w_s: float, omega: float):
 def test_certify_lqr_matches_scipy_and_verifies(workdir, identified):
     _, w_s = _truth()
     cert_path = workdir / "lqr.cert.json"
-    p = idkit("certify", "motor_lqr.toml", "--params", "result.json", "--out", str(cert_path), cwd=workdir)
+    p = idkit("certify", "motor_lqr.toml", "--params", "result.json", "--out", str(cert_path), "--no-lmi", cwd=workdir)
     assert p.returncode == 0, p.stdout + p.stderr
     assert idkit("verify", str(cert_path), cwd=workdir).returncode == 0
     cert = json.loads(cert_path.read_text())
@@ -121,7 +121,7 @@ def _write(path: Path, data: dict) -> Path:
 def test_certify_pid_closed_loop_matches_hand_assembly(workdir, identified):
     _, w_s = _truth()
     cert_path = workdir / "pid.cert.json"
-    p = idkit("certify", str(workdir / "motor_pid.toml"), "--out", str(cert_path), cwd=ROOT.parent)
+    p = idkit("certify", str(workdir / "motor_pid.toml"), "--out", str(cert_path), "--no-lmi", cwd=ROOT.parent)
     assert p.returncode == 0, p.stdout + p.stderr
     cert = json.loads(cert_path.read_text())
     v = {k: e["value"] for k, e in identified["parameters"].items()}

@@ -96,6 +96,7 @@ def test_unknown_option_and_missing_file(tmp_path, capsys):
     assert "unknown model 'no_such_model'" in err[2] and "path/to/plant.py" in err[2]
 
 
+@pytest.mark.slow  # tests/test_user_plant.py identifies through a plant file in the default run
 def test_identify_takes_a_plant_file(tmp_path):
     f = _write(tmp_path / "plant.py", FIRST_ORDER)
     # a log made here in plain numpy: exact solution of x' = -a x + k u for a zero-order-held u
