@@ -227,6 +227,8 @@ def design_from_data(data: dict[str, Any], file: str | None = None) -> tuple[Mod
     mod = load_scenario(data["scenario"], file=file)
     fields = {f.name for f in dataclasses.fields(mod.Design)}
     body = data if "scenario" in fields else {k: v for k, v in data.items() if k != "scenario"}
+    if "design_file" in fields and file:  # a scenario that names its design file in later messages
+        body = dict(body, design_file=str(Path(file).resolve()))
     return mod, parse_design(body, mod.Design, file=file)
 
 

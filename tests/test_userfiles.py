@@ -410,3 +410,36 @@ def test_api_certify_and_simulate_generic(tmp_path):
     assert np.max(np.abs(x - want)[t > 0.11]) < 5e-4
     assert np.max(np.abs(x - want)[t > 1.5]) < 5e-4 * math.exp(-4 * 1.3)  # the reference gain N puts y at r
     assert np.max(np.abs(x - want)[t < 0.1]) < 1e-12
+
+
+GENERIC = '''
+scenario = "generic"
+[plant]
+model = "plant.py"
+[operating_point]
+states = { x = 1.0 }
+[controller]
+kind = "lqr"
+signal = "x"
+q = [1.0, 10.0]
+r = [0.1]
+[simulation]
+t_final = 0.5
+'''
+
+
+@pytest.mark.parametrize("edit, key, msg", [
+    (("q = [1.0, 10.0]", "q = [1.0]"), "controller.q", "needs 2 diagonal entries"),
+    (('signal = "x"', 'signal = "nope"'), "controller.signal", "neither a state nor an output"),
+    (("states = { x = 1.0 }", "states = { }"), "operating_point", "give 1 of the states and inputs"),
+    (('kind = "lqr"', 'kind = "fuzzy"'), "controller.kind", "must be one of"),
+    (('model = "plant.py"', 'model = "plant.py"\nvalues = { zz = 1.0 }'), "plant.values.zz", "not a parameter"),
+    (("r = [0.1]", "r = [0.1]\nlimits = { u = [1.0, -1.0] }"), "controller.limits.u", "lower < upper"),
+])
+def test_generic_design_mistakes_name_file_and_key(tmp_path, capsys, edit, key, msg):
+    _write(tmp_path / "plant.py", FIRST_ORDER)
+    d = _write(tmp_path / "d.toml", GENERIC.replace(*edit))
+    assert main(["certify", str(d), "--out", str(tmp_path / "c.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(d) in err[0] and f"key '{key}'" in err[0] and msg in err[0], err
+    assert not (tmp_path / "c.json").exists()

@@ -169,6 +169,7 @@ class Design:
     constraints: tuple[ConstraintSpec, ...] = ()
     certification: Certification = field(default_factory=Certification)
     description: str = ""
+    design_file: str = ""  # set by idkit to the design file's path (for error messages); leave it out
 
 
 def resolve_paths(data: dict[str, Any], base: Path) -> dict[str, Any]:
@@ -274,10 +275,23 @@ def setup(design: Design) -> Setup:
     Raises
     ------
     DesignError
-        Inconsistent design (unknown names, wrong sizes, a result for another model).
+        Inconsistent design (unknown names, wrong sizes, a result for another model), naming the
+        design file and key.
     SolverError
         No operating point, or no stabilising LQR solution.
     """
+    try:
+        return _setup(design)
+    except DesignError as exc:
+        if exc.file is not None or not design.design_file:
+            raise
+        msg = str(exc)
+        prefix = f"key '{exc.key}': " if exc.key else ""
+        raise DesignError(msg[len(prefix):] if prefix and msg.startswith(prefix) else msg, file=design.design_file,
+                          key=exc.key) from None
+
+
+def _setup(design: Design) -> Setup:
     from idkit.controllers.library import lqr, pid, reference_gain, state_feedback, tracked_signal, trim
     from idkit.model import linearize
     from idkit.models import resolve_model
@@ -401,7 +415,16 @@ def _run(design: Design, s: Setup) -> Run:
 
 def runs(design: Design) -> list[Run]:
     """The closed loop of the design's controller on the (nonlinear) plant."""
-    return [_run(design, setup(design))]
+    s = setup(design)
+    try:
+        return [_run(design, s)]
+    except DesignError as exc:
+        if exc.file is not None or not design.design_file:
+            raise
+        prefix = f"key '{exc.key}': " if exc.key else ""
+        msg = str(exc)
+        raise DesignError(msg[len(prefix):] if prefix and msg.startswith(prefix) else msg, file=design.design_file,
+                          key=exc.key) from None
 
 
 def _equilibrium(s: Setup, params: np.ndarray, *, tol: float = 1e-9, max_iter: int = 60) -> np.ndarray | None:
