@@ -377,6 +377,7 @@ def _library(step: ca.Function, tau: ca.Function) -> tuple[_Library | None, dict
 
 
 _SETUPS: "OrderedDict[str, DriverSetup]" = OrderedDict()
+_KEYS: "OrderedDict[tuple[int, float, bool, str | None], tuple[ClosedLoopSystem, str]]" = OrderedDict()
 
 
 def setup(cl: ClosedLoopSystem, h: float, *, record: bool = True, compile: bool | None = None) -> DriverSetup:
@@ -401,9 +402,17 @@ def setup(cl: ClosedLoopSystem, h: float, *, record: bool = True, compile: bool 
         ``info["compile_s"]`` is the time spent on the library in this call (about 0 when the
         setup was cached in memory or on disk).
     """
-    key = structural_key(cl, h, record=record)
+    cc = _compile.compiler_available()
+    memo = _KEYS.get((id(cl), h, record, cc))
+    if memo is not None and memo[0] is cl:
+        key = memo[1]
+    else:
+        key = structural_key(cl, h, record=record)
+        _KEYS[(id(cl), h, record, cc)] = (cl, key)  # holds cl: its id stays its own
+        while len(_KEYS) > 4 * _MAX_SETUPS:
+            _KEYS.popitem(last=False)
     hit = _SETUPS.get(key)
-    want_lib = compile is not False and _compile.compiler_available() is not None
+    want_lib = compile is not False and cc is not None
     if hit is not None and (hit.library is not None or not want_lib or hit.info.get("compile_failed")):
         _SETUPS.move_to_end(key)
         lib_info = {"compiled": want_lib and hit.library is not None, "compile_s": 0.0, "cache_hit": True}

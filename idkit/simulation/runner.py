@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -204,6 +205,29 @@ def initial_state(run: Run) -> np.ndarray:
             raise DesignError(f"run {run.label}: unknown controller state {k!r} in xc0")
         xc0[run.controller.state_names.index(k)] = float(v)
     return np.concatenate([x0, xc0])
+
+
+_ASSEMBLED: "OrderedDict[tuple[Any, ...], tuple[tuple[Any, ...], ClosedLoopSystem]]" = OrderedDict()
+
+
+def _assemble(run: Run) -> ClosedLoopSystem:
+    """:func:`assemble`, memoised per process on the run's plant, controller and error objects.
+
+    Plants and controllers are frozen once built, so the same objects (``replace(run, gains=...)``,
+    box corners, notebook loops) give the same closed loop; the entry holds them, so their ids
+    stay theirs.  References and constraints enter the key by value.
+    """
+    key = (id(run.plant), id(run.controller), tuple((n, id(e)) for n, e in run.errors.items()),
+           repr(sorted(run.references.items())), repr(run.constraints))
+    hit = _ASSEMBLED.get(key)
+    if hit is not None:
+        _ASSEMBLED.move_to_end(key)
+        return hit[1]
+    cl = assemble(run)
+    _ASSEMBLED[key] = ((run.plant, run.controller, tuple(run.errors.values())), cl)
+    while len(_ASSEMBLED) > 16:
+        _ASSEMBLED.popitem(last=False)
+    return cl
 
 
 def _initial_carries(cl: ClosedLoopSystem, layout: StepLayout, z0: np.ndarray, Pm: np.ndarray,
@@ -443,7 +467,7 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
     n_steps = int(round(run.t_final / run.dt))
     if abs(n_steps * run.dt - run.t_final) > 1e-9 * max(1.0, run.t_final):
         raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}")
-    cl = assemble(run)
+    cl = _assemble(run)
     su = driver_setup(cl, run.dt, record=True, compile=compile)
     layout = su.layout
     P = parameter_vector(run)
@@ -521,7 +545,7 @@ def simulate_samples(
         raise DesignError("all sample arrays must have the same length")
     ns = lens.pop() if lens else 1
     n_steps = int(round(run.t_final / run.dt))
-    cl = assemble(run)
+    cl = _assemble(run)
     su = driver_setup(cl, run.dt, record=False, compile=compile)
     layout = su.layout
     base = parameter_vector(run)
