@@ -4,7 +4,8 @@ A pipeline file (TOML, validated against :class:`Pipeline`; unknown keys are
 errors) names
 
 * ``[identify]``: the plant model, the CSV log, free/fixed parameters, start
-  values, the input hold;
+  values, the input hold, the initial states (``x0 = {STATE = value}``,
+  ``fix_x0``/``free_x0`` lists of states, ``fit_x0``);
 * ``[design]``: the design file whose conditions are certified with the
   identified 95 % intervals and whose closed loop is simulated, the run label,
   and which design tables receive the identified values (e.g. the plant's
@@ -75,6 +76,9 @@ class Identify:
                                                      else "must be 'zoh', 'foh' or 'bandlimited'"})
     time_column: str = "t"
     fit_x0: bool = True
+    x0: dict[str, float] = field(default_factory=dict)
+    fix_x0: tuple[str, ...] = ()
+    free_x0: tuple[str, ...] = ()
     max_iter: int = field(default=100, metadata={"check": _positive_int})
     allow_unidentifiable: bool = False
 
@@ -220,7 +224,8 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: An
     log(f"[1/4] identify {model.name} on {cfg.data}: {lg.n} samples, hold {data.hold}, "
         f"free {list(cfg.free) or 'all not fixed'}")
     res = identify(model, data, free=list(cfg.free) or None, fixed=dict(cfg.fixed), start=dict(cfg.start),
-                   fit_x0=cfg.fit_x0, max_iter=cfg.max_iter, allow_unidentifiable=cfg.allow_unidentifiable)
+                   fit_x0=cfg.fit_x0, x0=dict(cfg.x0) or None, fix_x0=tuple(cfg.fix_x0), free_x0=tuple(cfg.free_x0),
+                   max_iter=cfg.max_iter, allow_unidentifiable=cfg.allow_unidentifiable)
     doc = res.to_json()
     doc.setdefault("info", {})["data"] = cfg.data
     bounds = {p.name: (float(p.lower), float(p.upper)) for p in model.parameters}

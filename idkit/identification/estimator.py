@@ -514,8 +514,8 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
              for d, v in zip(datasets, _per_log(x0, len(datasets), "x0"))]
     if method == "multiple-shooting":
         return _dispatch_shooting(model, datasets, free=free, fixed=fixed, start=start, inits=inits,
-                                  allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress,
-                                  noise=noise, **method_options)
+                                  substeps=substeps, allow_unidentifiable=allow_unidentifiable, progress=progress,
+                                  compile=compile, noise=noise, **method_options)
     measured = [[n for n in model.output_names if n in d.outputs] for d in datasets]
     sig0 = [np.array([noise[n] if n in noise else estimate_noise(d.outputs[n]) for n in ms])
             for d, ms in zip(datasets, measured)]
@@ -635,6 +635,7 @@ def _at_noise_level(prob: StackedProblem, r: np.ndarray, sig0: Sequence[np.ndarr
 
 
 def _dispatch_shooting(model: Model, datasets: list[Dataset], **kw: Any) -> IdentificationResult:
+    """Hand the resolved problem to :func:`idkit.identification.shooting.identify_multiple_shooting`."""
     try:
         from idkit.identification import shooting
     except ImportError:
@@ -643,10 +644,7 @@ def _dispatch_shooting(model: Model, datasets: list[Dataset], **kw: Any) -> Iden
     if fn is None:
         raise DataError("method multiple-shooting is not available (no identify_multiple_shooting)")
     inits = kw.pop("inits")
-    x0 = [{s: float(v) for s, v in zip(model.state_names, i.value)} for i in inits]
-    fix = [[s for s, f in zip(model.state_names, i.free) if not f] for i in inits]
-    return fn(model, datasets if len(datasets) > 1 else datasets[0], x0=x0 if len(x0) > 1 else x0[0],
-              fix_x0=fix[0], **kw)
+    return fn(model, datasets, initial_states=inits, **kw)
 
 
 def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: np.ndarray, info: dict[str, Any],
