@@ -216,3 +216,20 @@ def test_result_for_another_model_is_refused(workdir, identified):
         assert p.returncode == 2 and len(err) == 1, p.stderr
         assert "is for model 'piezo_boucwen', not 'dc_motor'" in err[0] and str(path) in err[0]
     assert not (workdir / "sim_other").exists() and not (workdir / "x.json").exists()
+
+
+@pytest.mark.slow
+def test_pipeline_with_a_plant_file(workdir):
+    """``idkit run`` with ``[identify] model = "dc_motor.py"`` relative to the pipeline file."""
+    shutil.copy(EXAMPLE / "pipeline_motor.toml", workdir / "pipeline_motor.toml")
+    text = (workdir / "pipeline_motor.toml").read_text().replace("../../data/dc_motor_id.csv", "logs/run1.csv")
+    (workdir / "pipeline_motor.toml").write_text(text)
+    p = idkit("run", str(workdir / "pipeline_motor.toml"), "--out", str(workdir / "study"), cwd=ROOT.parent)
+    assert p.returncode == 0, p.stdout + p.stderr
+    cert = json.loads((workdir / "study" / "certificate.json").read_text())
+    assert cert["verdict"] == "certified"
+    true, _ = _truth()
+    ident = json.loads((workdir / "study" / "identification.json").read_text())
+    for n in ("K", "J", "b", "Tc"):
+        lo, hi = ident["parameters"][n]["ci95"]
+        assert lo <= true[n] <= hi
