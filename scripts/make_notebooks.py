@@ -252,7 +252,7 @@ uncertainty with gains drawn from the box.  `idkit.pipeline.run_pipeline` is the
 out = ROOT / "out" / "notebooks" / "ehs_study"   # out/ is ignored by git; rerunning replaces the files
 fast = ["montecarlo.t_final=0.5", "simulate.t_final=1.0", "identify.max_iter=20"] if FAST else []
 study = run_pipeline(DESIGN / "pipeline_ehs.toml", out, samples=12 if FAST else None, overrides=fast,
-                     log=print)
+                     log=print, force=True)
 print("report:", study.report)'''),
         code('''ident = study.identification["parameters"]
 pd.DataFrame({n: {"estimate": p["value"], "std": p["std"], "ci95 low": p["ci95"][0], "ci95 high": p["ci95"][1]}
