@@ -121,7 +121,7 @@ def test_identify_takes_a_plant_file(tmp_path):
 
 
 # -------------------------------------------------------------------------------------------- entry points
-def test_entry_point_plugins(tmp_path, monkeypatch):
+def test_entry_point_plugins(tmp_path, monkeypatch, capsys):
     pkg = tmp_path / "site" / "myplants"
     _write(pkg / "__init__.py", "")
     _write(pkg / "pend.py", FIRST_ORDER)
@@ -136,6 +136,7 @@ def test_entry_point_plugins(tmp_path, monkeypatch):
     from idkit.scenario import load_scenario
 
     assert "my_first_order" in available_models()
+    assert main(["models"]) == 0 and "my_first_order" in capsys.readouterr().out
     with pytest.raises(DesignError, match="entry point 'my_broken'.*does not load"):
         load_scenario("my_broken")
 
@@ -443,3 +444,22 @@ def test_generic_design_mistakes_name_file_and_key(tmp_path, capsys, edit, key, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(d) in err[0] and f"key '{key}'" in err[0] and msg in err[0], err
     assert not (tmp_path / "c.json").exists()
+
+
+def test_unstable_closed_loop_is_refuted(tmp_path, capsys):
+    """Positive feedback (kp = -2 on x' = -x + 2 u: pole +3 with the integral): refuted, and the refutation verifies."""
+    _write(tmp_path / "plant.py", FIRST_ORDER)
+    text = GENERIC.replace('kind = "lqr"', 'kind = "pid"\nkp = -2.0\nki = 0.5').replace("q = [1.0, 10.0]\n", "")
+    d = _write(tmp_path / "d.toml", text.replace("r = [0.1]\n", ""))
+    out = tmp_path / "c.json"
+    assert main(["certify", str(d), "--out", str(out), "--no-lmi"]) == 1
+    cert = json.loads(out.read_text())
+    assert cert["verdict"] == "refuted"
+    assert cert["riccati"][0]["gain_closed_loop"]["hurwitz"] is False
+    assert main(["verify", str(out)]) == 0
+    # the characteristic polynomial by hand: states (x, I, y_f) with kd = 0 -> s^2 + (a + k kp) s + k ki (y_f decoupled)
+    a, k, kp, ki = 1.0, 2.0, -2.0, 0.5
+    roots = np.roots([1.0, a + k * kp, k * ki])
+    assert np.max(roots.real) > 0
+    eig = np.linalg.eigvals(np.array(cert["extra"]["A_cl"]))
+    assert np.allclose(sorted(eig.real), sorted(list(roots.real) + [-1 / 0.01]), atol=1e-9)
