@@ -125,3 +125,45 @@ def test_flagship_pipeline_file_is_valid():
     assert cfg.identify.model == "ehs_pump" and cfg.design.run == "ibs"
     assert (ROOT / "design" / cfg.design.file).exists()
     assert (ROOT / "design" / cfg.identify.data).exists()
+
+
+def _bad_last_row_log(tmp_path: Path) -> Path:
+    lines = (ROOT / "data" / "ehs_random.csv").read_text().splitlines()
+    cells = lines[-1].split(",")
+    cells[-1] = "1_0"
+    lines[-1] = ",".join(cells)
+    p = tmp_path / "bad_last_row.csv"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_every_stage_is_checked_before_the_first_runs(tmp_path, capsys):
+    """A bad last log row, an output folder in use and an over-budget request stop the run before identify."""
+    bad = _bad_last_row_log(tmp_path)
+    pipe = _small(tmp_path)
+    pipe.write_text(pipe.read_text().replace(str(ROOT / "data" / "ehs_random.csv"), str(bad)))
+    out = tmp_path / "out"
+    assert cli_main(["run", str(pipe), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    n_rows = len(bad.read_text().splitlines()) - 1
+    assert len(err) == 1 and str(bad) in err[0] and f"data row {n_rows}" in err[0] and "1_0" in err[0], err
+    assert not out.exists()
+
+    good = _small(tmp_path)
+    out.mkdir()
+    (out / "keep.txt").write_text("an earlier study\n")
+    assert cli_main(["run", str(good), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--force" in err[0] and "[1/4]" not in "".join(err)
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+    out2 = tmp_path / "out2"
+    assert cli_main(["run", str(good), "--out", str(out2), "--no-progress", "--max-memory", "2M"]) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "memory budget" in err[0] and "needs about" in err[0], err
+    assert not out2.exists()
+
+    pipe.write_text(good.read_text().replace("[identify]", "[identify]\nfixed = { V10 = 1e-4 }\nstart = { V10 = 2e-4 }"))
+    assert cli_main(["run", str(pipe), "--out", str(out2), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "V10" in err[0] and "identify.start" in err[0], err
