@@ -302,9 +302,12 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
             os.replace(dest, old / "previous")
         try:
             os.replace(tmp, dest)
-        except BaseException:
+        except BaseException as exc:
             if old is not None and not dest.exists():
                 os.replace(old / "previous", dest)
+            if isinstance(exc, OSError):  # another run put a folder there meanwhile
+                raise OutputError(f"could not be put in place ({exc.strerror}): another run wrote it meanwhile; "
+                                  "nothing written", path=str(dest)) from None
             raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
