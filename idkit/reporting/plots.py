@@ -251,13 +251,15 @@ def plot_result(result: Any, names: Sequence[str] | None = None, *, run: Any = N
     fig = new_figure(9.0, 1.1 + 2.2 * len(panels))
     axes = fig.subplots(len(panels), 1, squeeze=False, sharex=True)[:, 0]
     transient = float(result.metrics.get("transient_s") or 0.0) or None
+    refs = {n for n, _ in run.controller.reference_names} if run is not None else set()
     for ax, (unit, group) in zip(axes, panels):
-        draw_time_panel(ax, [(n, result.time, table[n]) for n in group], unit=unit, ylabel=", ".join(group),
-                        limits=lims, transient=transient)
+        draw_time_panel(ax, [(n, result.time, table[n]) for n in group if n not in refs], unit=unit,
+                        ylabel=", ".join(group), limits=lims, transient=transient,
+                        dashed=[(f"{n} (reference)", result.time, table[n]) for n in group if n in refs])
     axes[-1].set_xlabel("t [s]")
-    who = f"{run.plant.name} plant, " if run is not None else ""
-    fig.suptitle(f"Run {result.label}: {who}{len(names)} signals in {len(panels)} panels (grouped by unit)",
-                 fontsize=10)
+    who = f"{run.controller.name} on {run.plant.name}, " if run is not None else ""
+    fig.suptitle(f"Run {result.label}: {who}{len(names)} signals, one panel per unit"
+                 + (" and magnitude" if len(panels) > len({u for u, _ in panels}) else ""), fontsize=10)
     return fig
 
 

@@ -167,8 +167,10 @@ def plot_gain_slices(problem: Any, box: Mapping[str, Sequence[float]] | None, ou
         finite = np.where(np.isfinite(worst), worst, -1.0)
         if np.any(finite > 0) and np.any(finite <= 0):
             ax.contour(xa, xb, (finite > 0).astype(float), levels=[0.5], colors="k", linewidths=0.9)
-        handles: list[Any] = [Patch(color=colours[0], alpha=0.55,
-                                    label=f"feasible: all {len(problem.conditions)} conditions hold (float)")]
+        handles: list[Any] = []
+        if np.any(cls == 0):
+            handles.append(Patch(color=colours[0], alpha=0.55,
+                                 label=f"feasible: all {len(problem.conditions)} conditions hold (float)"))
         for k, f in enumerate(named):
             ids = ", ".join(f)
             handles.append(Patch(color=colours[k + 1], alpha=0.55,
@@ -194,8 +196,10 @@ def plot_gain_slices(problem: Any, box: Mapping[str, Sequence[float]] | None, ou
         ax.set_ylabel(label(b, un.get(b)) + (" (log scale)" if log_b else ""))
         others = [g for g in gains if g not in (a, b)]
         fixed = ", ".join(f"{g} = {pt[g]:.4g}" for g in others)
-        ax.set_title(f"{problem.design}: slice {a}-{b}" + (f"\nfixed at the design point: {fixed}" if fixed else ""),
-                     fontsize=9)
+        where = "" if np.any(cls == 0) else " (no feasible point in this slice)"
+        where = " (every point of this slice feasible)" if not named and not other else where
+        ax.set_title(f"{problem.design}: slice {a}-{b}{where}"
+                     + (f"\nfixed at the design point: {fixed}" if fixed else ""), fontsize=9)
         ax.grid(True, which="major", alpha=0.3)
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5, borderaxespad=0.0)
         if read:

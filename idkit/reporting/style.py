@@ -129,7 +129,8 @@ def group_by_unit(names: Sequence[str], units: dict[str, str], scale: dict[str, 
     Within a unit the names are ordered by their magnitude ``scale[name]`` and
     a new panel starts when the largest magnitude would exceed ``max_ratio``
     times the smallest (so a small signal is not flattened by a big one of
-    the same unit).  Every name appears in exactly one panel.
+    the same unit).  Every name appears in exactly one panel, panels keep the
+    declaration order of their names.
 
     Parameters
     ----------
@@ -174,4 +175,5 @@ def group_by_unit(names: Sequence[str], units: dict[str, str], scale: dict[str, 
             lo = s if lo is None else lo
         if cur:
             panels.append((u, cur))
-    return panels
+    rank = {n: i for i, n in enumerate(names)}
+    return [(u, sorted(g, key=lambda n: rank[n])) for u, g in panels]  # declaration order inside a panel
