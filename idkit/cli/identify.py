@@ -55,6 +55,9 @@ def parse_options(items: Sequence[str] | None) -> dict[str, Any]:
         if low in ("true", "false"):
             out[k] = low == "true"
             continue
+        if "_" in v or not v.isascii():  # int()/float() would read 1_0 as 10: keep such text a string
+            out[k] = v
+            continue
         try:
             out[k] = int(v)
             continue
@@ -75,6 +78,8 @@ def _parse_values(items: Sequence[str] | None, what: str) -> dict[str, float]:
         if not sep:
             raise DataError(f"{what} {item!r}: expected name=value")
         try:
+            if "_" in v or not v.strip().isascii():  # float() would read 1_0 as 10 and non-ASCII digits
+                raise ValueError(v)
             val = float(v)
         except ValueError:
             raise DataError(f"{what} {item!r}: {v!r} is not a number") from None
