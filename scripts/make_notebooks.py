@@ -1,16 +1,35 @@
-"""Generate the design-study notebooks of ``notebooks/`` (without outputs) with nbformat.
+"""Generate, execute and store the design-study notebooks of ``notebooks/`` (with their outputs).
 
 Run from the repository root::
 
-    .venv/bin/python scripts/make_notebooks.py
+    .venv/bin/python scripts/make_notebooks.py            # every notebook (a few minutes on 2 cores)
+    .venv/bin/python scripts/make_notebooks.py sun2018_blf
 
-Each notebook uses only idkit's API (no dynamics are defined in a notebook), draws its own
-figures from the returned data, and has a fast mode: ``IDKIT_FAST=1`` selects shorter horizons
-and fewer samples (``tests/test_notebooks.py`` runs every notebook that way).
+Each notebook is one design study: the question, the set-up, the results (inline plots and
+tables, all drawn by idkit), the interpretation with the verdicts of ``docs/reproductions.md``
+and their reasons, and what to try next.  The notebooks only call idkit: no function is defined
+and no dynamics are written in a notebook.
+
+Stored outputs are kept honest by a record in each notebook's metadata (``metadata.idkit``):
+
+* ``cells_sha256``: hash of every cell's type and source, as this script builds them;
+* ``sources``: for each idkit module the executed notebook had imported (read from the kernel's
+  ``sys.modules`` after the last cell), a hash of its code (the AST without docstrings, so
+  comment and docstring edits do not make outputs stale).
+
+``tests/test_notebooks.py`` recomputes both: when a notebook's cells differ from this script or
+any module it ran has changed since its outputs were made, the test fails and names the files;
+rerun this script.  ``pytest -m slow tests/test_notebooks.py`` re-executes every notebook and
+compares its text outputs with the stored ones, numbers rounded to 3 significant digits.
 """
 from __future__ import annotations
 
+import ast
+import hashlib
+import json
+import sys
 from pathlib import Path
+from typing import Any, Callable
 
 import nbformat
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
@@ -18,22 +37,23 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "notebooks"
 
-SETUP = '''import os
+__all__ = ["NOTEBOOKS", "build", "cells_sha256", "source_hash", "execute", "main"]
+
+SETUP = '''%matplotlib inline
 from pathlib import Path
 
-import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
+from IPython.display import Image, display
 
-FAST = os.environ.get("IDKIT_FAST", "0") == "1"   # IDKIT_FAST=1: short horizons, few samples
+import idkit
+from idkit.reporting.plots import plot_result
+from idkit.reporting.tables import box_table, conditions_table, metrics_table
+
 ROOT = Path.cwd().parent if Path.cwd().name == "notebooks" else Path.cwd()
 DESIGN = ROOT / "design"
-print("fast mode" if FAST else "full mode", "- repository", ROOT)'''
-
-HELPERS = '''from idkit.certification.certify import certify
-from idkit.scenario import load_design
-from idkit.simulation.runner import simulate_run
-from idkit.reporting.tables import conditions_table, metrics_table'''
+OUT = ROOT / "out" / "notebooks"   # out/ is not tracked; rerunning replaces these files
+pd.set_option("display.precision", 4)
+print("idkit", idkit.__version__, "from", Path(idkit.__file__).parent.relative_to(ROOT))'''
 
 
 def _nb(cells: list) -> nbformat.NotebookNode:
@@ -44,307 +64,556 @@ def _nb(cells: list) -> nbformat.NotebookNode:
 
 
 def md(text: str) -> nbformat.NotebookNode:
+    """A Markdown cell."""
     return new_markdown_cell(text.strip())
 
 
 def code(text: str) -> nbformat.NotebookNode:
+    """A code cell."""
     return new_code_cell(text.strip())
 
 
+# ------------------------------------------------------------------------------------------ sun2018
 def sun2018() -> nbformat.NotebookNode:
+    """Paper 002: barrier Lyapunov functions for a strict-feedback system with state delays."""
     return _nb([
         md("""
-# Sun et al. 2018: adaptive fuzzy control of a strict-feedback time-delay system with full-state constraints
+# Sun et al. 2018: full-state constraints with barrier Lyapunov functions
 
-Paper 002 (Int. J. Fuzzy Syst. 2018), Section 4, example (34): barrier Lyapunov functions keep
-|x1|, |x2| below k_c1 = k_c2 = 1.5 while y tracks 0.5 cos 2t, with state delays tau1 = 1 s,
-tau2 = 2 s.  This notebook simulates the closed loop of `design/sun2018_blf.toml`, checks
-Theorem 1's conditions with `idkit.certification.certify`, and runs a Monte Carlo over the plant parameters and
-the gains.  Everything below is measured by idkit; the verdicts are not tuned."""),
-        code(SETUP),
-        code(HELPERS),
-        code('''T = 6.0 if FAST else 20.0
-mod, design = load_design(str(DESIGN / "sun2018_blf.toml"), [f"simulation.t_final={T}"])
-run = mod.runs(design)[0]
-res = simulate_run(run)
-metrics_table({run.label: res})'''),
-        code('''df = res.to_pandas()
-fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-ax[0].plot(df.index, df["yr"], "k--", label="y_r")
-ax[0].plot(df.index, df["x1"], label="x1")
-ax[0].legend(); ax[0].set_ylabel("output")
-for name, a in (("x1", ax[1]), ("x2", ax[1])):
-    a.plot(df.index, df[name], label=name)
-ax[1].axhline(1.5, color="C3", ls=":", label="k_c = 1.5"); ax[1].axhline(-1.5, color="C3", ls=":")
-ax[1].legend(); ax[1].set_ylabel("states")
-ax[2].plot(res.time, res.inputs[:, 0])
-ax[2].set_ylabel(f"input {res.input_names[0]}"); ax[2].set_xlabel("t [s]")
-for a in ax: a.grid(alpha=0.3)
-plt.show()'''),
+## Question
+
+Paper 002 (Int. J. Fuzzy Syst. 2018) claims that its adaptive fuzzy controller keeps
+|x1| and |x2| below k_c1 = k_c2 = 1.5 at all times (Fig. 2, Theorem 1) while the output tracks
+y_r = 0.5 cos 2t "primely" (Fig. 1), despite state delays of 1 s and 2 s.  Do the paper's own
+example and gains (Section 4) deliver that, and do the gains meet the theorem's hypotheses?"""),
         md("""
-## Theorem 1's conditions
+## Set-up
 
-`mod.certification(design)` builds the paper's conditions at the design point (x*_10 measured on
-the design's own simulation); `certify` checks each one in floats and rigorously in ball
-arithmetic, and searches a certified gain box when every condition holds."""),
-        code('''problem = mod.certification(design)
-cert = certify(problem)
-print("verdict:", cert["verdict"])
-for f in cert["findings"][:6]:
+* Design file `design/sun2018_blf.toml`: the Section 4 example (34), gains k1 = k2 = 2,
+  kb1 = kb2 = 1, 20 s at 1 ms, constant history before t = 0.  The fuzzy basis is not given by
+  the paper; the file's choice (Gaussian memberships) is written there.
+* `idkit.simulate` runs the closed loop; `idkit.certify` checks Theorem 1's conditions in floating
+  point and rigorously in ball arithmetic.
+* The transient window (grey in the figures) is the first 5 s; "max after transient" figures
+  are measured on [5, 20] s."""),
+        code(SETUP),
+        md("## Results\n\n### Closed loop at the paper's gains"),
+        code('''(run, res), = idkit.simulate(DESIGN / "sun2018_blf.toml")
+metrics_table({run.label: res}, runs={run.label: run})'''),
+        code('''for c in res.metrics["constraints"]:
+    print(f"|{c['name']}| <= {c['limit']}: max {c['max']:.4g} -> {'VIOLATED' if c['violated'] else 'met'}")'''),
+        code('''plot_result(res, ["y", "yr", "e"], run=run)'''),
+        md("""
+The plant states with the constraint |x_i| <= 1.5 (red dotted), the times x2 is over it shaded
+and overdrawn in red:"""),
+        code('''plot_result(res, run=run)'''),
+        md("### Theorem 1's conditions"),
+        code('''cert = idkit.certify(DESIGN / "sun2018_blf.toml")
+print("verdict:", cert.verdict)
+for f in cert.data["findings"][:6]:
     print("-", f)
-conditions_table(cert)'''),
+conditions_table(cert.data)'''),
         md("""
-## Monte Carlo
+A slice of the condition set over (k1, k2) with gamma at the design value: the colours name the
+conditions that fail in each region (floating point; the certificate above is the proof)."""),
+        code('''from idkit.reporting.slices import plot_gain_slices
 
-Plant parameters theta1, theta2 normal with 10 % standard deviation (an assumption of this
-notebook: the paper gives no identification) and gains k1, k2: from the certified box when there
-is one, otherwise uniform in +/-25 % around the design (stated as uncertified)."""),
-        code('''from idkit.simulation.montecarlo import ParameterDistribution, RunSpec, draw_samples, run_local, summarize
+mod, design = idkit.load_design(DESIGN / "sun2018_blf.toml")
+for f in plot_gain_slices(mod.certification(design), cert.data["gain_set"].get("box"), OUT / "sun2018_slices",
+                          n_grid=60, max_pairs=1):
+    display(Image(filename=f))'''),
+        md("""
+## Interpretation
 
-N = 16 if FAST else 300
-box = cert["gain_set"].get("box") or {}
-gain_box = {g: box[g] for g in ("k1", "k2") if g in box} or {"k1": (1.5, 2.5), "k2": (1.5, 2.5)}
-print("gain box:", gain_box, "(certified)" if box else "(NOT certified: the conditions do not hold)")
-dist = ParameterDistribution(("theta1", "theta2"), np.array([0.1, 0.2]), np.diag([0.01**2, 0.02**2]), "std")
-samples = draw_samples(N, 2018, dist, gain_box)
-mc = run_local(RunSpec.from_file(str(DESIGN / "sun2018_blf.toml"), [f"simulation.t_final={T}"]), samples)
-summary = summarize(mc, tracking_bounds={"e": 0.5})
-pd.DataFrame({k: {"limit": v["limit"], "fraction met": v["fraction_met"], "worst": v["worst"]}
-              for k, v in summary["constraints"].items()}).T'''),
-        code('''fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-ax[0].hist(mc.metrics["constraint_max"]["x2"], bins=20); ax[0].axvline(1.5, color="C3", ls="--")
-ax[0].set_xlabel("max |x2|"); ax[0].set_ylabel("samples")
-ax[1].scatter(samples.gains["k1"], samples.gains["k2"], c=mc.metrics["constraint_max"]["x2"] <= 1.5, cmap="coolwarm_r", s=12)
-ax[1].set_xlabel("k1"); ax[1].set_ylabel("k2"); ax[1].set_title("blue: x2 constraint met")
-plt.tight_layout(); plt.show()'''),
+Verdicts of [docs/reproductions.md](../docs/reproductions.md#002-sun-et-al-2018-strict-feedback-with-state-delays),
+which the numbers above reproduce:
+
+| claim | verdict | reason |
+|---|---|---|
+| Fig. 2: \\|x_i\\| <= 1.5 throughout | **not reproduced** | max \\|x2\\| = 1.833 > 1.5, first near t = 1 s (the red segments above) |
+| Fig. 1: y tracks y_r "primely" | **not reproduced** | max \\|e\\| after 5 s is 0.367, 73 % of the 0.5 amplitude: the adaptive term stays small and the feedback leaves the delayed terms and y_r' uncompensated |
+| Theorem 1: constraints never violated | hypothesis fails | k_b2 <= k_c2 - x*_10 needs x*_10 <= 0.5, the run measures x*_10 = max \\|alpha1\\| = 1.889, so the theorem's conclusion is not owed |
+| (33): \\|z1\\| -> sqrt(2c/b), small | **vacuous** | sqrt(2c/b) >= 3.16 even with the most favourable unknowns, above k_b1 = 1 |
+
+The violation is therefore not a simulation artefact: the simulator is checked against an
+independent scipy method-of-steps solution (difference below 1e-6 over 20 s), and the certificate
+shows that the paper's gains do not satisfy the theorem that would have excluded it."""),
+        md("""
+## What to try next
+
+* `idkit certify design/sun2018_blf.toml --plots out/sun_slices`: every pair of (k1, k2, gamma).
+* Raise kb2 / lower the reference amplitude until `k_b2 <= k_c2 - x*_10` holds
+  (`idkit simulate design/sun2018_blf.toml --set ...`) and check whether the constraint then holds.
+* `idkit montecarlo design/sun2018_blf.toml --samples 300 --seed 1 --vary gains.k1=uniform:1:3 ...`
+  for the fraction of gains that keep |x2| <= 1.5."""),
     ])
 
 
+# ------------------------------------------------------------------------------------------ do2020
 def do2020() -> nbformat.NotebookNode:
+    """Paper 001: IT2 fuzzy-neural control of a seat suspension with an MR damper."""
     return _nb([
         md("""
-# Do et al. 2020: IT2 fuzzy-neural control of a seat suspension with an MR damper
+# Do et al. 2020: seat suspension with an MR damper
 
-Paper 001.  `design/do2020_seat_control1.toml` runs the proposed control 1, the compared control
-and the passive seat on bump and step road profiles; `design/do2020_seat_control2.toml` control 2.
-The certification checks the paper's Riccati-based conditions with exact certificates."""),
+## Question
+
+Paper 001 (J. Franklin Inst. 2020) claims that its controls 1 and 2 suppress seat vibration
+better than a compared control (Figs. 7, 9) with less energy (Figs. 8, 10), and that the
+Riccati-like equations (20) and (41) give the positive definite P behind its stability proof at
+the values of Table 1.  Are those equations solvable, and does the seat vibrate less?"""),
+        md("""
+## Set-up
+
+* `design/do2020_seat_control1.toml`: control 1, the compared control and the passive seat, on a
+  bump and a step road, 10 s each; `design/do2020_seat_control2.toml`: control 2.
+* The runs use Q = +2I where Table 1 prints Q = -2I (for which the certificate below proves there
+  is no solution); the 0.1 s input delay and Table 1's adaptation rates are kept.
+* `idkit.certify` decides the Riccati equations exactly (Hamiltonian eigenvalues on the axis)."""),
         code(SETUP),
-        code(HELPERS),
-        code('''T = 3.0 if FAST else 10.0
-mod, design = load_design(str(DESIGN / "do2020_seat_control1.toml"), [f"simulation.t_final={T}"])
-results = {r.label: simulate_run(r) for r in mod.runs(design)}
-metrics_table(results)'''),
-        code('''fig, axes = plt.subplots(1, 2, figsize=(10, 3.5), sharey=True)
-for ax, road in zip(axes, ("bump", "step")):
-    for label, res in results.items():
-        if label.endswith(road):
-            err = list(res.metrics["tracking_rmse"])[0]
-            ax.plot(res.time, res.signals[err] if err in res.signals else res.states[:, 0], label=label)
-    ax.set_title(f"{road} road"); ax.set_xlabel("t [s]"); ax.grid(alpha=0.3); ax.legend(fontsize=8)
-axes[0].set_ylabel("seat displacement (tracking error)")
-plt.tight_layout(); plt.show()'''),
+        md("## Results\n\n### Closed loops, control 1"),
+        code('''runs1 = idkit.simulate(DESIGN / "do2020_seat_control1.toml")
+metrics_table({r.label: s for r, s in runs1}, runs={r.label: r for r, s in runs1})'''),
+        code('''bump = {r.label: s for r, s in runs1 if r.label.endswith("_bump")}
+for label, s in bump.items():
+    print(f"{label:>18}: seat RMS {s.metrics['tracking_rmse']['xs']:.4g} m")
+run1, res1 = runs1[0]
+plot_result(res1, ["xs", "vs"], run=run1)'''),
+        md("### Control 2"),
+        code('''runs2 = idkit.simulate(DESIGN / "do2020_seat_control2.toml")
+metrics_table({r.label: s for r, s in runs2}, runs={r.label: r for r, s in runs2})'''),
+        md("### The Riccati-like equations (20) and (41)"),
         code('''for f in ("do2020_seat_control1.toml", "do2020_seat_control2.toml"):
-    m, d = load_design(str(DESIGN / f), [f"simulation.t_final={T}"])
-    cert = certify(m.certification(d), box=not FAST)
-    print(f, "->", cert["verdict"])
-    for r in cert["riccati"]:
-        print("   riccati", r["equation"], "exists", r["solution_exists"], "P>0", r["positive_definite"],
-              "stabilizing", r["stabilizing"])
-    for x in cert["findings"][:4]:
+    cert = idkit.certify(DESIGN / f, box=False)
+    print(f, "->", cert.verdict)
+    for r in cert.data["riccati"]:
+        print("   ", r["equation"], "| solution exists:", r["solution_exists"], "| P > 0:", r["positive_definite"])
+    for x in cert.data["findings"][:3]:
         print("   -", x)
-conditions_table(cert)'''),
+cert.to_pandas()'''),
+        md("""
+## Interpretation
+
+Verdicts of [docs/reproductions.md](../docs/reproductions.md) and
+[reproductions/do2020.md](../docs/reproductions/do2020.md):
+
+| claim | verdict | reason |
+|---|---|---|
+| (20)/(41) give P at Table 1 | **refuted** | with Q = -2I there is no real symmetric solution: the Hamiltonian has eigenvalues +-2.085j (20) and +-2.82j (41), proved exactly; scipy's CARE returns an indefinite P with residual 27 without an error |
+| Figs. 7/9: better vibration suppression | **not reproduced** | every controlled run is 2-7x worse than the passive seat (compare the seat RMS above); the 0.1 s input delay together with Table 1's adaptation rates, above all gamma_D/beta = 1.2e4 in (24), destabilises the loop; with the adaptation frozen both controls beat passive |
+| Figs. 8/10: lower control energy | **not reproduced** (control 1), partly (control 2) | the command energy of control 1 is orders of magnitude above the compared control's |"""),
+        md("""
+## What to try next
+
+* Freeze the adaptation (`--set` the adaptation rates to 0) and compare with passive again.
+* Remove the input delay and see whether Table 1's rates become stable.
+* `idkit certify design/do2020_seat_control1.toml` prints the exact certificate of the
+  Hamiltonian eigenvalues; `idkit verify` re-derives it from the file alone."""),
     ])
 
 
+# ------------------------------------------------------------------------------------------ li2020
 def li2020() -> nbformat.NotebookNode:
+    """Paper 000: piezoelectric actuator with Bouc-Wen hysteresis."""
     return _nb([
         md("""
-# Li et al. 2020: piezoelectric actuator with Bouc-Wen hysteresis
+# Li et al. 2020: piezoelectric stage with Bouc-Wen hysteresis and input saturation
 
-Paper 000.  Two steps: identify the Bouc-Wen model from the bundled log
-`data/piezo_multisine.csv` (`idkit.identification.estimator`, M fixed to 1 since only ratios to M are
-identifiable), then simulate the state-feedback design `design/li2020_piezo_sf.toml` and check
-its Remark 4/5 conditions."""),
+## Question
+
+Paper 000 (IEEE Access 2020) claims that its state-feedback (SF) design tracks well and better
+than its comparators (Figs. 1, 3) for gains satisfying Remark 4.  Two steps: can the Bouc-Wen
+plant be identified from a log, and do the paper's gains meet Remark 4 and track?"""),
+        md("""
+## Set-up
+
+* Identification: `data/piezo_multisine.csv` (a synthetic multisine log, see `data/README.md`),
+  model `piezo_boucwen` driven by the applied voltage (`input=u`).  M is fixed to 1: only the ratios
+  of M, D, F, mu1, mu2 to M are identifiable from a displacement log.
+* Closed loop: `design/li2020_piezo_sf.toml`, 20 s, the proposed SF controller, the same with
+  h = 0.01, the bounded-disturbance variant and a PID.  The transient window is 5 s.
+* `idkit.certify` checks the 12 Remark 4 conditions and searches a verified gain box."""),
         code(SETUP),
-        code(HELPERS),
-        code('''from idkit.identification.logs import read_log
-from idkit.identification.estimator import identify, make_dataset
-from idkit.models import get_model
+        md("## Results\n\n### Identification"),
+        code('''result = idkit.identify("piezo_boucwen", ROOT / "data" / "piezo_multisine.csv", options={"input": "u"},
+                        fixed={"M": 1.0}, out=OUT / "piezo_result.json")
+print(result.summary())'''),
+        md("Estimates with their 95 % intervals, each in its own unit:"),
+        code('''import json
+from idkit.reporting.study_plots import plot_fit, plot_identified, plot_residuals
 
-model = get_model("piezo_boucwen", input="u")
-log = read_log(str(ROOT / "data" / "piezo_multisine.csv"))
-data = make_dataset(model, log)
-result = identify(model, data, fixed={"M": 1.0}, max_iter=15 if FAST else 100)
-doc = result.to_json()
-pd.DataFrame({n: {"estimate": p["value"], "std": p["std"], "ci95": p["ci95"]} for n, p in doc["parameters"].items()
-              if not p["fixed"]}).T'''),
-        code('''print("fit:", doc["fit"], "\\nsolver:", doc["solver"]["status"], doc["solver"]["iterations"], "iterations")'''),
-        code('''T = 4.0 if FAST else 20.0
-mod, design = load_design(str(DESIGN / "li2020_piezo_sf.toml"), [f"simulation.t_final={T}"])
-results = {r.label: simulate_run(r) for r in mod.runs(design)}
-metrics_table(results)'''),
-        code('''fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-for label, res in results.items():
-    ax[1].plot(res.time, res.signals["e"], label=label)
-first = next(iter(results.values()))
-refs = [n for n, _ in next(iter(mod.runs(design))).controller.reference_names]
-for r in refs:
-    if r in first.signals:
-        ax[0].plot(first.time, first.signals[r], "k--", label=r)
-ax[0].plot(first.time, first.states[:, 0], label=first.state_names[0]); ax[0].legend()
-ax[1].set_ylabel("tracking error e"); ax[1].legend(fontsize=8); ax[1].set_xlabel("t [s]")
-for a in ax: a.grid(alpha=0.3)
-plt.show()'''),
-        code('''cert = certify(mod.certification(design), box=not FAST)
-print("verdict:", cert["verdict"], "| gain box:", cert["gain_set"].get("box"))
-conditions_table(cert)'''),
+doc = json.loads((OUT / "piezo_result.json").read_text())
+plot_identified(doc, {n: p.unit for n, p in result.parameters.items()})'''),
+        md("""
+The fit against the data: the model simulated with the estimates on the same voltage, and the
+residual with its autocorrelation (inside the green band: white, nothing left unexplained)."""),
+        code('''pred = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" / "piezo_multisine.csv")
+units = {"x": "m", "v": "m/s"}
+display(plot_fit(pred.time, pred.measured, pred.predicted, units=units, nrmse=pred.nrmse_percent,
+                 noise_std=doc["info"].get("noise_std")))
+plot_residuals(pred.time, pred.measured, pred.predicted, units=units,
+               analysis=(doc.get("residuals") or {}).get("datasets", [{}])[0].get("outputs"))'''),
+        md("And on a second log the fit never saw (validation):"),
+        code('''val = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" / "piezo_multisine_v.csv",
+                    options={"input": "v"})
+print(val.summary())'''),
+        md("### Closed loop at the paper's SF gains"),
+        code('''runs = idkit.simulate(DESIGN / "li2020_piezo_sf.toml")
+metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),
+        code('''run, res = runs[0]
+plot_result(res, ["x", "xd", "e", "u"], run=run)'''),
+        md("### Remark 4 and the certified gain box"),
+        code('''cert = idkit.certify(DESIGN / "li2020_piezo_sf.toml")
+print("verdict:", cert.verdict)
+display(conditions_table(cert.data))
+box_table(cert.data, {g.name: g.unit for g in run.controller.gains})'''),
+        code('''from idkit.reporting.slices import plot_gain_slices
+
+mod, design = idkit.load_design(DESIGN / "li2020_piezo_sf.toml")
+problem = mod.certification(design)
+for f in plot_gain_slices(problem, cert.data["gain_set"]["box"], OUT / "li2020_slices", n_grid=60, max_pairs=6)[-1:]:
+    display(Image(filename=f))'''),
+        md("""
+## Interpretation
+
+Verdicts of [docs/reproductions.md](../docs/reproductions.md) and
+[reproductions/li2020.md](../docs/reproductions/li2020.md):
+
+| claim | verdict | reason |
+|---|---|---|
+| Remark 4 holds at the SF gains | **reproduced** | all 12 conditions proved in ball arithmetic; verified box c1 in [0.002, 4.38], c2 in [0.086, 188.3], K in [2.16, 109.5], Kv in [0.50, 1.50]; the upper faces of c1, c2, K are the search's cap, not a condition (the slice shows Remark 4.a/4.b bounding K and Kv) |
+| Figs. 1/3: SF tracks well, better than the comparators | **reproduced** for the two comparators we have | max \\|e\\| on [5, 20] s: proposed 0.036 m, bounded-disturbance 0.051 m, PID 0.066 m (table above) |
+| "h = 0.01 gives almost identical results" | **reproduced** | 0.0363 against 0.0361 m |
+| Figs. 4/6: the output-feedback design is effective | **not reproduced** (other notebook run: `design/li2020_piezo_of.toml`) | Remark 5 forces sigma_M > 111, whose leakage drags M_hat from 0.6 to 0.07 |
+
+The identification fits the log at its noise level (see the residual figure), which is what
+makes the identified ranges usable in the certificate (`idkit certify --params`)."""),
+        md("""
+## What to try next
+
+* `idkit certify design/li2020_piezo_sf.toml --params out/notebooks/piezo_result.json`: Remark 4
+  over the identified intervals instead of the nominal values.
+* `idkit simulate design/li2020_piezo_sf.toml --gains cert.json --out out/box`: the closed loop at
+  every corner of the certified box.
+* The output-feedback design: `idkit certify design/li2020_piezo_of.toml` (Remark 5 and beta)."""),
     ])
 
 
+# ------------------------------------------------------------------------------------------ teleop
 def teleop() -> nbformat.NotebookNode:
+    """Paper 003: bilateral teleoperation with BNFTSMC."""
     return _nb([
         md("""
-# Bilateral teleoperation with a barrier non-singular fast terminal sliding mode (BNFTSMC)
+# Bilateral teleoperation with barrier non-singular fast terminal sliding mode control
 
-Paper 003.  `design/teleop_bnftsmc.toml` runs the proposed controller and the PD baseline on the
-two-link master/slave pair with communication delays.  The closed loop is large, so the fast mode
-simulates a short horizon in CasADi's virtual machine (no C compilation) and skips the
-certificate's gain-box search."""),
+## Question
+
+Paper 003 claims tracking errors of order 1e-5 rad for a two-link master/slave pair with
+time-varying communication delays and dead-zones (Figs. 4-5), guaranteed by Theorems 1-2.  Does
+the scheme reach that accuracy with the printed gains, and is it the scheme or the gains?"""),
+        md("""
+## Set-up
+
+* `design/teleop_bnftsmc.toml`: the proposed BNFTSMC and a PD baseline with the same gains; the
+  paper's garbled gains diag[9090], diag[2223] are read as (90, 90), (22, 23) (the choice is written
+  in the design file).  Horizon 5 s here (the design file runs 20 s; the errors settle within 2 s).
+* `idkit.certify` checks the hypotheses of Theorems 1-2 (the gain-box search is skipped: it is long
+  for 28 conditions)."""),
         code(SETUP),
-        code(HELPERS),
-        code('''T = 0.3 if FAST else 20.0
-mod, design = load_design(str(DESIGN / "teleop_bnftsmc.toml"), [f"simulation.t_final={T}"])
-results = {r.label: simulate_run(r, compile=False if FAST else None) for r in mod.runs(design)}
-metrics_table(results)'''),
-        code('''fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-for label, res in results.items():
-    errs = list(res.metrics["tracking_rmse"])
-    for ax, e in zip(axes, errs[:2]):
-        ax.plot(res.time, res.signals[e], label=f"{label} {e}")
-for ax in axes:
-    ax.legend(fontsize=8); ax.grid(alpha=0.3)
-axes[-1].set_xlabel("t [s]")
-plt.show()'''),
-        code('''if hasattr(mod, "certification") and not FAST:
-    cert = certify(mod.certification(design))
-    print("verdict:", cert["verdict"])
-    display(conditions_table(cert))
-else:
-    print("certificate skipped in fast mode (run `idkit certify design/teleop_bnftsmc.toml`)")'''),
+        md("## Results\n\n### Closed loops"),
+        code('''runs = idkit.simulate(DESIGN / "teleop_bnftsmc.toml", overrides=["simulation.t_final=5"])
+metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),
+        code('''run, res = runs[0]
+plot_result(res, ["e_m1", "e_m2", "e_s1", "e_s2"], run=run)'''),
+        md("All eight plant states of the proposed run, grouped by unit:"),
+        code('''plot_result(res, run=run)'''),
+        md("### Theorems 1-2"),
+        code('''cert = idkit.certify(DESIGN / "teleop_bnftsmc.toml", box=False)
+print("verdict:", cert.verdict)
+for f in cert.data["findings"][:5]:
+    print("-", f)
+conditions_table(cert.data).head(12)'''),
+        md("""
+## Interpretation
+
+Verdicts of [docs/reproductions.md](../docs/reproductions.md) and
+[reproductions/teleop.md](../docs/reproductions/teleop.md):
+
+| claim | verdict | reason |
+|---|---|---|
+| Figs. 4-5: errors of order 1e-5 | **not reproduced** under the reading (90, 90), (22, 23) | max after 2 s: e_m1 6e-3, e_s1 1.2e-2 rad, and the PD baseline with the same gains is as accurate (table above). Read as single numbers (9090, 2223) the errors are of order 1e-5, but then the PD does as well: the accuracy is the gains', not the scheme's |
+| Theorems 1-2, ultimate sets (31)/(56) | the proof holds but bounds nothing near the claim | the hypotheses hold (certified), but the re-derived rate gives \\|e\\| <= 7.07 rad |
+| (10)/(35) are C^1 at \\|e\\| = epsilon | **reproduced** | value and slope continuous for every sigma, omega, epsilon |"""),
+        md("""
+## What to try next
+
+* Run the other reading of the gains: `idkit simulate design/teleop_bnftsmc.toml --set ...`
+  with (9090, 2223) at dt = 2e-5 s, and compare with the PD again.
+* `idkit certify design/teleop_bnftsmc.toml` with the box search, for the gains that keep the
+  hypotheses."""),
     ])
 
 
+# ------------------------------------------------------------------------------------------ ehs
 def ehs() -> nbformat.NotebookNode:
+    """Paper 004: pump-controlled electro-hydraulic system, the full pipeline."""
     return _nb([
         md("""
 # Pump-controlled electro-hydraulic system: identify -> certify -> simulate
 
-Paper 004 (integrated model-based backstepping, IBS).  The flagship study
-`design/pipeline_ehs.toml` (also `make demo`): the bundled log `data/ehs_random.csv` gives the
-identified ranges of V10, V20, D1, beta_e; those ranges replace Table 3's in the conditions on k3
-and l3, which gives a certified (k3, l3) box; the IBS closed loop then runs over the identified
-uncertainty with gains drawn from the box.  `idkit.pipeline.run_pipeline` is the Python API of
-`idkit run`."""),
+## Question
+
+Paper 004 claims sub-millimetre tracking with its integrated backstepping (IBS) and gives gain
+conditions on k3 and l3 that must hold over the parameter ranges of Table 3.  Do the paper's gains
+k3 = 0.21, l3 = 140 satisfy them, and which gains are safe once the plant is identified from a
+log?"""),
+        md("""
+## Set-up
+
+The flagship study `design/pipeline_ehs.toml` (also `make demo`, `idkit run`):
+
+1. identify V10, V20, D1, beta_e from `data/ehs_random.csv` (the other parameters held);
+2. certify the k3 / l3 conditions over the identified 95 % intervals instead of Table 3's ranges,
+   which gives a verified (k3, l3) box;
+3. simulate the IBS closed loop at the paper's gains with the plant at the identified values
+   (4 s), then a Monte Carlo of 500 samples over the identified uncertainty with (k3, l3) drawn
+   from the box (2 s each: one period after the 1 s transient; the pipeline file states why);
+4. write the report (`out/notebooks/ehs_study/report.html`), whose figures are shown below."""),
         code(SETUP),
-        code(HELPERS),
+        md("## Results\n\n### The pipeline"),
         code('''from idkit.pipeline import run_pipeline
 
-out = ROOT / "out" / "notebooks" / "ehs_study"   # out/ is ignored by git; rerunning replaces the files
-fast = ["montecarlo.t_final=0.5", "simulate.t_final=1.0", "identify.max_iter=20"] if FAST else []
-study = run_pipeline(DESIGN / "pipeline_ehs.toml", out, samples=12 if FAST else None, overrides=fast,
-                     log=print, force=True)
-print("report:", study.report)'''),
-        code('''ident = study.identification["parameters"]
-pd.DataFrame({n: {"estimate": p["value"], "std": p["std"], "ci95 low": p["ci95"][0], "ci95 high": p["ci95"][1]}
-              for n, p in ident.items() if not p["fixed"]}).T'''),
-        code('''cert = study.certificate
-print("verdict:", cert["verdict"], "| certified box:", cert["gain_set"].get("box"))
-conditions_table(cert)'''),
-        code('''s = study.montecarlo["summary"]
-rows = {f"constraint {k}": v for k, v in s["constraints"].items()}
-rows.update({f"|{k}| after transient": v for k, v in s["tracking"].items()})
-print(study.montecarlo["n"], "samples,", study.montecarlo["backend"], f"{study.montecarlo['wall_s']:.1f} s; finite", s["finite"])
-pd.DataFrame(rows).T'''),
-        code('''from IPython.display import Image, display
-for name in ("nominal_tracking.png", "mc_tracking.png", "mc_gains.png"):
-    if (out / name).exists():
-        display(Image(filename=str(out / name)))'''),
-        md("""
-## IBS against the baselines
+study = run_pipeline(DESIGN / "pipeline_ehs.toml", OUT / "ehs_study", force=True, progress=False,
+                     log=lambda line: None)
+print("report:", study.report.relative_to(ROOT))'''),
+        code('''from idkit.models import get_model
+from idkit.reporting.tables import parameters_table
 
-The same design file also runs the tuned PID and the DBS baseline (without the pipeline)."""),
-        code('''T = 2.0 if FAST else 10.0   # the design's transient window is 1 s
-mod, design = load_design(str(DESIGN / "ehs_ibs_sine.toml"), [f"simulation.t_final={T}"])
-results = {r.label: simulate_run(r) for r in mod.runs(design)}
-fig, ax = plt.subplots(figsize=(8, 3.5))
-for label, res in results.items():
-    ax.plot(res.time, 1e3 * res.signals["e"], label=label)
-ax.set_xlabel("t [s]"); ax.set_ylabel("e [mm]"); ax.legend(); ax.grid(alpha=0.3)
-plt.show()
-metrics_table(results)'''),
+parameters_table(study.identification, get_model("ehs_pump")).query("not fixed")'''),
+        code('''display(Image(filename=str(OUT / "ehs_study" / "fit.png")))
+Image(filename=str(OUT / "ehs_study" / "residuals.png"))'''),
+        md("""
+The pressures' NRMSE (about 80 %) is not a failed fit: their RMSE equals the noise level and the
+measured pressures vary by little more than the noise (the report explains it line by line)."""),
+        code('''cert = study.certificate
+print("verdict:", cert["verdict"])
+display(conditions_table(cert))
+box_table(cert)'''),
+        code('''Image(filename=str(OUT / "ehs_study" / "nominal_tracking.png"))'''),
+        code('''s = study.montecarlo["summary"]
+print(f"{study.montecarlo['n']} samples; finite {100 * s['finite']:.1f} %")
+for n, c in s["constraints"].items():
+    print(f"constraint {n} <= {c['limit']} m: met by {100 * c['fraction_met']:.1f} % (worst {c['worst']:.4g} m)")
+for n, c in s["tracking"].items():
+    print(f"max |{n}| after the transient <= {c['bound']} m: met by {100 * c['fraction_met']:.1f} % "
+          f"(worst {c['worst']:.3g} m)")
+display(Image(filename=str(OUT / "ehs_study" / "mc_tracking.png")))
+Image(filename=str(OUT / "ehs_study" / "mc_gains.png"))'''),
+        md("### The paper's own ranges (Table 3), for comparison"),
+        code('''paper = idkit.certify(DESIGN / "ehs_ibs.toml", box=False)
+print("verdict on Table 3's ranges:", paper.verdict)
+conditions_table(paper.data)'''),
+        md("""
+## Interpretation
+
+Verdicts of [docs/reproductions.md](../docs/reproductions.md) and
+[reproductions/ehs.md](../docs/reproductions/ehs.md):
+
+| claim | verdict | reason |
+|---|---|---|
+| k3 > Delta_f4dot/(2 f3min), l3 > Delta_f4dot/(2 f4min) at k3 = 0.21, l3 = 140 | **refuted on the paper's ranges, holds on the identified ones** | over Table 3's box l3 needs > 591.5 (fails, margin -451.5, the last table); on the identified 95 % intervals l3 needs only > 1.31, and the box l3 in [2.0, 1533] is verified |
+| chirp / sine tracking of the rig (+-0.04 / +-0.3 mm) | **not comparable** | a simulation is not the rig; with the model at the identified values the adaptive IBS cancels the plant almost exactly (errors ~1e-10 m), so the Monte Carlo shows the certified gains are safe to run, not robustness to mismatch; under a perturbed plant the ordering IBS < DBS < PID holds |
+| multi-step with load: 0.015 mm | **not reproduced** | the load, which (14) cannot represent, leaves a mm-level error |
+
+The chain is the point: the identification's intervals are narrow enough (about 1 %) that the
+conditions the paper's own ranges refute become provable, and every gain drawn from the certified
+box met the 1 mm requirement."""),
+        md("""
+## What to try next
+
+* `idkit run design/pipeline_ehs.toml --out out/demo --set montecarlo.samples=2000`.
+* A robustness study: perturb the plant against the controller's model (`--set plant.*` of
+  [reproductions/ehs.md](../docs/reproductions/ehs.md) row 3m) and rerun the Monte Carlo.
+* `idkit simulate design/ehs_ibs_steps.toml`: the multi-step case with load."""),
     ])
 
 
+# ------------------------------------------------------------------------------------------ overview
 def overview() -> nbformat.NotebookNode:
+    """The identify -> certify -> simulate walk-through on the EHS, and the five papers' verdicts."""
     return _nb([
         md("""
-# idkit overview: the five papers at a glance
+# idkit overview: identify -> certify -> simulate
 
-For every design file of `design/`: the closed loops it defines (simulated over a short horizon
-here), the tracking metrics, and the certification verdict of the paper's conditions at the
-design point (no gain-box search in this overview).  The per-paper notebooks go further:
-`sun2018_blf`, `do2020_seat`, `li2020_piezo`, `teleop`, `ehs_ibs` (the identify -> certify ->
-simulate pipeline)."""),
+## Question
+
+A user has a CSV log of a pump-controlled electro-hydraulic actuator (paper 004) and a controller
+from a paper.  Which plant parameters does the log give, with what confidence; which controller
+gains are then *proved* to satisfy the paper's stability conditions; and what does the closed
+loop do at those gains?  This notebook walks the three steps by hand with idkit's Python API
+(`idkit run` does the same in one command and writes a report; see `ehs_ibs.ipynb`)."""),
+        md("""
+## Set-up
+
+* Log `data/ehs_random.csv`: 20 s at 2 ms of input voltage u, position x, velocity v and chamber
+  pressures P1, P2 (synthetic, from the model at Section 4's values with noise; `data/README.md`).
+* Model `ehs_pump` (`idkit describe ehs_pump` lists its states, parameters and units).
+* Design `design/ehs_ibs_sine.toml`: the IBS controller on a 20 mm, 0.5 Hz sine."""),
         code(SETUP),
-        code(HELPERS),
-        code('''files = ["sun2018_blf.toml", "do2020_seat_control1.toml", "li2020_piezo_sf.toml", "ehs_ibs_sine.toml",
-         "teleop_bnftsmc.toml"]
-T = 0.3 if FAST else 5.0
-rows = []
-for f in files:
-    mod, design = load_design(str(DESIGN / f), [f"simulation.t_final={T}"])
-    heavy = f.startswith("teleop")
-    for run in mod.runs(design)[:2]:
-        res = simulate_run(run, compile=False if (FAST and heavy) else None)
-        m = res.metrics
-        rows.append({"design": f, "run": run.label, "plant": run.plant.name,
-                     "rmse": "; ".join(f"{k} {v:.3g}" for k, v in m["tracking_rmse"].items()),
-                     "violated": ", ".join(c["name"] for c in m["constraints"] if c["violated"]) or "none",
-                     "wall s": round(m["wall_s"], 2)})
+        md("""
+## Results
+
+### 1. Identify
+
+The four parameters the certificate needs are fitted; the others stay at the model's nominal
+values.  The log was made with a first-order hold, so `hold="foh"`."""),
+        code('''result = idkit.identify("ehs_pump", ROOT / "data" / "ehs_random.csv", free=["V10", "V20", "D1", "beta_e"],
+                        hold="foh", max_iter=50, out=OUT / "ehs_result.json")
+print(result.summary())'''),
+        code('''import json
+from idkit.reporting.study_plots import plot_fit, plot_identified
+
+doc = json.loads((OUT / "ehs_result.json").read_text())
+plot_identified(doc, {n: p.unit for n, p in result.parameters.items()})'''),
+        md("""
+Measured against simulated.  x and v are fitted to 0.02 % and 0.3 % NRMSE; the pressures read
+80 % but their RMSE equals the noise level: the measured pressures vary little more than their
+noise, so the NRMSE there measures the noise, not the model."""),
+        code('''pred = idkit.predict("ehs_pump", OUT / "ehs_result.json", ROOT / "data" / "ehs_random.csv", hold="foh")
+plot_fit(pred.time, pred.measured, pred.predicted, units={"x": "m", "v": "m/s", "P1": "Pa", "P2": "Pa"},
+         nrmse=pred.nrmse_percent, noise_std=doc["info"].get("noise_std"))'''),
+        md("""
+### 2. Certify
+
+The identified 95 % intervals replace Table 3's parameter ranges in the conditions on k3 and l3;
+`idkit.certify` proves each condition in ball arithmetic over those intervals and searches a
+verified gain box."""),
+        code('''cert = idkit.certify(DESIGN / "ehs_ibs_sine.toml", params=OUT / "ehs_result.json", out=OUT / "ehs_cert.json")
+print("verdict:", cert.verdict)
+display(conditions_table(cert.data))
+box_table(cert.data)'''),
+        md("""
+### 3. Simulate
+
+The IBS closed loop at the paper's gains, the plant at the identified values, 4 s at 5e-5 s
+(the step the certified box needs: at the design file's 2e-4 s, k3 > 1 leaves RK4's stability
+region)."""),
+        code('''(run, res), *others = idkit.simulate(DESIGN / "ehs_ibs_sine.toml", params=OUT / "ehs_result.json",
+                                    overrides=["simulation.t_final=4", "simulation.dt=5e-5"])
+metrics_table({run.label: res}, runs={run.label: run})'''),
+        code('''plot_result(res, ["x", "xd", "e", "u"], run=run)'''),
+        md("""
+### The five papers at a glance
+
+The certificate verdict of each paper's conditions at its own design point (no box search):"""),
+        code('''rows = []
+for f in ["li2020_piezo_sf.toml", "do2020_seat_control1.toml", "sun2018_blf.toml", "teleop_bnftsmc.toml",
+          "ehs_ibs.toml"]:
+    c = idkit.certify(DESIGN / f, box=False)
+    failing = [x["id"] for x in c.data["conditions"] if x["holds"] is False]
+    rows.append({"design": f, "verdict": c.verdict, "failing conditions": ", ".join(failing) or "none"})
 pd.DataFrame(rows)'''),
-        code('''verdicts = []
-for f in files:
-    mod, design = load_design(str(DESIGN / f), [f"simulation.t_final={T}"])
-    if not hasattr(mod, "certification") or (FAST and f.startswith("teleop")):
-        verdicts.append({"design": f, "verdict": "skipped"})
-        continue
-    cert = certify(mod.certification(design), box=False)
-    failing = [c["id"] for c in cert["conditions"] if c["holds"] is False]
-    verdicts.append({"design": f, "verdict": cert["verdict"], "failing conditions": ", ".join(failing) or "none"})
-pd.DataFrame(verdicts)'''),
-        code('''fig, ax = plt.subplots(figsize=(6, 3))
-df = pd.DataFrame(rows)
-ax.barh(df["design"] + " / " + df["run"], df["wall s"])
-ax.set_xlabel("simulation wall time [s]"); ax.grid(alpha=0.3)
-plt.tight_layout(); plt.show()'''),
+        md("""
+## Interpretation
+
+* The log determines V10, V20, D1 and beta_e to about 1 % (D1 to 0.01 %), and the residuals are
+  white: nothing in the log is left unexplained.
+* On those intervals the k3 and l3 conditions are proved, with a verified box around the paper's
+  gains; on the paper's own Table 3 ranges the l3 condition fails
+  ([docs/reproductions.md](../docs/reproductions.md): "refuted on the paper's ranges, holds on
+  identified ones").
+* The closed loop at the identified plant tracks to ~1e-13 m: the model-based IBS cancels a plant
+  it knows exactly.  That shows the gains are safe to run, not robustness to model mismatch.
+* Across the papers, the verdicts of the last table are those of docs/reproductions.md: Li 2020's
+  Remark 4 holds; Do 2020's Riccati equations and Sun 2018's Theorem 1 hypothesis are refuted;
+  the teleoperation hypotheses hold (their bound is loose); the EHS conditions fail on Table 3."""),
+        md("""
+## What to try next
+
+* `idkit run design/pipeline_ehs.toml --out out/demo`: the same chain with a Monte Carlo over the
+  identified uncertainty and gains from the box, and an HTML report.
+* The per-paper studies: `li2020_piezo.ipynb`, `do2020_seat.ipynb`, `sun2018_blf.ipynb`,
+  `teleop.ipynb`, `ehs_ibs.ipynb`.
+* Your own plant: `docs/your_own_plant.md`."""),
     ])
 
 
-NOTEBOOKS = {"sun2018_blf": sun2018, "do2020_seat": do2020, "li2020_piezo": li2020, "teleop": teleop,
-             "ehs_ibs": ehs, "overview": overview}
+NOTEBOOKS: dict[str, Callable[[], nbformat.NotebookNode]] = {
+    "overview": overview, "sun2018_blf": sun2018, "do2020_seat": do2020, "li2020_piezo": li2020,
+    "teleop": teleop, "ehs_ibs": ehs}
 
 
-def main() -> None:
+def build(name: str) -> nbformat.NotebookNode:
+    """The notebook ``name`` without outputs, with stable cell ids."""
+    nb = NOTEBOOKS[name]()
+    for i, cell in enumerate(nb.cells):
+        cell.id = f"{name}-{i:02d}"
+    return nb
+
+
+def cells_sha256(nb: Any) -> str:
+    """Hash of the cells' types and sources (outputs and metadata excluded)."""
+    h = hashlib.sha256()
+    for c in nb.cells:
+        h.update(c.cell_type.encode() + b"\0" + c.source.encode() + b"\0")
+    return h.hexdigest()
+
+
+def source_hash(path: Path) -> str:
+    """Hash of a module's code: its AST without docstrings (comments and docstrings do not count)."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) \
+                and isinstance(getattr(body[0], "value", None), ast.Constant) and isinstance(body[0].value.value, str):
+            node.body = body[1:] or [ast.Pass()]
+    return hashlib.sha256(ast.dump(tree, include_attributes=False).encode()).hexdigest()[:16]
+
+
+_MODULES_CELL = ("import sys as _s, json as _j\n"
+                 "print(_j.dumps(sorted({m.__file__ for n, m in list(_s.modules.items()) "
+                 "if n.split('.')[0] == 'idkit' and getattr(m, '__file__', None)})))")
+
+
+def execute(nb: nbformat.NotebookNode, timeout: int = 1800) -> list[str]:
+    """Execute ``nb`` in place from ``notebooks/``; returns the idkit module files it imported."""
+    import nbclient
+
+    probe = new_code_cell(_MODULES_CELL)
+    nb.cells.append(probe)
+    client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
+                                     resources={"metadata": {"path": str(OUT)}})
+    try:
+        client.execute()
+    finally:
+        nb.cells.pop()
+    text = "".join(o.get("text", "") for o in probe.outputs if o.get("output_type") == "stream")
+    return json.loads(text.strip().splitlines()[-1])
+
+
+def main(names: list[str] | None = None) -> None:
+    """Build, execute and write the notebooks ``names`` (default: all)."""
     OUT.mkdir(exist_ok=True)
-    for name, make in NOTEBOOKS.items():
-        nb = make()
-        for i, cell in enumerate(nb.cells):  # stable ids: regenerating gives the same files
-            cell.id = f"{name}-{i:02d}"
+    for name in names or list(NOTEBOOKS):
+        nb = build(name)
         nbformat.validate(nb)
+        files = execute(nb)
+        sources = {}
+        for f in files:
+            p = Path(f).resolve()
+            try:
+                rel = p.relative_to(ROOT)
+            except ValueError:
+                continue  # an installed idkit outside the tree: not tracked
+            sources[rel.as_posix()] = source_hash(p)
+        nb.metadata["idkit"] = {"generator": "scripts/make_notebooks.py", "cells_sha256": cells_sha256(nb),
+                                "sources": dict(sorted(sources.items()))}
         path = OUT / f"{name}.ipynb"
-        nbformat.write(nb, str(path))
-        print(f"wrote {path.relative_to(ROOT)}")
+        tmp = path.with_suffix(".ipynb.part")
+        nbformat.write(nb, str(tmp))
+        tmp.replace(path)
+        print(f"wrote {path.relative_to(ROOT)} ({len(sources)} idkit modules recorded)", flush=True)
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:] or None)

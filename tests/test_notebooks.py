@@ -1,37 +1,129 @@
-"""Every notebook of notebooks/ runs top to bottom from a fresh kernel in fast mode (IDKIT_FAST=1)."""
+"""The notebooks of notebooks/ are the design studies, stored with outputs that are current.
+
+Fast checks (default run): each notebook's cells are exactly those ``scripts/make_notebooks.py``
+builds; every code cell ran without error and the notebook shows plots; the study's sections are
+there; no function or dynamics is defined in a notebook; and the outputs are current: the idkit
+modules the notebook ran (recorded by the script from the kernel) have the code they had when the
+outputs were made (AST hash, docstrings and comments excluded).  When this fails, rerun
+``.venv/bin/python scripts/make_notebooks.py``.
+
+Slow check (``pytest -m slow``): every notebook is executed again and its text outputs are compared
+with the stored ones, numbers rounded to 3 significant digits.
+"""
 from __future__ import annotations
 
+import importlib.util
+import re
 from pathlib import Path
 
 import pytest
 
+nbformat = pytest.importorskip("nbformat")
+
 ROOT = Path(__file__).resolve().parents[1]
-NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 EXPECTED = {"li2020_piezo", "do2020_seat", "sun2018_blf", "teleop", "ehs_ibs", "overview"}
+SECTIONS = ("## Question", "## Set-up", "## Results", "## Interpretation", "## What to try next")
 
 
-def test_all_notebooks_present_and_without_outputs():
-    import nbformat
-
-    assert EXPECTED <= {p.stem for p in NOTEBOOKS}
-    for p in NOTEBOOKS:
-        nb = nbformat.read(str(p), as_version=4)
-        for cell in nb.cells:
-            if cell.cell_type == "code":
-                assert not cell.outputs and cell.execution_count is None, f"{p.name} is committed with outputs"
-                assert "def f(" not in cell.source and "ca.SX" not in cell.source, f"{p.name} defines dynamics"
+def _script():
+    spec = importlib.util.spec_from_file_location("make_notebooks", ROOT / "scripts" / "make_notebooks.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    monkeypatch.setenv("IDKIT_FAST", "1")
-    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
-    nb = nbformat.read(str(path), as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                                     resources={"metadata": {"path": str(path.parent)}})
-    client.execute()  # raises CellExecutionError when a cell fails
-    images = sum(1 for c in nb.cells if c.cell_type == "code" for o in c.outputs
-                 if "image/png" in o.get("data", {}))
-    assert images >= 1, f"{path.name} shows no plot"
+MK = _script()
+
+
+def _stored(name: str):
+    return nbformat.read(str(ROOT / "notebooks" / f"{name}.ipynb"), as_version=4)
+
+
+def test_one_notebook_per_paper_plus_overview():
+    assert EXPECTED == set(MK.NOTEBOOKS)
+    for name in EXPECTED:
+        assert (ROOT / "notebooks" / f"{name}.ipynb").exists(), f"{name}.ipynb missing: run scripts/make_notebooks.py"
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_cells_are_the_scripts(name):
+    nb, ref = _stored(name), MK.build(name)
+    assert [(c.cell_type, c.source) for c in nb.cells] == [(c.cell_type, c.source) for c in ref.cells], \
+        f"{name}.ipynb differs from scripts/make_notebooks.py: rerun it"
+    assert nb.metadata["idkit"]["cells_sha256"] == MK.cells_sha256(ref)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_stored_outputs_complete_and_study_shaped(name):
+    nb = _stored(name)
+    text = "\n".join(c.source for c in nb.cells if c.cell_type == "markdown")
+    for s in SECTIONS:
+        assert s in text, f"{name}: no '{s}' section"
+    assert "docs/reproductions" in text, f"{name}: the verdicts of docs/reproductions.md are not cited"
+    images = 0
+    for c in nb.cells:
+        if c.cell_type != "code":
+            continue
+        assert c.execution_count is not None and c.outputs, f"{name}: a code cell has no stored output"
+        for o in c.outputs:
+            assert o.get("output_type") != "error", f"{name}: stored error {o.get('ename')}: {o.get('evalue')}"
+            images += "image/png" in o.get("data", {})
+        assert not re.search(r"^\s*(def|class|lambda)\b|\bca\.SX\b|casadi", c.source, re.M), \
+            f"{name}: a notebook only calls idkit (no functions, no dynamics)"
+    assert images >= 2, f"{name}: shows {images} plots"
+
+
+def test_overview_walks_the_pipeline_without_wall_time_chart():
+    nb = _stored("overview")
+    src = "\n".join(c.source for c in nb.cells if c.cell_type == "code")
+    order = [src.index(k) for k in ("idkit.identify(", "idkit.certify(", "idkit.simulate(")]
+    assert order == sorted(order)
+    assert "wall" not in src
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_stored_outputs_are_current(name):
+    rec = _stored(name).metadata["idkit"]["sources"]
+    assert rec, f"{name}: no record of the idkit modules it ran"
+    assert any(k.startswith("idkit/") for k in rec)
+    changed = [f for f, h in rec.items() if not (ROOT / f).exists() or MK.source_hash(ROOT / f) != h]
+    assert not changed, (f"{name}.ipynb outputs are stale: {', '.join(changed[:6])} changed since they were made; "
+                         "rerun scripts/make_notebooks.py")
+
+
+def test_source_hash_ignores_docstrings_and_comments(tmp_path):
+    a, b, c = tmp_path / "a.py", tmp_path / "b.py", tmp_path / "c.py"
+    a.write_text('"""doc"""\ndef f(x):\n    """one"""\n    return x + 1\n')
+    b.write_text('"""other doc"""\n# a comment\ndef f(x):\n    """two"""\n    return x + 1  # same\n')
+    c.write_text('"""doc"""\ndef f(x):\n    """one"""\n    return x + 2\n')
+    assert MK.source_hash(a) == MK.source_hash(b) != MK.source_hash(c)
+
+
+_NUM = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+
+
+def _rounded(text: str) -> str:
+    def r(m: re.Match) -> str:
+        v = float(m.group(0))
+        return f"{v:.3g}"
+    return _NUM.sub(r, re.sub(r"\s+", " ", text)).strip()
+
+
+def _texts(nb) -> list[str]:
+    out = []
+    for c in nb.cells:
+        if c.cell_type == "code":
+            for o in c.outputs:
+                t = o.get("text") or o.get("data", {}).get("text/plain", "")
+                if t and "Figure size" not in t and "<IPython" not in t:
+                    out.append(_rounded(t))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_notebook_reexecutes_to_its_stored_outputs(name):
+    pytest.importorskip("nbclient")
+    nb = MK.build(name)
+    MK.execute(nb)
+    assert _texts(nb) == _texts(_stored(name))
