@@ -6,12 +6,12 @@
   non-finite trial step was ever accepted: the solver refuses them);
 * **lack of fit**: for every log and measured output, the residual RMS is
   consistent with that output's noise level, ``rms(e) / sigma <= 1 + tol``
-  with ``tol = max(0.1, 5 / sqrt(N))``; ``sigma`` is the noise level estimated
+  with ``tol = max(0.05, 5 / sqrt(N))``; ``sigma`` is the noise level estimated
   from the log itself (third differences,
   :func:`~idkit.identification.estimator.estimate_noise`) or given by the user.
   Under a correct model ``rms(e)/sigma`` is 1 to within the scatter of the
   noise estimate (about ``1.6/sqrt(N)`` relative for white Gaussian noise, so
-  the tolerance is about 3 of its standard deviations, and at least 10 %); a
+  the tolerance is about 3 of its standard deviations, and at least 5 %); a
   wrong local minimum leaves systematic error and fails it.  (The estimate assumes white measurement
   noise; coloured noise makes it low and the test strict: give ``noise=``.)
 * **declared constraints** of the model (``expr > 0``, e.g. ``beta > |chi|``)
@@ -34,8 +34,8 @@ __all__ = ["lack_of_fit_tolerance", "lack_of_fit", "constraint_margins", "decide
 
 
 def lack_of_fit_tolerance(n: int) -> float:
-    """Allowed excess ``rms(e)/sigma - 1`` for ``n`` samples: ``max(0.1, 5/sqrt(n))``."""
-    return max(0.1, 5.0 / math.sqrt(max(n, 1)))
+    """Allowed excess ``rms(e)/sigma - 1`` for ``n`` samples: ``max(0.05, 5/sqrt(n))``."""
+    return max(0.05, 5.0 / math.sqrt(max(n, 1)))
 
 
 def lack_of_fit(rms: Mapping[str, float], sigma: Mapping[str, float], n: int) -> dict[str, Any]:
