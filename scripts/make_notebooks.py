@@ -230,6 +230,8 @@ plant be identified from a log, and do the paper's gains meet Remark 4 and track
 * Identification: `data/piezo_multisine.csv` (a synthetic multisine log, see `data/README.md`),
   model `piezo_boucwen` driven by the applied voltage (`input=u`).  M is fixed to 1: only the ratios
   of M, D, F, mu1, mu2 to M are identifiable from a displacement log.
+  No second (validation) experiment is bundled: `piezo_multisine_v.csv` is the same run with a
+  velocity column, so the fit below is judged by its residuals, not on fresh data.
 * Closed loop: `design/li2020_piezo_sf.toml`, 20 s, the proposed SF controller, the same with
   h = 0.01, the bounded-disturbance variant and a PID.  The transient window is 5 s.
 * `idkit.certify` checks the 12 Remark 4 conditions and searches a verified gain box."""),
@@ -253,10 +255,6 @@ display(plot_fit(pred.time, pred.measured, pred.predicted, units=units, nrmse=pr
                  noise_std=doc["info"].get("noise_std")))
 plot_residuals(pred.time, pred.measured, pred.predicted, units=units,
                analysis=(doc.get("residuals") or {}).get("datasets", [{}])[0].get("outputs"))'''),
-        md("And on a second log the fit never saw (validation):"),
-        code('''val = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" / "piezo_multisine_v.csv",
-                    options={"input": "v"})
-print(val.summary())'''),
         md("### Closed loop at the paper's SF gains"),
         code('''runs = idkit.simulate(DESIGN / "li2020_piezo_sf.toml")
 metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),

@@ -100,12 +100,13 @@ def plot_fit(time: np.ndarray, measured: Mapping[str, np.ndarray], predicted: Ma
         ax.plot(time, measured[n], color="0.55", lw=0.6, label="measured")
         ax.plot(time, predicted[n], color="C1", lw=1.0, label="simulated with the estimates")
         rmse = float(np.sqrt(np.mean((np.asarray(measured[n]) - np.asarray(predicted[n])) ** 2)))
-        extra = f"RMSE {rmse:.3g}"
+        uu = "" if unit in (None, "-") else f" {unit}"
+        extra = f"RMSE {rmse:.3g}{uu}"
         if noise_std and n in noise_std:
-            extra += f", noise std {noise_std[n]:.3g}"
+            extra += f", noise std {noise_std[n]:.3g}{uu}"
         if nrmse and n in nrmse:
             extra += f", NRMSE {nrmse[n]:.3g} %"
-        ax.plot([], [], " ", label=extra + ("" if unit in (None, "-") else f" [{unit}]"))
+        ax.plot([], [], " ", label=extra)
         ax.set_ylabel(label(n, unit))
         ax.grid(True, alpha=0.3)
         legend_outside(ax)
