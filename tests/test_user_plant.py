@@ -233,3 +233,36 @@ def test_pipeline_with_a_plant_file(workdir):
     for n in ("K", "J", "b", "Tc"):
         lo, hi = ident["parameters"][n]["ci95"]
         assert lo <= true[n] <= hi
+
+
+def test_scenario_file_with_its_own_conditions(workdir, identified):
+    """examples/dc_motor/pi_scenario.py: a user's controller and its Routh-Hurwitz conditions, certified box."""
+    shutil.copy(EXAMPLE / "pi_scenario.py", workdir / "pi_scenario.py")
+    shutil.copy(EXAMPLE / "motor_pi_custom.toml", workdir / "motor_pi_custom.toml")
+    p = idkit("certify", "motor_pi_custom.toml", "--out", "pi.cert.json", "--no-lmi", cwd=workdir)
+    assert p.returncode == 0, p.stdout + p.stderr
+    cert = json.loads((workdir / "pi.cert.json").read_text())
+    assert cert["gain_set"]["verified"]
+    (kp_lo, kp_hi), (ki_lo, ki_hi) = cert["gain_set"]["box"]["kp"], cert["gain_set"]["box"]["ki"]
+    v = {k: e["value"] for k, e in identified["parameters"].items()}
+    R, L, K, J, b = (v[k] for k in ("R", "L", "K", "J", "b"))  # b_e = b at 30 rad/s (sech^2(300) = 0)
+
+    def hurwitz_margin(kp, ki):  # a2 a1 - a0 of the hand-derived characteristic polynomial
+        return (R / L + b / J) * (R * b + K * (K + kp)) / (L * J) - K * ki / (L * J)
+
+    # the binding corner is (kp_lo, ki_hi): inside the set, and the set ends just beyond it
+    assert hurwitz_margin(kp_lo, ki_hi) > 0 and ki_lo > 0
+    assert hurwitz_margin(kp_lo, ki_hi * 1.03) < 0 or hurwitz_margin(kp_lo * 0.9, ki_hi) < 0
+    # every corner of the box, checked by eigenvalues of the closed-loop matrix assembled by hand
+    for kp in (kp_lo, kp_hi):
+        for ki in (ki_lo, ki_hi):
+            A = np.array([[-R / L, -(K + kp) / L, 1 / L], [K / J, -b / J, 0.0], [0.0, -ki, 0.0]])
+            assert np.all(np.linalg.eigvals(A).real < 0)
+    p = idkit("simulate", "motor_pi_custom.toml", "--out", "sim_pi", "--no-plots", cwd=workdir)
+    assert p.returncode == 0, p.stdout + p.stderr
+    m = json.loads((workdir / "sim_pi" / "metrics.json").read_text())["runs"]["pi"]
+    assert m["finite"] and m["tracking_max_after_transient"]["e"] < 0.2  # slower than the LQR (no derivative)
+    import pandas as pd
+
+    e = pd.read_csv(workdir / "sim_pi" / "trajectory_pi.csv")["e"].to_numpy()
+    assert abs(e[-1]) < 5e-3  # the integral removes the steady-state error under Coulomb friction
