@@ -107,8 +107,8 @@ def test_user_x0_and_fixed_states(piezo_log):
 
 
 def test_two_logs_with_different_columns_share_parameters():
-    A = S.piezo_log(11, T=5.0, dt=2e-3, pre=0.7)
-    B = S.piezo_log(12, T=5.0, dt=2e-3, pre=2.1, sigma=3e-3)
+    A = S.piezo_log(11, T=4.0, dt=2e-3, pre=0.7)
+    B = S.piezo_log(12, T=4.0, dt=2e-3, pre=2.1, sigma=3e-3)
     m = get_model("piezo_boucwen", input="u", velocity_output=True)
     # log B also records a velocity column (differentiated position would not be independent: simulate it)
     vB = np.gradient(B["x_true"], B["t"]) + 1e-2 * np.random.default_rng(1).standard_normal(B["t"].size)
@@ -135,11 +135,7 @@ def test_zoh_refused_for_input_rate_driven_model(piezo_log):
         make_dataset(m, Log("p.csv", L["t"], {"u": L["u"], "x": L["x"]}), hold="zoh")
 
 
-def test_ehs_independent_log_from_rest_off_default():
-    E = S.ehs_log(2, T=12.0)
-    m = get_model("ehs_pump", form="physical")
-    ds = make_dataset(m, Log("ehs.csv", E["t"], {k: E[k] for k in ("u", "x", "v", "P1", "P2")}))
-    res = identify(m, ds, starts=1)
+def _ehs_check(E, res):
     assert res.accepted, res.verdict["reasons"]
     st = res.initial_states[0]["states"]
     assert st["x1"]["source"] == "log:x" and abs(st["x1"]["value"] - 0.01) < 5e-6
@@ -148,6 +144,26 @@ def test_ehs_independent_log_from_rest_off_default():
     for n in res.free:
         k = res.names.index(n)
         assert abs(res.values[k] - tr[n]) < 4 * res.std[k], (n, res.values[k], tr[n], res.std[k])
+
+
+def test_ehs_independent_log_from_rest_off_default_four_free():
+    """6 s from rest at x = 0.01 m, precharged chambers; M, b23, D1, beta_e free (others at the truth)."""
+    E = S.ehs_log(2, T=6.0)
+    m = get_model("ehs_pump", form="physical")
+    ds = make_dataset(m, Log("ehs.csv", E["t"], {k: E[k] for k in ("u", "x", "v", "P1", "P2")}))
+    free = ["M", "b23", "D1", "beta_e"]
+    fixed = {k: v for k, v in E["params"].items() if k not in free}
+    res = identify(m, ds, free=free, fixed=fixed, starts=1)
+    _ehs_check(E, res)
+
+
+@pytest.mark.slow
+def test_ehs_independent_log_from_rest_off_default():
+    E = S.ehs_log(2, T=12.0)
+    m = get_model("ehs_pump", form="physical")
+    ds = make_dataset(m, Log("ehs.csv", E["t"], {k: E[k] for k in ("u", "x", "v", "P1", "P2")}))
+    res = identify(m, ds, starts=1)
+    _ehs_check(E, res)
 
 
 def _nan_model():
