@@ -1,8 +1,16 @@
 """``idkit identify`` and ``idkit predict``.
 
-``idkit identify --model NAME --data LOG.csv [--map COLUMN=signal ...]
-[--fix name=value ...] [--free name ...] [--hold zoh|foh|bandlimited]
-[--option key=value ...] [--allow-unidentifiable] [--out result.json]``
+``idkit identify --model NAME --data LOG.csv [--data LOG2.csv ...] [--map COLUMN=signal ...]
+[--fix name=value ...] [--free name ...] [--start name=value ...] [--x0 STATE=value ...]
+[--fix-x0 STATE ...] [--free-x0 STATE ...] [--no-fit-x0] [--hold zoh|foh|bandlimited]
+[--method lm|multiple-shooting] [--starts N] [--workers N] [--noise OUTPUT=sigma ...]
+[--plots DIR] [--option key=value ...] [--allow-unidentifiable] [--out result.json]``
+
+Several ``--data`` logs are fitted together (shared parameters, one initial
+state per log, columns may differ).  A fit that fails its acceptance checks
+(stationarity, lack of fit, the model's declared constraints, finiteness) is
+written with ``verdict.accepted: false`` and the reasons, and the command
+exits with code 5 ("fit rejected", :class:`~idkit.errors.FitRejectedError`).
 
 ``idkit predict --model NAME --params result.json --data LOG.csv
 [--out pred.json]`` simulates the identified model on another log (initial
@@ -30,7 +38,7 @@ import numpy as np
 
 from idkit.identification.logs import parse_mapping, read_log
 from idkit.errors import DataError
-from idkit.identification.estimator import Dataset, identify, make_dataset, fit_initial_state
+from idkit.identification.estimator import METHODS, Dataset, identify, make_dataset, fit_initial_state
 from idkit.identification.baseline import format_baseline, online_baseline
 from idkit.identification.inputs import HOLDS
 from idkit.jsonio import check_output_file, file_mode, to_jsonable
@@ -142,22 +150,43 @@ def identify_main(argv: Sequence[str]) -> int:
     """``idkit identify``: fit model parameters to a CSV log and write ``result.json``."""
     ap = _Parser(prog="idkit identify", description="identify model parameters from a CSV log")
     ap.add_argument("--model", required=True)
-    ap.add_argument("--data", required=True)
+    ap.add_argument("--data", required=True, action="append", metavar="LOG.csv",
+                    help="a log; repeat for several experiments (shared parameters, one initial state each)")
     ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal")
     ap.add_argument("--fix", action="append", default=[], metavar="name=value")
     ap.add_argument("--free", action="append", default=[], metavar="name")
     ap.add_argument("--start", action="append", default=[], metavar="name=value")
+    ap.add_argument("--x0", action="append", default=[], metavar="STATE=value",
+                    help="initial state value (start value when fitted, value when held), every log")
+    ap.add_argument("--fix-x0", action="append", default=[], metavar="STATE", help="hold this initial state")
+    ap.add_argument("--free-x0", action="append", default=[], metavar="STATE",
+                    help="fit this initial state (with --no-fit-x0)")
+    ap.add_argument("--no-fit-x0", action="store_true", help="hold every initial state (from the log / --x0 / "
+                                                              "model default)")
     ap.add_argument("--hold", choices=HOLDS, default=None)
     ap.add_argument("--option", action="append", default=[], metavar="key=value")
     ap.add_argument("--time-column", default="t")
-    ap.add_argument("--no-fit-x0", action="store_true", help="keep the model's default initial state")
+    ap.add_argument("--method", choices=METHODS, default="lm")
+    ap.add_argument("--starts", type=int, default=None, metavar="N", help="multi-start: most starts (1: single fit)")
+    ap.add_argument("--workers", type=int, default=None, metavar="N", help="processes for the starts")
+    ap.add_argument("--noise", action="append", default=[], metavar="OUTPUT=sigma",
+                    help="noise level of an output (default: estimated from the log)")
+    ap.add_argument("--plots", default=None, metavar="DIR", help="write measured-vs-simulated and residual plots")
     ap.add_argument("--allow-unidentifiable", action="store_true")
     ap.add_argument("--out", default="result.json")
     a = ap.parse_args(list(argv))
     check_output_file(a.out)  # before any work
+    if a.plots is not None and Path(a.plots).exists() and not Path(a.plots).is_dir():
+        raise DataError(f"--plots {a.plots}: exists and is not a folder")
+    if a.starts is not None and a.starts < 1:
+        raise DataError(f"--starts {a.starts}: must be >= 1")
+    if a.workers is not None and a.workers < 1:
+        raise DataError(f"--workers {a.workers}: must be >= 1")
     model = _model(a.model, parse_options(a.option))
     fixed = _parse_values(a.fix, "--fix")
     start = _parse_values(a.start, "--start")
+    x0 = _parse_values(a.x0, "--x0")
+    noise = _parse_values(a.noise, "--noise")
     both = sorted(set(fixed) & set(start))
     if both:
         raise DataError(f"--fix {both[0]}=... and --start {both[0]}=... contradict each other: a fixed parameter "
@@ -166,23 +195,34 @@ def identify_main(argv: Sequence[str]) -> int:
     if freed:
         raise DataError(f"--fix {freed[0]}=... and --free {freed[0]} contradict each other")
     mapping = parse_mapping(a.map)
-    log = read_log(a.data, time_column=a.time_column)
-    data = make_dataset(model, log, mapping, a.hold)
-    print(f"idkit identify: {model.name} on {a.data}: {log.n} samples, hold {data.hold} ({data.hold_reason})",
-          file=sys.stderr)
-    res = identify(model, data, free=a.free or None, fixed=fixed, start=start, fit_x0=not a.no_fit_x0,
-                   allow_unidentifiable=a.allow_unidentifiable, progress=_progress)
+    datasets = []
+    for path in a.data:
+        log = read_log(path, time_column=a.time_column)
+        data = make_dataset(model, log, mapping, a.hold)
+        datasets.append(data)
+        print(f"idkit identify: {model.name} on {path}: {log.n} samples, hold {data.hold} ({data.hold_reason})",
+              file=sys.stderr)
+    res = identify(model, datasets, free=a.free or None, fixed=fixed, start=start, fit_x0=not a.no_fit_x0,
+                   x0=x0 or None, fix_x0=a.fix_x0, free_x0=a.free_x0, noise=noise or None, method=a.method,
+                   starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
+                   progress=_progress)
     doc = res.to_json()
     doc["info"]["options"] = parse_options(a.option)
     doc["info"]["map"] = mapping
-    base = online_baseline(model, data, res)
+    base = online_baseline(model, datasets[0], res) if res.accepted else None
     if base is not None:
         doc["baseline_004"] = base
+    if a.plots is not None:
+        from idkit.identification.fitplots import plot_fit
+
+        doc["plots"] = [str(p) for p in plot_fit(model, datasets, res, a.plots)]
     write_atomic(a.out, lambda fh: json.dump(to_jsonable(doc), fh, indent=2, allow_nan=False))
     _print_result(doc)
     if base is not None:
         print(format_baseline(base, res))
-    print(f"wrote {a.out}")
+    print(f"wrote {a.out}" + (f" and {len(doc['plots'])} plots in {a.plots}" if a.plots is not None else ""))
+    # a rejected fit is written (for diagnosis, verdict.accepted false) and exits with FitRejectedError's code
+    res.raise_if_rejected()
     return 0
 
 
@@ -197,9 +237,21 @@ def _print_result(doc: dict[str, Any]) -> None:
             print(f"{n:<10} {p['value']:>13.6g} {std:>11.3g}   [{ci[0]:.6g}, {ci[1]:.6g}]")
     for n, v in doc["fit"]["rmse"].items():
         print(f"fit {n}: rmse {v:.4g}, nrmse {doc['fit']['nrmse_percent'][n]:.3g} %")
+    for k, row in enumerate(doc.get("initial_states", [])):
+        tag = "" if len(doc["initial_states"]) == 1 else f" ({row['data']})"
+        for n, e in row["states"].items():
+            if e["fixed"]:
+                print(f"{n + '(0)':<10} {e['value']:>13.6g} {'(held)':>11}   {e['source']}{tag}")
+            else:
+                ci = e["ci95"] or [math.nan, math.nan]
+                std = e["std"] if e["std"] is not None else math.nan
+                print(f"{n + '(0)':<10} {e['value']:>13.6g} {std:>11.3g}   [{ci[0]:.6g}, {ci[1]:.6g}]{tag}")
     s = doc["solver"]
     print(f"solver: {s['status']}, success {s['success']}, {s['iterations']} iterations, {s['wall_s']:.2f} s; "
-          f"condition number {doc['identifiability']['condition_number']:.3g}")
+          f"condition number {doc['identifiability']['condition_number']:.3g}; starts: "
+          f"{s.get('starts_reached_best', 1)} of {s.get('starts_tried', 1)} reached the best minimum")
+    for r in s.get("reasons", []):
+        print(f"rejected: {r}")
 
 
 def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
