@@ -118,6 +118,7 @@ def _write(path: Path, data: dict) -> Path:
     return path
 
 
+@pytest.mark.slow  # the PID assembly is also checked in process by tests/test_userfiles.py
 def test_certify_pid_closed_loop_matches_hand_assembly(workdir, identified):
     _, w_s = _truth()
     cert_path = workdir / "pid.cert.json"
@@ -184,6 +185,7 @@ def test_simulate_at_identified_values_and_interval_corners(workdir, identified)
         assert traj["i"].iloc[k] == pytest.approx(ref(tk)[0], abs=2e-3), t
 
 
+@pytest.mark.slow
 def test_saturated_step_with_anti_windup_matches_scipy(workdir, identified):
     """A 30 -> 80 rad/s step drives V into its 24 V limit: saturation and back-calculation against scipy."""
     import pandas as pd
