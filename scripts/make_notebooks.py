@@ -339,7 +339,7 @@ Verdicts of [docs/reproductions.md](../docs/reproductions.md) and
 
 | claim | verdict | reason |
 |---|---|---|
-| Figs. 4-5: errors of order 1e-5 | **not reproduced** under the reading (90, 90), (22, 23) | max after 2 s: e_m1 6e-3, e_s1 1.2e-2 rad, and the PD baseline with the same gains is as accurate (table above). Read as single numbers (9090, 2223) the errors are of order 1e-5, but then the PD does as well: the accuracy is the gains', not the scheme's |
+| Figs. 4-5: errors of order 1e-5 | **not reproduced** under the reading (90, 90), (22, 23) | the errors after the 2 s transient are of order 1e-3 to 1e-2 rad (table above; over the full 20 s the docs measure e_m1 6.0e-3, e_s1 1.2e-2 rad), and the PD baseline with the same gains comes within about 15 % of them. Read as single numbers (9090, 2223) the errors are of order 1e-5, but then the PD does as well: the accuracy is the gains', not the scheme's |
 | Theorems 1-2, ultimate sets (31)/(56) | the proof holds but bounds nothing near the claim | the hypotheses hold (certified), but the re-derived rate gives \\|e\\| <= 7.07 rad |
 | (10)/(35) are C^1 at \\|e\\| = epsilon | **reproduced** | value and slope continuous for every sigma, omega, epsilon |"""),
         md("""
@@ -520,8 +520,8 @@ pd.DataFrame(rows)'''),
   gains; on the paper's own Table 3 ranges the l3 condition fails
   ([docs/reproductions.md](../docs/reproductions.md): "refuted on the paper's ranges, holds on
   identified ones").
-* The closed loop at the identified plant tracks to ~1e-13 m: the model-based IBS cancels a plant
-  it knows exactly.  That shows the gains are safe to run, not robustness to model mismatch.
+* The closed loop at the identified plant tracks far below a micrometre (the metrics table): the
+  model-based IBS cancels a plant it knows exactly.  That shows the gains are safe to run, not robustness to model mismatch.
 * Across the papers, the verdicts of the last table are those of docs/reproductions.md: Li 2020's
   Remark 4 holds; Do 2020's Riccati equations and Sun 2018's Theorem 1 hypothesis are refuted;
   the teleoperation hypotheses hold (their bound is loose); the EHS conditions fail on Table 3."""),
