@@ -28,7 +28,8 @@ sys.path.insert(0, str(HERE / "baselines"))
 
 import cbaseline  # noqa: E402
 
-from idkit.simulation.montecarlo import ParameterDistribution, RunSpec, draw_samples, run_dask, run_local, summarize  # noqa: E402
+from idkit.simulation.montecarlo import (ParameterDistribution, RunSpec, draw_samples, run_dask,  # noqa: E402
+                                         run_local, summarize)
 
 
 def same(a: dict, b: dict) -> bool:

@@ -18,8 +18,9 @@ serialized closed-loop expressions, the delay geometry, the step and the recordi
 so rebuilding the same run (a new ``Run`` object, a Monte Carlo chunk on a worker, another
 horizon or transient window) does not rebuild the step function.  On disk: the shared library
 is keyed on the serialized step and delay functions, the driver source, the flags and CasADi's
-version, so a cache hit generates no C code at all.  Without a C compiler :func:`setup` returns a setup with ``library = None``
-and the caller runs the block runner in CasADi's virtual machine.
+version, so a cache hit generates no C code at all.  Without a C compiler (or when compilation
+fails) :func:`setup` returns a setup with ``library = None`` and the caller runs the block runner
+in CasADi's virtual machine.
 """
 from __future__ import annotations
 

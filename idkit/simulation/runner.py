@@ -1,14 +1,17 @@
 """The closed-loop simulation runner.
 
 :func:`simulate_run` integrates one :class:`~idkit.scenario.Run` with the
-fixed-step RK4 of :mod:`idkit.simulation.integrator`: steps are grouped in blocks with
-``mapaccum`` (the block function is compiled with the C compiler when one is
-present), delayed arguments are read from the history carried in the block
-state, and the result comes back as a :class:`SimulationResult`.
+fixed-step RK4 of :mod:`idkit.simulation.integrator`.  With a C compiler the
+whole run is one call of the compiled driver of :mod:`idkit.simulation.driver`
+(delay histories in C, recorded rows written into a numpy buffer); without one
+(or with ``compile=False``) the steps are grouped in blocks with ``mapaccum``
+and run in CasADi's virtual machine, the long delays' windows built in numpy
+(:class:`_History`).  Both give the same states.  The result comes back as a
+:class:`SimulationResult`.
 
-:func:`simulate_samples` runs the same compiled closed loop over many
-parameter or gain samples in one mapped call per block and returns only the
-metrics.
+:func:`simulate_samples` runs the same closed loop over many parameter or gain
+samples (one compiled call, OpenMP threads over the samples) and returns only
+the metrics.
 """
 from __future__ import annotations
 
@@ -23,7 +26,6 @@ import casadi as ca
 import numpy as np
 
 from idkit.simulation.closedloop import ClosedLoopSystem, assemble
-from idkit.simulation.compile import compiled, parallel_map
 from idkit.simulation.driver import DriverSetup
 from idkit.simulation.driver import setup as driver_setup
 from idkit.errors import DesignError, ModelError
@@ -32,9 +34,9 @@ from idkit.scenario import Run
 
 __all__ = ["SimulationResult", "simulate_run", "simulate_samples", "parameter_vector", "initial_state", "write_csv"]
 
-_CARRY_BUDGET = 300_000
-INVARIANT_TOL = 1e-6
-_SAMPLE_CHUNK = 128  # samples per mapped call in simulate_samples  # absolute slack on a model invariant before the integration is called unreliable  # carry entries x block steps per mapaccum (keeps CasADi's build time small)
+_CARRY_BUDGET = 300_000  # carry entries x block steps per mapaccum (keeps CasADi's build time small; VM path)
+INVARIANT_TOL = 1e-6  # absolute slack on a model invariant before the integration is called unreliable
+_SAMPLE_CHUNK = 128  # samples per mapped call of the VM path of simulate_samples
 
 
 @dataclass
@@ -275,18 +277,10 @@ def _block_mx(step: ca.Function, n: int) -> ca.Function:
 
 def _block_fn(step: ca.Function, n: int, use_compile: bool | None, ns: int = 1, threads: int = 1
               ) -> tuple[Any, dict[str, Any]]:
-    """A block of ``n`` steps for ``ns`` samples: compiled (OpenMP over samples when
-    ``ns > 1``), or CasADi's virtual machine."""
+    """A block of ``n`` steps for ``ns`` samples in CasADi's virtual machine (the path without the
+    compiled driver; ``use_compile`` and ``threads`` are ignored)."""
     fn = _block_mx(step, n)
-    if use_compile is False:
-        return (fn if ns == 1 else fn.map(ns, "serial")), {"compiled": False, "compile_s": 0.0}
-    if ns > 1:
-        t0 = time.perf_counter()
-        pm = parallel_map(fn, max(1, threads))
-        if pm is not None:
-            return pm, {"compiled": True, "compile_s": time.perf_counter() - t0}
-    ext, info = compiled(fn)
-    return (ext if ns == 1 else ext.map(ns, "serial")), info
+    return (fn if ns == 1 else fn.map(ns, "serial")), {"compiled": False, "compile_s": 0.0}
 
 
 class _History:
