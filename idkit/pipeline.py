@@ -42,22 +42,11 @@ from typing import Any, Callable, Literal, Mapping
 
 
 from idkit.errors import DataError, DesignError
+from idkit.design import bounded, count, seed
 from idkit.jsonio import check_output_dir, staged_directory, write_json_atomic
 
 __all__ = ["Identify", "DesignRef", "Simulate", "MonteCarlo", "Report", "Pipeline", "PipelineResult",
            "load_pipeline", "run_pipeline", "intervals_from_result"]
-
-
-def _positive(v: float) -> str | None:
-    return None if v > 0 else "must be positive"
-
-
-def _positive_int(v: int) -> str | None:
-    return None if v >= 1 else "must be at least 1"
-
-
-def _nonneg_int(v: int) -> str | None:
-    return None if v >= 0 else "must be non-negative"
 
 
 @dataclass(frozen=True)
@@ -79,7 +68,7 @@ class Identify:
     x0: dict[str, float] = field(default_factory=dict)
     fix_x0: tuple[str, ...] = ()
     free_x0: tuple[str, ...] = ()
-    max_iter: int = field(default=100, metadata={"check": _positive_int})
+    max_iter: int = count(100, 1, 10**6)
     allow_unidentifiable: bool = False
 
 
@@ -97,24 +86,22 @@ class DesignRef:
 class Simulate:
     """Step 3a: the nominal closed loop at the design's (certified) gains."""
 
-    t_final: float | None = field(default=None, metadata={"check": lambda v: None if v is None or v > 0
-                                                          else "must be positive"})
+    t_final: float | None = bounded(None, 0.0, 1e9, lo_open=True)
 
 
 @dataclass(frozen=True)
 class MonteCarlo:
     """Step 3b: Monte Carlo over identified parameters and certified gains."""
 
-    samples: int = field(default=100, metadata={"check": _positive_int})
-    seed: int = 0
-    t_final: float | None = field(default=None, metadata={"check": lambda v: None if v is None or v > 0
-                                                          else "must be positive"})
+    samples: int = count(100, 1, 10**8)
+    seed: int = seed(0)
+    t_final: float | None = bounded(None, 0.0, 1e9, lo_open=True)
     parameters: tuple[str, ...] | None = None
     sample_gains: bool = True
     truncate_to_bounds: bool = True
-    chunk_size: int = field(default=0, metadata={"check": _nonneg_int})
-    threads: int = field(default=2, metadata={"check": _positive_int})
-    processes: int = field(default=1, metadata={"check": _positive_int})
+    chunk_size: int = count(0, 0, 10**8)
+    threads: int = count(2, 1, 1024)
+    processes: int = count(1, 1, 1024)
     tracking_bounds: dict[str, float] = field(default_factory=dict)
     rmse_bounds: dict[str, float] = field(default_factory=dict)
     state_bounds: dict[str, float] = field(default_factory=dict)
@@ -209,6 +196,24 @@ def _set_dotted(data: dict[str, Any], dotted: str, values: Mapping[str, float], 
     node.update({k: float(v) for k, v in values.items()})
 
 
+def _check_identify(cfg: Identify, base: Path, file: str, lg: Any) -> None:
+    """Before any step runs: the model builds, the named parameters exist, the log has the model's signals."""
+    from idkit.identification.estimator import make_dataset
+    from idkit.models import resolve_model
+
+    try:
+        model = resolve_model(cfg.model, dict(cfg.options), base=base)
+    except TypeError as exc:
+        raise DesignError(f"bad model options: {exc}", file=file, key="identify.options") from None
+    names = set(model.parameters.names)
+    for key, given in (("identify.free", cfg.free), ("identify.fixed", cfg.fixed), ("identify.start", cfg.start)):
+        unknown = [n for n in given if n not in names]
+        if unknown:
+            raise DesignError(f"{unknown[0]!r} is not a parameter of {model.name} (its parameters: "
+                              f"{', '.join(model.parameters.names)})", file=file, key=key)
+    make_dataset(model, lg, dict(cfg.map) or None, cfg.hold)  # missing columns, bad map, hold
+
+
 def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: Any = None) -> dict[str, Any]:
     from idkit.identification.logs import read_log
     from idkit.identification.estimator import identify, make_dataset
@@ -279,8 +284,8 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     path = Path(path)
     cfg = load_pipeline(path, overrides)
     if samples is not None:
-        if samples < 1:
-            raise DesignError("--samples must be at least 1", key="montecarlo.samples")
+        if not 1 <= samples <= 10**8:
+            raise DesignError(f"--samples {samples}: must be in [1, 1e8]", key="montecarlo.samples")
         cfg = replace(cfg, montecarlo=replace(cfg.montecarlo, samples=int(samples)))
     base = path.resolve().parent
     out = Path(out)
@@ -308,6 +313,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     from idkit.simulation.budget import check_budget, estimate_run
 
     log_data = read_log(_resolve(base, cfg.identify.data), time_column=cfg.identify.time_column)
+    _check_identify(cfg.identify, base, str(path), log_data)
     both = sorted(set(cfg.identify.fixed) & set(cfg.identify.start))
     if both:
         raise DesignError(f"{both[0]!r} is both fixed and given a start value", file=str(path), key="identify.start")
