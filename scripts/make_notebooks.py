@@ -46,7 +46,7 @@ import pandas as pd
 from IPython.display import Image, display
 
 import idkit
-from idkit.reporting.plots import plot_result
+from idkit.reporting.plots import plot_compare, plot_result
 from idkit.reporting.tables import box_table, conditions_table, metrics_table
 
 ROOT = Path.cwd().parent if Path.cwd().name == "notebooks" else Path.cwd()
@@ -177,11 +177,13 @@ metrics_table({r.label: s for r, s in runs1}, runs={r.label: r for r, s in runs1
         code('''bump = {r.label: s for r, s in runs1 if r.label.endswith("_bump")}
 for label, s in bump.items():
     print(f"{label:>18}: seat RMS {s.metrics['tracking_rmse']['xs']:.4g} m")
-run1, res1 = runs1[0]
-plot_result(res1, ["xs", "vs"], run=run1)'''),
+plot_compare([(r, s) for r, s in runs1 if r.label.endswith("_bump")], ["xs", "vs"],
+             title="Bump road: seat displacement and velocity, control 1 against the compared control and passive")'''),
         md("### Control 2"),
         code('''runs2 = idkit.simulate(DESIGN / "do2020_seat_control2.toml")
 metrics_table({r.label: s for r, s in runs2}, runs={r.label: r for r, s in runs2})'''),
+        code('''plot_compare([(r, s) for r, s in runs2 if r.label.endswith("_step")], ["xs"],
+             title="Step road: seat displacement, control 2 against the compared control and passive")'''),
         md("### The Riccati-like equations (20) and (41)"),
         code('''for f in ("do2020_seat_control1.toml", "do2020_seat_control2.toml"):
     cert = idkit.certify(DESIGN / f, box=False)
@@ -260,6 +262,7 @@ plot_residuals(pred.time, pred.measured, pred.predicted, units=units,
 metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),
         code('''run, res = runs[0]
 plot_result(res, ["x", "xd", "e", "u"], run=run)'''),
+        code('''plot_compare(runs, ["e"], title="Tracking error: the proposed SF controller against its comparators")'''),
         md("### Remark 4 and the certified gain box"),
         code('''cert = idkit.certify(DESIGN / "li2020_piezo_sf.toml")
 print("verdict:", cert.verdict)
@@ -322,7 +325,7 @@ the scheme reach that accuracy with the printed gains, and is it the scheme or t
         code('''runs = idkit.simulate(DESIGN / "teleop_bnftsmc.toml", overrides=["simulation.t_final=5"])
 metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),
         code('''run, res = runs[0]
-plot_result(res, ["e_m1", "e_m2", "e_s1", "e_s2"], run=run)'''),
+plot_compare(runs, ["e_m1", "e_s1"], title="Tracking errors of joint 1: BNFTSMC against the PD with the same gains")'''),
         md("All eight plant states of the proposed run, grouped by unit:"),
         code('''plot_result(res, run=run)'''),
         md("### Theorems 1-2"),

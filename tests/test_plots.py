@@ -271,3 +271,13 @@ def test_nominal_figure(sun):
     fig = sp.plot_nominal(res, run, ["yr"], run_units(run))
     labels = check_figure(fig)
     assert labels[0].startswith("y") and "[-]" in labels[0]
+
+
+def test_plot_compare_overlays_runs(sun):
+    mod, design, run, res = sun
+    other = dataclasses.replace(run, label="blf_copy")
+    fig = plots_mod.plot_compare([(run, res), (other, res)], ["e", "x2"])
+    labels = check_figure(fig)
+    assert labels == ["e [-]", "x2 [-]"]
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "e (blf)" in texts and "e (blf_copy)" in texts

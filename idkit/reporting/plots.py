@@ -19,7 +19,7 @@ import numpy as np
 from idkit.reporting.style import group_by_unit, legend_outside, new_figure, save_png, true_intervals
 from idkit.reporting.units import label, run_units
 
-__all__ = ["plot_runs", "plot_result", "draw_time_panel", "plot_box_envelope"]
+__all__ = ["plot_runs", "plot_result", "plot_compare", "draw_time_panel", "plot_box_envelope"]
 
 _MAX_CONTROLLER_PANELS = 8
 
@@ -330,3 +330,38 @@ def plot_box_envelope(center: Any, corners: Sequence[Any], out_dir: str | Path, 
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{center.label}: the design point and the corners of the certified gain box", fontsize=10)
     return save_png(fig, Path(out_dir) / name)
+
+
+def plot_compare(runs: Sequence[tuple[Any, Any]], names: Sequence[str], *, title: str = "") -> Any:
+    """Several runs overlaid, one panel per name (e.g. the tracking error of a controller and its baselines).
+
+    Parameters
+    ----------
+    runs : sequence of (Run, SimulationResult)
+        The runs (as returned by :func:`idkit.simulate`); units come from the first.
+    names : sequence of str
+        Recorded names to draw (a run that lacks one is left out of that panel).
+    title : str
+        Figure title (default: the names and the plant).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    u = run_units(runs[0][0])
+    lims = {c["name"]: c["limit"] for c in runs[0][1].metrics.get("constraints", [])}
+    transient = float(runs[0][1].metrics.get("transient_s") or 0.0) or None
+    fig = new_figure(9.5, 1.1 + 2.3 * len(names))
+    axes = fig.subplots(len(names), 1, squeeze=False, sharex=True)[:, 0]
+    for ax, n in zip(axes, names):
+        curves = []
+        for run, res in runs:
+            cols, arrays = res.columns()
+            table = dict(zip(cols, arrays))
+            if n in table:
+                curves.append((f"{n} ({run.label})", res.time, table[n]))
+        draw_time_panel(ax, curves, unit=u.get(n), ylabel=n, limits=lims, transient=transient)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title or f"{', '.join(names)}: runs {', '.join(r.label for r, _ in runs)} on {runs[0][0].plant.name}",
+                 fontsize=10)
+    return fig
