@@ -183,7 +183,11 @@ def figures(out_dir: str | Path, *, nominal: Any = None, mc_metrics: Mapping[str
         save(sp.plot_mc_histograms(mc_metrics, summary, u, "constraints"), "mc_constraints")
         if samples is not None:
             ok = sp.samples_meeting_bounds(mc_metrics, summary)
-            save(sp.plot_mc_gains(samples, ok, gain_box, u), "mc_gains")
+            design: dict[str, float] = {}
+            if run is not None:  # the run's gains: the controller's declared values, then the design's
+                design = {p.name: float(p.nominal) for p in run.controller.gains}
+                design.update({k: float(v) for k, v in dict(getattr(run, "gains", {}) or {}).items()})
+            save(sp.plot_mc_gains(samples, ok, gain_box, u, design), "mc_gains")
     return files
 
 
@@ -541,7 +545,8 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
     _figure(L, figs, "mc_constraints", "Monte Carlo constraints",
             "the largest value each sample reached of each constrained signal, against its limit.")
     _figure(L, figs, "mc_gains", "Monte Carlo samples",
-            "where the sampled gains lie in the certified box (blue rectangle), marked by whether the sample met "
+            "where the sampled gains lie in the certified box (blue rectangle) around the design gains (star), "
+            "marked by whether the sample met "
             "every requirement (the draws are uniform on linear scales, so on log axes they gather at the upper ends).")
 
     # files and docs

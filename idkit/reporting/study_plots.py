@@ -344,7 +344,7 @@ def samples_meeting_bounds(mc_metrics: Mapping[str, Any], summary: Mapping[str, 
 
 
 def plot_mc_gains(samples: Any, ok: np.ndarray, gain_box: Mapping[str, Sequence[float]] | None,
-                  units: Mapping[str, str]) -> Any:
+                  units: Mapping[str, str], design: Mapping[str, float] | None = None) -> Any:
     """Sampled gains (or the first two parameters) marked by whether every bound was met, with the certified box.
 
     Parameters
@@ -357,6 +357,8 @@ def plot_mc_gains(samples: Any, ok: np.ndarray, gain_box: Mapping[str, Sequence[
         The certified box ``gain -> (lo, hi)`` (drawn as a rectangle).
     units : mapping
         ``name -> unit``.
+    design : mapping, optional
+        The design values (drawn as a star), e.g. the paper's gains.
 
     Returns
     -------
@@ -382,6 +384,11 @@ def plot_mc_gains(samples: Any, ok: np.ndarray, gain_box: Mapping[str, Sequence[
         ax.add_patch(Rectangle((la, lb), ha - la, hb - lb, fill=False, ec="tab:blue", lw=1.8,
                                label=f"certified box {names[0]} [{la:.4g}, {ha:.4g}], {names[1]} [{lb:.4g}, {hb:.4g}]"))
         inc_x, inc_y = [la, ha], [lb, hb]
+    if design and names[0] in design and names[1] in design:
+        dx, dy = float(design[names[0]]), float(design[names[1]])
+        ax.plot([dx], [dy], "*", color="tab:orange", ms=13, mec="k",
+                label=f"design gains ({names[0]} = {dx:.4g}, {names[1]} = {dy:.4g})")
+        inc_x, inc_y = inc_x + [dx], inc_y + [dy]
     for axis, vals, inc, setter, scale in ((names[0], xs, inc_x, ax.set_xlim, ax.set_xscale),
                                            (names[1], ys, inc_y, ax.set_ylim, ax.set_yscale)):
         allv = np.concatenate([vals, np.asarray(inc, float)])
