@@ -351,6 +351,16 @@ def _arg_cases() -> list[Case]:
         ("run-fix-and-start", lambda t: (["run", pipeline(t), "--set", "identify.fixed={V10=1e-4}",
                                           "--set", "identify.start={V10=2e-4}", "--out", str(t / "o")],
                                          ["identify.start", "V10"])),
+        ("run-seed-negative", lambda t: (["run", pipeline(t), "--set", "montecarlo.seed=-1", "--out", str(t / "o")],
+                                         ["montecarlo.seed"])),
+        ("run-samples-huge", lambda t: (["run", pipeline(t), "--set", "montecarlo.samples=1000000000000",
+                                         "--out", str(t / "o")], ["montecarlo.samples"])),
+        ("run-processes-zero", lambda t: (["run", pipeline(t), "--set", "montecarlo.processes=0",
+                                           "--out", str(t / "o")], ["montecarlo.processes"])),
+        ("run-horizon-negative", lambda t: (["run", pipeline(t), "--set", "simulate.t_final=-1",
+                                             "--out", str(t / "o")], ["simulate.t_final"])),
+        ("run-unknown-free", lambda t: (["run", pipeline(t), "--set", "identify.free=['nope']",
+                                         "--out", str(t / "o")], ["identify.free", "'nope'"])),
         ("run-max-memory", lambda t: (["run", pipeline(t), "--max-memory", "1k", "--out", str(t / "o")],
                                       ["memory budget"]), ),
         ("simulate-budget", lambda t: (["simulate", sun, "--max-memory", "1M", "--out", str(t / "o"),
@@ -360,7 +370,7 @@ def _arg_cases() -> list[Case]:
                                              ["memory budget", "GiB"])),
     ]
     codes = {"run-max-memory": 4, "simulate-budget": 4, "simulate-huge-horizon": 4}
-    heavy = {"run-max-memory", "simulate-budget", "simulate-huge-horizon", "run-fix-and-start", "predict-input-1e308"}
+    heavy = {"run-unknown-free", "run-max-memory", "simulate-budget", "simulate-huge-horizon", "run-fix-and-start", "predict-input-1e308"}
     return [Case(f"arg-{n}", b, codes.get(n, 2), heavy=n in heavy) for n, b in a]
 
 
