@@ -250,6 +250,8 @@ def _hist(ax: Any, x: np.ndarray, bound: float | None, what: str, unit: str | No
     ax.hist(x, bins=bins, color=colour, alpha=0.8, label=f"{x.size} samples")
     if lim:
         ax.set_xlim(*lim)
+        if x.max() - x.min() < 0.01 * (lim[1] - lim[0]):  # one bar: name the spread it hides
+            ax.plot([], [], " ", label=f"all within [{x.min():.10g}, {x.max():.10g}]{uu}")
     if bound is not None:
         if near:
             ax.axvline(bound, color="tab:red", ls="--", label=f"bound {bound:g}{uu}")
@@ -311,11 +313,11 @@ def plot_mc_histograms(mc_metrics: Mapping[str, Any], summary: Mapping[str, Any]
               for n, b in s.get("state_bounds", {}).items()]
     if not items:
         return None
-    fig = new_figure(max(5.0, 4.3 * len(items)), 3.8)
+    fig = new_figure(max(7.0, 4.3 * len(items)), 4.0)
     axes = fig.subplots(1, len(items), squeeze=False)[0]
     for ax, (n, x, lim, sig) in zip(axes, items):
         _hist(ax, x[fin], lim, f"max |{n}|", units.get(sig), "C2")
-    fig.suptitle(f"Monte Carlo constraints: largest value per sample against its limit ({fin.size} samples)",
+    fig.suptitle(f"Monte Carlo constraints ({fin.size} samples):\nlargest value per sample against its limit",
                  fontsize=10)
     return fig
 
