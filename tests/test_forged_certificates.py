@@ -129,6 +129,12 @@ def test_embedded_design_swapped(sf_bad, sf_ok):
     _fails(c, "stored design point", "stored holds")
 
 
+def test_plant_parameters_changed(sf_ok):
+    c = copy.deepcopy(sf_ok)
+    c["plant_parameters"]["D"] = 0.3
+    _fails(c, "plant_parameters")
+
+
 def test_design_name_changed(sf_ok):
     c = copy.deepcopy(sf_ok)
     c["design"] = "li2020_piezo_of"

@@ -472,6 +472,9 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     if design_data is not None and not _same(design_data, cert["design_data"]):
         problems.append(f"the embedded design differs from the given design file (first difference at "
                         f"'{_first_difference(_same_form(cert['design_data']), _same_form(design_data))}')")
+    dd = cert["design_data"]
+    if not _same(cert.get("plant_parameters"), dd.get("plant") if isinstance(dd, dict) else None):
+        problems.append("plant_parameters are not the embedded design's plant table")
     if cert["design"] != problem.design:
         problems.append(f"design name {cert['design']!r} is not the scenario's {problem.design!r}")
     if not _same(cert.get("point"), {k: (v if isinstance(v, str) else float(v)) for k, v in problem.point.items()}):
