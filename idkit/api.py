@@ -22,7 +22,7 @@ import numpy as np
 from idkit.errors import DataError
 from idkit.results import IdentificationReport, load_result, report_from_json
 
-__all__ = ["identify", "predict", "certify", "verify", "simulate", "Prediction", "Certificate", "as_model",
+__all__ = ["identify", "predict", "certify", "verify", "simulate", "Prediction", "Certificate", "Simulations", "as_model",
            "apply_result", "parameter_corner_runs", "design_sets", "identified_runs"]
 
 
@@ -249,6 +249,44 @@ class Certificate:
                          "value": r.get("residual")})
         return pd.DataFrame(rows)
 
+    def plot(self) -> Any:
+        """The certificate at a glance; returns the matplotlib Figure.
+
+        Left: the margin of every scalar condition at the design point (green when proved, red when
+        refuted, grey when undecided).  Right: the eigenvalues of every closed-loop matrix the
+        certificate tests for Hurwitz (``gain_closed_loop``), with the imaginary axis.
+        """
+        from matplotlib.figure import Figure
+
+        conds = self.data.get("conditions") or []
+        loops = [r for r in self.data.get("riccati") or [] if r.get("gain_closed_loop")]
+        panels = [p for p, have in (("conditions", conds), ("eigenvalues", loops)) if have] or ["conditions"]
+        fig = Figure(figsize=(5.5 * len(panels), 3.6))
+        for k, panel in enumerate(panels):
+            ax = fig.add_subplot(1, len(panels), k + 1)
+            if panel == "conditions":
+                colours = {True: "tab:green", False: "tab:red", None: "0.6"}
+                vals = [c["value"] if isinstance(c.get("value"), (int, float)) else 0.0 for c in conds]
+                ax.barh(range(len(conds)), vals, color=[colours[c.get("holds")] for c in conds])
+                ax.set_yticks(range(len(conds)), [c["id"] for c in conds])
+                ax.axvline(0.0, color="k", lw=0.8)
+                ax.set_xlabel("margin at the design point")
+                ax.set_title(f"{self.data.get('design')}: {self.verdict}")
+            else:
+                for r in loops:
+                    ev = np.array((r["gain_closed_loop"].get("eigenvalues") or []), float).reshape(-1, 2)
+                    ok = r["gain_closed_loop"].get("hurwitz")
+                    ax.plot(ev[:, 0], ev[:, 1], "x" if ok else "o", color="tab:blue" if ok else "tab:red", ms=6,
+                            label=r["equation"] if len(loops) <= 4 else None)
+                ax.axvline(0.0, color="k", lw=0.8)
+                ax.set_xlabel("Re")
+                ax.set_ylabel("Im")
+                ax.set_title(f"closed-loop eigenvalues ({len(loops)} matrices, exact Hurwitz test)")
+                if len(loops) <= 4:
+                    ax.legend(fontsize=8)
+        fig.tight_layout()
+        return fig
+
     def verify(self) -> list[str]:
         """Re-check from the contents alone (:func:`idkit.certification.certify.verify_certificate`)."""
         from idkit.certification.certify import verify_certificate
@@ -382,8 +420,72 @@ def parameter_corner_runs(run: Any, report: IdentificationReport, names: Sequenc
     return out
 
 
+class Simulations(list):
+    """The runs of a design and their results: a list of ``(Run, SimulationResult)`` with a summary.
+
+    Each ``SimulationResult`` has ``.metrics``, ``.to_pandas()`` and ``.plot()``.
+    """
+
+    def summary(self) -> str:
+        """One line per run: tracking RMSE, constraints violated, divergence."""
+        lines = []
+        for run, res in self:
+            m = res.metrics
+            if not m.get("finite", True):
+                lines.append(f"{run.label:>16}: DIVERGED at t = {m.get('diverged_at_s')} s")
+                continue
+            errs = ", ".join(f"{k} RMSE {v:.4g}" for k, v in (m.get("tracking_rmse") or {}).items() if v is not None)
+            viol = [c["name"] for c in m.get("constraints", []) if c.get("violated")]
+            lines.append(f"{run.label:>16}: {errs or 'no tracking error'}; constraints violated: {viol or 'none'}")
+        return "\n".join(lines)
+
+    def to_pandas(self) -> Any:
+        """Metrics table: one row per run (tracking RMSE and max after the transient per error, violations)."""
+        import pandas as pd
+
+        rows = []
+        for run, res in self:
+            m = res.metrics
+            row: dict[str, Any] = {"run": run.label, "finite": m.get("finite")}
+            for k, v in (m.get("tracking_rmse") or {}).items():
+                row[f"{k}_rmse"] = v
+            for k, v in (m.get("tracking_max_after_transient") or {}).items():
+                row[f"{k}_max_after_transient"] = v
+            row["constraints_violated"] = [c["name"] for c in m.get("constraints", []) if c.get("violated")]
+            rows.append(row)
+        return pd.DataFrame(rows).set_index("run")
+
+    def plot(self, names: Sequence[str] | None = None) -> Any:
+        """Signals of every run overlaid (default: the first run's tracking errors); returns the Figure.
+
+        Parameters
+        ----------
+        names : sequence of str, optional
+            Columns of ``SimulationResult.to_pandas()`` to draw, one axis each.
+        """
+        from matplotlib.figure import Figure
+
+        if not self:
+            raise DataError("no runs to plot")
+        first = self[0][1].to_pandas()
+        names = list(names) if names else [n for n in (self[0][0].errors or {}) if n in first] or [first.columns[0]]
+        fig = Figure(figsize=(8, 2.3 * len(names)))
+        for i, n in enumerate(names):
+            ax = fig.add_subplot(len(names), 1, i + 1)
+            for run, res in self:
+                d = res.to_pandas()
+                if n in d:
+                    ax.plot(d.index, d[n], lw=0.8, label=run.label if len(self) <= 6 else None)
+            ax.set_ylabel(n)
+            if len(self) <= 6:
+                ax.legend(fontsize=8)
+        fig.axes[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        return fig
+
+
 def simulate(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),
-             corners: bool = False, compile: bool | None = None) -> list[Any]:
+             corners: bool = False, compile: bool | None = None) -> Simulations:
     """Simulate a design's closed loops (``idkit simulate``).
 
     Parameters
@@ -401,8 +503,9 @@ def simulate(design: str | Path, *, params: str | Path | None = None, overrides:
 
     Returns
     -------
-    list of (Run, SimulationResult)
-        ``SimulationResult`` has ``.metrics``, ``.to_pandas()``, ``.plot()``.
+    Simulations
+        A list of ``(Run, SimulationResult)`` with ``.summary()``, ``.to_pandas()`` (metrics per run)
+        and ``.plot()``; each ``SimulationResult`` has ``.metrics``, ``.to_pandas()``, ``.plot()``.
     """
     from idkit.scenario import load_design
     from idkit.simulation.runner import simulate_run
@@ -411,7 +514,7 @@ def simulate(design: str | Path, *, params: str | Path | None = None, overrides:
     sets = design_sets(design, overrides, params)
     mod, d = load_design(design, sets)
     runs = identified_runs(mod, list(mod.runs(d)), params, corners=corners)
-    return [(r, simulate_run(r, compile=compile)) for r in runs]
+    return Simulations((r, simulate_run(r, compile=compile)) for r in runs)
 
 
 def identified_runs(mod: Any, runs: list[Any], params: str | Path | None, *, corners: bool = False) -> list[Any]:

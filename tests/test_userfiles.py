@@ -463,3 +463,25 @@ def test_unstable_closed_loop_is_refuted(tmp_path, capsys):
     assert np.max(roots.real) > 0
     eig = np.linalg.eigvals(np.array(cert["extra"]["A_cl"]))
     assert np.allclose(sorted(eig.real), sorted(list(roots.real) + [-1 / 0.01]), atol=1e-9)
+
+
+def test_typed_results_summary_pandas_plot(tmp_path):
+    import idkit
+
+    _write(tmp_path / "plant.py", FIRST_ORDER)
+    d = _write(tmp_path / "d.toml", GENERIC)
+    cert = idkit.certify(d, box=False, lmi=False)
+    assert "CERTIFIED" in cert.summary() and set(cert.to_pandas()["id"]) == {"closed_loop", "lqr"}
+    fig = cert.plot()
+    # the plotted eigenvalues are those of the stored closed-loop matrix
+    pts = np.concatenate([ln.get_xydata() for ln in fig.axes[-1].lines if ln.get_marker() == "x"])
+    ev = np.linalg.eigvals(np.array(cert.data["extra"]["A_cl"]))
+    assert len(pts) == 2 * ev.size  # the implemented loop and the LQR's A - B K, the same matrix here
+    for z in ev:
+        assert np.sum(np.hypot(pts[:, 0] - z.real, pts[:, 1] - z.imag) < 1e-9) == 2
+    sims = idkit.simulate(d)
+    (run, res), = sims
+    assert run.label == "lqr" and "lqr" in sims.summary() and "e RMSE" in sims.summary()
+    df = sims.to_pandas()
+    assert df.loc["lqr", "e_rmse"] == pytest.approx(res.metrics["tracking_rmse"]["e"])
+    assert sims.plot().axes
