@@ -281,3 +281,27 @@ def test_plot_compare_overlays_runs(sun):
     assert labels == ["e [-]", "x2 [-]"]
     texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "e (blf)" in texts and "e (blf_copy)" in texts
+
+
+def test_plot_runs_constrained_signal_and_overlay(tmp_path, captured):
+    from idkit.simulation.runner import simulate_run
+
+    mod, design = load_design(ROOT / "design" / "li2020_piezo_sf.toml")
+    runs = [dataclasses.replace(r, t_final=1.5) for r in mod.runs(design)[:2]]
+    results = [simulate_run(r) for r in runs]
+    limits = {c["name"]: c["limit"] for c in results[0].metrics["constraints"]}
+    assert limits == {"u": 3.0}  # |u| <= u_max, u = sat(v) is a signal, not a state or input
+    outs = {s.label: {n: s.outputs[:, i] for i, n in enumerate(s.output_names)} for s in results}
+    files = plots_mod.plot_runs(results, outs, ["xd"], limits, tmp_path, runs=runs)
+    assert "constrained_signals.png" in {p.name for p in files}
+    for fig, p in captured:
+        png_not_blank(p)
+        labels = check_figure(fig)
+        if p.name == "constrained_signals.png":
+            assert labels == ["u [V]"]
+            texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+            assert "limit |u| <= 3 V" in texts
+            assert {f"u ({r.label})" for r in runs} <= set(texts)
+        if p.name == "controller_states.png":
+            shown = {n.strip() for yl in labels for n in yl.split("[")[0].split(",")}
+            assert shown == set(runs[0].controller.state_names)  # 5 controller states, none dropped
