@@ -304,3 +304,20 @@ def test_log_reading_memory_is_bounded_and_a_bom_is_accepted(tmp_path):
         fh.write(f"{n * 1e-3:.3f},0.1,1_0\n")
     with pytest.raises(DataError, match=rf"column 'x': data row {n + 1}.*not a number: '1_0'"):
         read_log(p)
+
+
+def test_unwritable_parent_is_refused_before_work_and_outputs_are_0644(tmp_path, monkeypatch):
+    """Root can write anywhere, so the unwritable parent is simulated by os.access; modes follow the umask."""
+    from idkit.jsonio import check_output_dir, check_output_file, write_json_atomic
+
+    real = os.access
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == ro else real(p, mode))
+    with pytest.raises(OutputError, match="not writable"):
+        check_output_file(ro / "cert.json")
+    with pytest.raises(OutputError, match="not writable"):
+        check_output_dir(ro / "missing" / "out")  # the nearest existing folder decides
+    monkeypatch.setattr(os, "access", real)
+    write_json_atomic(tmp_path / "r.json", {"a": 1})
+    assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o666 & ~_umask()
