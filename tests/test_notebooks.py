@@ -116,7 +116,7 @@ def _texts(nb) -> list[str]:
             for o in c.outputs:
                 t = o.get("text") or o.get("data", {}).get("text/plain", "")
                 if t and "Figure size" not in t and "<IPython" not in t:
-                    out.append(_rounded(t))
+                    out.append(_rounded(t.replace(str(ROOT), "<repo>")))  # the checkout's path is not a result
     return out
 
 
