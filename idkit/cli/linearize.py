@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from typing import Any, Sequence
 
@@ -38,6 +39,24 @@ def _pairs(items: Sequence[str], what: str) -> dict[str, Any]:
             raise DesignError(f"{it!r} is not NAME=VALUE", key=what)
         k, v = it.split("=", 1)
         out[k.strip()] = parse_value(v.strip())
+    return out
+
+
+_DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def _numbers(items: Sequence[str], what: str) -> dict[str, float]:
+    """``NAME=VALUE`` items with plain decimal numbers (no ``1_0``, ``nan``, ``inf`` or hexadecimal)."""
+    out: dict[str, float] = {}
+    for it in items:
+        if "=" not in it:
+            raise DesignError(f"{it!r} is not NAME=VALUE", key=what)
+        k, v = (x.strip() for x in it.split("=", 1))
+        if not _DECIMAL.fullmatch(v) or not math.isfinite(float(v)):
+            raise DesignError(f"{k}: expected a finite decimal number, got {v!r}", key=what)
+        if k in out:
+            raise DesignError(f"{k} given twice", key=what)
+        out[k] = float(v)
     return out
 
 
@@ -110,6 +129,12 @@ def linearize_main(argv: Sequence[str]) -> int:
     ap.add_argument("--trim", action="store_true", help="solve f(x, u) = 0 for the states and inputs not given")
     ap.add_argument("--out", default=None, help="JSON file (default: stdout)")
     a = ap.parse_args(list(argv))
+    if a.out is not None:
+        from idkit.jsonio import check_output_file
+
+        check_output_file(a.out)  # before any work
+    at = _numbers(a.at, "--at")
+    sets = _numbers(a.sets, "--set")
     try:
         model = get_model(a.model, **_pairs(a.option, "--option"))
     except TypeError as exc:
@@ -117,15 +142,18 @@ def linearize_main(argv: Sequence[str]) -> int:
     values = model.parameters.as_dict()
     if a.params:
         values.update(load_result(a.params, model).values)
-    for k, v in _pairs(a.sets, "--set").items():
+    for k, v in sets.items():
         if k not in model.parameters:
             raise DesignError(f"{k!r} is not a parameter of {model.name}", key="--set")
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise DesignError(f"{k}: expected a number, got {v!r}", key="--set")
-        values[k] = float(v)
-    doc = linearization_document(model, values, _pairs(a.at, "--at"), trim=a.trim)
+        values[k] = v
+    doc = linearization_document(model, values, at, trim=a.trim)
     if a.out:
-        write_json_atomic(a.out, to_jsonable(doc), indent=2)
+        try:
+            write_json_atomic(a.out, to_jsonable(doc), indent=2)
+        except OSError as exc:
+            from idkit.errors import OutputError
+
+            raise OutputError(f"cannot write: {exc.strerror or exc}", path=a.out) from None
         print(f"wrote {a.out}: A {len(doc['A'])}x{len(doc['A'][0]) if doc['A'] else 0}, "
               f"B {len(doc['B'])}x{len(doc['B'][0]) if doc['B'] else 0}")
     else:
