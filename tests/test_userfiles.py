@@ -436,6 +436,7 @@ t_final = 0.5
     (('kind = "lqr"', 'kind = "fuzzy"'), "controller.kind", "must be one of"),
     (('model = "plant.py"', 'model = "plant.py"\nvalues = { zz = 1.0 }'), "plant.values.zz", "not a parameter"),
     (("r = [0.1]", "r = [0.1]\nlimits = { u = [1.0, -1.0] }"), "controller.limits.u", "lower < upper"),
+    (("r = [0.1]", "r = [0.1]\nlimits = { u = [-0.4, 0.4] }"), "controller.limits.u", "u = 0.5, not strictly inside"),
 ])
 def test_generic_design_mistakes_name_file_and_key(tmp_path, capsys, edit, key, msg):
     _write(tmp_path / "plant.py", FIRST_ORDER)

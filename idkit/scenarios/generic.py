@@ -320,6 +320,11 @@ def _setup(design: Design) -> Setup:
     y_op, C = float(yv), np.array(cv, float).reshape(1, -1)
     A, B, _, _ = linearize(model, x_op, u_op, p)
     lim = _limits(cs, model)
+    for n, (lo, hi) in lim.items():
+        uo = float(u_op[model.input_names.index(n)])
+        if not (lo is None or lo < uo) or not (hi is None or uo < hi):
+            raise DesignError(f"the operating point needs {n} = {uo:.6g}, not strictly inside the limits "
+                              f"[{lo:g}, {hi:g}]: the loop would be saturated there", key=f"controller.limits.{n}")
     nx, nu = model.nx, model.nu
     dA = dB = K = Q = R = None
     if cs.kind == "pid":
