@@ -26,9 +26,12 @@ class _Refs(HTMLParser):
         self.images: list[str] = []
         self.links: list[str] = []
         self.text: list[str] = []
+        self.ids: set[str] = set()
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
+        if "id" in a:
+            self.ids.add(a["id"])
         if tag == "img":
             self.images.append(a["src"])
         if tag == "a":
@@ -84,7 +87,9 @@ def test_every_image_and_link_exists(report):
     p = _Refs()
     p.feed(html)
     assert len(p.images) >= 6  # identified, fit, residuals, nominal, mc tracking, mc gains
-    for src in p.images + p.links:
+    anchors = [h for h in p.links if h.startswith("#")]
+    assert len(anchors) >= 5 and all(h[1:] in p.ids for h in anchors)  # the contents line points at headings
+    for src in p.images + [h for h in p.links if not h.startswith("#")]:
         assert "://" not in src
         assert (out / src).exists(), f"{src} named by the report does not exist"
     assert any(h.endswith("docs/reproductions.md") for h in p.links)

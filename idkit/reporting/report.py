@@ -27,7 +27,7 @@ from idkit.reporting.style import save_png
 from idkit.reporting.units import DIMENSIONLESS, metric_units, run_units
 
 __all__ = ["figures", "write_report", "markdown_to_html", "certificate_lines", "fraction_table", "fit_of",
-           "pipeline_comments", "docs_dir"]
+           "pipeline_comments", "docs_dir", "slug"]
 
 _DOCS = (("docs/pipeline.md", "the pipeline and the Monte Carlo"), ("docs/identification.md", "identification"),
          ("docs/certificates.md", "certificates"), ("docs/reproductions.md", "what each paper claims and what idkit measures"))
@@ -573,12 +573,21 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
     if timings:
         L += ["Wall times: " + ", ".join(f"{k.replace('_s', '')} {v:.1f} s" for k, v in timings.items())
               + f"; Monte Carlo backend {montecarlo.get('backend')}, {montecarlo.get('chunks')} chunks.", ""]
+    heads = [ln[3:] for ln in L if ln.startswith("## ")]
+    toc = ["Contents: " + " · ".join(f"[{h}](#{slug(h)})" for h in heads), ""]
+    first = next(i for i, ln in enumerate(L) if ln.startswith("## "))
+    L = L[:first] + toc + L[first:]
     text = "\n".join(L)
     md = out / "report.md"
     md.write_text(text)
     if fmt in ("html", "both"):
         (out / "report.html").write_text(markdown_to_html(text, title=title))
     return md
+
+
+def slug(heading: str) -> str:
+    """Anchor of a heading: lower case, words joined by ``-`` (``"1. Identification"`` -> ``1-identification``)."""
+    return "-".join(re.findall(r"[a-z0-9]+", heading.lower()))
 
 
 def _inline(s: str) -> str:
@@ -606,7 +615,7 @@ def markdown_to_html(text: str, title: str = "report") -> str:
         m = re.match(r"^(#{1,6}) (.*)$", ln)
         if m:
             k = len(m.group(1))
-            out.append(f"<h{k}>{_inline(m.group(2))}</h{k}>")
+            out.append(f"<h{k} id='{slug(m.group(2))}'>{_inline(m.group(2))}</h{k}>")
             i += 1
             continue
         m = re.match(r"^!\[([^\]]*)\]\(([^)]+)\)$", ln.strip())
