@@ -114,7 +114,8 @@ def plot_runs(results: Sequence[Any], outputs: dict[str, dict[str, np.ndarray]],
     signals that are neither states nor inputs), ``states.png`` (every plant
     state, one panel per unit and magnitude) and ``controller_states.png``
     (controller states; at most 8 panels, the title says how many are left out
-    and that ``trajectory.csv`` has them all).
+    and that ``trajectory.csv`` has them all).  Without ``runs`` plant and
+    controller states cannot be told apart: every state goes to ``states.png``.
 
     Parameters
     ----------
@@ -193,8 +194,6 @@ def plot_runs(results: Sequence[Any], outputs: dict[str, dict[str, np.ndarray]],
     # every plant state, grouped by unit and magnitude
     plant_names = list(runs[0].plant.state_names) if runs else [n for n in first.state_names]
     ctrl_names = list(runs[0].controller.state_names) if runs else []
-    if not runs:  # without the run, states after the first 8 are taken as controller states
-        plant_names, ctrl_names = first.state_names[:8], first.state_names[8:]
     scale = {n: float(np.nanmax(np.abs(first.state(n)))) if first.time.size else 0.0 for n in first.state_names}
 
     def state_trace(r: Any, n: str) -> np.ndarray | None:
