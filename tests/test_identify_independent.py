@@ -200,3 +200,24 @@ def test_covariance_of_a_non_finite_jacobian_is_infinite_not_an_exception():
     J[4, 1] = np.nan
     cov, und = covariance(J, 1.0, np.zeros(3, dtype=bool))
     assert np.all(und) and np.all(np.isinf(np.diag(cov)))
+
+
+def test_pipeline_identify_stage_takes_x0_options(tmp_path):
+    from pathlib import Path
+
+    from idkit.pipeline import load_pipeline
+
+    src = Path(__file__).resolve().parents[1] / "design" / "pipeline_ehs.toml"
+    p = tmp_path / "pipeline.toml"
+    p.write_text(src.read_text().replace("max_iter = 50", 'max_iter = 50\nx0 = { x1 = 0.01 }\nfix_x0 = ["x2"]', 1))
+    cfg = load_pipeline(p)
+    assert cfg.identify.x0 == {"x1": 0.01} and tuple(cfg.identify.fix_x0) == ("x2",)
+
+
+def test_zoh_allowed_when_the_model_does_not_read_the_input_rate():
+    E = S.ehs_log(4, T=1.0)
+    cols = {k: E[k] for k in ("u", "x", "v", "P1", "P2")}
+    with pytest.raises(DataError, match="input rate"):
+        make_dataset(get_model("ehs_pump"), Log("e.csv", E["t"], cols), hold="zoh")
+    ds = make_dataset(get_model("ehs_pump", input_rate=False), Log("e.csv", E["t"], cols), hold="zoh")
+    assert ds.hold == "zoh"
