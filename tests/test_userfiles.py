@@ -486,3 +486,20 @@ def test_typed_results_summary_pandas_plot(tmp_path):
     df = sims.to_pandas()
     assert df.loc["lqr", "e_rmse"] == pytest.approx(res.metrics["tracking_rmse"]["e"])
     assert sims.plot().axes
+
+
+def test_generic_on_a_delayed_time_varying_builtin_says_what_it_does_not_prove(tmp_path):
+    """strict_feedback (paper 002) has state delays and a cos t disturbance: the certificate is scoped."""
+    import idkit
+
+    d = _write(tmp_path / "d.toml", GENERIC.replace('model = "plant.py"', 'model = "strict_feedback"')
+               .replace("states = { x = 1.0 }", "states = { x1 = 0.0 }").replace('signal = "x"', 'signal = "x1"')
+               .replace("q = [1.0, 10.0]", "q = [10.0, 1.0, 10.0]"))
+    cert = idkit.certify(d, box=False, lmi=False)
+    scope = cert.data["extra"]["scope_limits"]
+    assert any("delay-free" in x for x in scope) and any("time frozen" in x for x in scope)
+    assert cert.data["findings"][0].startswith("SCOPE:")
+    assert not any("Lyapunov's indirect method" in f for f in cert.data["findings"])
+    _write(tmp_path / "plant.py", FIRST_ORDER)
+    plain = idkit.certify(_write(tmp_path / "p.toml", GENERIC), box=False, lmi=False)
+    assert plain.data["extra"]["scope_limits"] == []

@@ -41,8 +41,11 @@ What is proved by ``idkit certify`` (see :func:`certification`):
   a proof over the whole box.
 
 Local exponential stability of the equilibrium of the nonlinear closed loop
-follows from the first (Lyapunov's indirect method); nothing is claimed about
-the region of attraction: ``idkit simulate`` runs the nonlinear plant.
+follows from the first (Lyapunov's indirect method) when the plant has no
+delays, no explicit time dependence and no input-rate terms; otherwise the
+certificate says so in a SCOPE finding and covers only the delay-free,
+time-frozen, rate-free linearisation.  Nothing is claimed about the region of
+attraction: ``idkit simulate`` runs the nonlinear plant.
 """
 from __future__ import annotations
 
@@ -492,11 +495,27 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
         f"{s.y_op:.6g}.",
         "Closed-loop eigenvalues at the operating point (floating point): "
         + ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in np.linalg.eigvals(Acl)) + ".",
-        "Local exponential stability of the nonlinear closed loop follows (Lyapunov's indirect method); nothing is "
-        "claimed about the region of attraction or about saturated operation.",
     ]
+    scope = []
+    if model.delays or model.input_delays:
+        names_d = [d.name for d in model.delays] + [f"input {k}" for k in model.input_delays]
+        scope.append(f"the plant's delays ({', '.join(names_d)}) are set to their current values, so this is the "
+                     f"delay-free linearisation: stability with the delays is NOT proved")
+    if ca.depends_on(model.rhs, model.t) or ca.depends_on(s.controller.law, model.t):
+        scope.append("the closed loop depends on time explicitly: it is linearised with time frozen at t = 0, which "
+                     "proves nothing for the time-varying loop")
+    if model.uses_input_rate:
+        scope.append("the plant reads the input rate du/dt: its rate-driven terms are dropped (du/dt = 0) in the "
+                     "linearisation")
+    if scope:
+        findings.insert(0, "SCOPE: " + "; ".join(scope) + ". The certificate covers that approximation only; "
+                        "simulate the loop.")
+    else:
+        findings.append("Local exponential stability of the equilibrium of the nonlinear closed loop follows "
+                        "(Lyapunov's indirect method); nothing is claimed about the region of attraction or about "
+                        "saturated operation.")
     extra: dict[str, Any] = {"x_op": s.x_op.tolist(), "u_op": s.u_op.tolist(), "y_op": s.y_op,
-                             "A_cl": Acl.tolist(), "plant_values": dict(s.values)}
+                             "A_cl": Acl.tolist(), "plant_values": dict(s.values), "scope_limits": scope}
     if design.controller.kind == "lqr" and s.K is not None and s.design_A is not None:
         Rinv = np.linalg.inv(s.R)
         ric.append(RiccatiProblem("lqr", s.design_A, -s.design_B @ Rinv @ s.design_B.T, s.Q,
