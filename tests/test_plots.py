@@ -98,6 +98,20 @@ def check_figure(fig, min_view: float = 0.02) -> list[str]:
     return ylabels
 
 
+def drawn_names(fig) -> list[str]:
+    """Curve names of a figure's legends (run suffixes and reference/limit entries left out)."""
+    out = []
+    for ax in fig.axes:
+        if ax.get_legend() is None:
+            continue
+        for t in ax.get_legend().get_texts():
+            s = t.get_text()
+            if s.startswith(("transient", "limit", "time over")) or "violates" in s or "(reference)" in s:
+                continue
+            out.append(s.split(" (")[0])
+    return out
+
+
 @pytest.fixture
 def captured(monkeypatch):
     """Figures passed to save_png by the plotting modules, with their paths."""
@@ -166,8 +180,7 @@ def test_plot_runs_every_state_violation_transient(sun, tmp_path, captured):
         png_not_blank(p)
         ylabels = check_figure(fig)
         if p.name == "states.png":
-            shown = {n.strip() for yl in ylabels for n in yl.split("[")[0].split(",")}
-            assert set(run.plant.state_names) <= shown  # every plant state drawn
+            assert set(run.plant.state_names) <= set(drawn_names(fig))  # every plant state drawn
             labels = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
             assert any("violates" in s and "x2" in s for s in labels)
             assert any(s.startswith("limit") for s in labels)
@@ -189,8 +202,7 @@ def test_plot_result_groups_by_unit_and_drops_nothing():
     res = simulate_run(run)
     fig = res.plot(run=run)
     ylabels = check_figure(fig)
-    shown = [n.strip() for yl in ylabels for n in yl.split("[")[0].split(",")]
-    assert sorted(shown) == sorted(run.plant.state_names)  # all 8, each once
+    assert sorted(drawn_names(fig)) == sorted(run.plant.state_names)  # all 8, each once
     units = {yl.split("[")[1].rstrip("]") for yl in ylabels}
     assert units == {"rad", "rad/s"}
 
@@ -303,5 +315,4 @@ def test_plot_runs_constrained_signal_and_overlay(tmp_path, captured):
             assert "limit |u| <= 3 V" in texts
             assert {f"u ({r.label})" for r in runs} <= set(texts)
         if p.name == "controller_states.png":
-            shown = {n.strip() for yl in labels for n in yl.split("[")[0].split(",")}
-            assert shown == set(runs[0].controller.state_names)  # 5 controller states, none dropped
+            assert set(drawn_names(fig)) == set(runs[0].controller.state_names)  # 5 controller states, none dropped

@@ -19,9 +19,14 @@ import numpy as np
 from idkit.reporting.style import group_by_unit, legend_outside, new_figure, save_png, true_intervals
 from idkit.reporting.units import label, run_units
 
-__all__ = ["plot_runs", "plot_result", "plot_compare", "draw_time_panel", "plot_box_envelope"]
+__all__ = ["plot_runs", "plot_result", "plot_compare", "draw_time_panel", "plot_box_envelope", "quantity"]
 
 _MAX_CONTROLLER_PANELS = 8
+
+
+def quantity(names: Sequence[str]) -> str:
+    """Y-axis quantity of a panel: the names when one or two, else ``"value"`` (the legend names the curves)."""
+    return ", ".join(names) if len(names) <= 2 else "value"
 
 
 def _fmt(v: float) -> str:
@@ -161,7 +166,7 @@ def plot_runs(results: Sequence[Any], outputs: dict[str, dict[str, np.ndarray]],
                         curves.append((n if len(results) == 1 else f"{n} ({r.label})", r.time, y))
             dashed = [(f"{n} (reference)", first.time, first.signals[n]) for n in (refs or {}).get(unit or "", [])
                       if n in first.signals]
-            violations.extend(draw_time_panel(ax, curves, unit=unit, ylabel=", ".join(names), limits=limits,
+            violations.extend(draw_time_panel(ax, curves, unit=unit, ylabel=quantity(names), limits=limits,
                                               transient=transient, dashed=dashed))
         axes[-1].set_xlabel("t [s]")
         fig.suptitle(_title(results, runs, what) + (f"\n{note}" if note else ""), fontsize=10)
@@ -253,7 +258,7 @@ def plot_result(result: Any, names: Sequence[str] | None = None, *, run: Any = N
     refs = {n for n, _ in run.controller.reference_names} if run is not None else set()
     for ax, (unit, group) in zip(axes, panels):
         draw_time_panel(ax, [(n, result.time, table[n]) for n in group if n not in refs], unit=unit,
-                        ylabel=", ".join(group), limits=lims, transient=transient,
+                        ylabel=quantity(group), limits=lims, transient=transient,
                         dashed=[(f"{n} (reference)", result.time, table[n]) for n in group if n in refs])
     axes[-1].set_xlabel("t [s]")
     who = f"{run.controller.name} on {run.plant.name}, " if run is not None else ""
