@@ -128,7 +128,10 @@ def test_entry_point_plugins(tmp_path, monkeypatch, capsys):
     dist = tmp_path / "site" / "myplants-0.1.dist-info"
     _write(dist / "METADATA", "Metadata-Version: 2.1\nName: myplants\nVersion: 0.1\n")
     _write(dist / "entry_points.txt", "[idkit.models]\nmy_first_order = myplants.pend\nmy_other = myplants.pend:other\n"
-                                      "[idkit.scenarios]\nmy_broken = myplants.nothing_here\n")
+                                      "[idkit.scenarios]\nmy_broken = myplants.nothing_here\nmy_loop = myplants.loop\n")
+    _write(pkg / "loop.py", SCENARIO)
+    _write(tmp_path / "rig" / "plant.py", FIRST_ORDER)
+    design = _write(tmp_path / "rig" / "loop.toml", 'scenario = "my_loop"\nplant = "plant.py"\n[gains]\nkp = 3.0\n')
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
     assert get_model("my_first_order").parameters["k"].nominal == 2.0
     assert get_model("my_other").parameters["k"].nominal == 5.0
@@ -139,6 +142,11 @@ def test_entry_point_plugins(tmp_path, monkeypatch, capsys):
     assert main(["models"]) == 0 and "my_first_order" in capsys.readouterr().out
     with pytest.raises(DesignError, match="entry point 'my_broken'.*does not load"):
         load_scenario("my_broken")
+    from idkit.scenario import load_design
+
+    mod, d = load_design(str(design))  # an installed scenario; its plant file relative to the design file
+    assert mod.NAME == "my_p_loop" and d.plant == str((tmp_path / "rig" / "plant.py").resolve())
+    assert main(["certify", str(design), "--out", str(tmp_path / "c.json"), "--no-lmi", "--no-box"]) == 0
 
 
 # -------------------------------------------------------------------------------------------- scenario files
