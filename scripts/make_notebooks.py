@@ -47,6 +47,7 @@ from IPython.display import Image, display
 
 import idkit
 from idkit.reporting.plots import plot_compare, plot_result
+from idkit.reporting.units import run_units
 from idkit.reporting.tables import box_table, conditions_table, metrics_table
 
 ROOT = Path.cwd().parent if Path.cwd().name == "notebooks" else Path.cwd()
@@ -123,6 +124,24 @@ for f in plot_gain_slices(mod.certification(design), cert.data["gain_set"].get("
                           n_grid=60, max_pairs=1):
     display(Image(filename=f))'''),
         md("""
+### Would other gains keep the constraint?
+
+A sweep (this notebook's choice, not the paper's): 200 gain pairs (k1, k2) drawn uniformly in
+[0.5, 8]^2 (seed 2018), each closed loop run for the full 20 s; the requirement is the paper's
+|x_i| <= 1.5 and, for tracking, max |e| <= 0.1 after the transient (20 % of the amplitude)."""),
+        code('''from idkit.reporting.study_plots import plot_mc_gains, samples_meeting_bounds
+from idkit.simulation.montecarlo import RunSpec, draw_samples, run_local, summarize
+
+samples = draw_samples(200, 2018, None, {"k1": (0.5, 8.0), "k2": (0.5, 8.0)})
+mc = run_local(RunSpec.from_file(str(DESIGN / "sun2018_blf.toml")), samples, progress=False)
+summary = summarize(mc, tracking_bounds={"e": 0.1})
+print(f"finite runs: {100 * summary['finite']:.1f} %")
+for n, c in summary["constraints"].items():
+    print(f"|{n}| <= {c['limit']}: met by {100 * c['fraction_met']:.1f} % of the samples (worst {c['worst']:.3g})")
+for n, c in summary["tracking"].items():
+    print(f"max |{n}| after the transient <= {c['bound']}: met by {100 * c['fraction_met']:.1f} % (median {c['median']:.3g})")
+plot_mc_gains(samples, samples_meeting_bounds(mc.metrics, summary), None, run_units(run), {"k1": 2.0, "k2": 2.0})'''),
+        md("""
 ## Interpretation
 
 Verdicts of [docs/reproductions.md](../docs/reproductions.md#002-sun-et-al-2018-strict-feedback-with-state-delays),
@@ -137,15 +156,17 @@ which the numbers above reproduce:
 
 The violation is therefore not a simulation artefact: the simulator is checked against an
 independent scipy method-of-steps solution (difference below 1e-6 over 20 s), and the certificate
-shows that the paper's gains do not satisfy the theorem that would have excluded it."""),
+shows that the paper's gains do not satisfy the theorem that would have excluded it.  The gain
+sweep adds a design answer: no pair in [0.5, 8]^2 keeps |x2| <= 1.5 (0 % in the printout above),
+so retuning k1, k2 alone does not rescue the constraint with this basis and reference."""),
         md("""
 ## What to try next
 
 * `idkit certify design/sun2018_blf.toml --plots out/sun_slices`: every pair of (k1, k2, gamma).
 * Raise kb2 / lower the reference amplitude until `k_b2 <= k_c2 - x*_10` holds
   (`idkit simulate design/sun2018_blf.toml --set ...`) and check whether the constraint then holds.
-* `idkit montecarlo design/sun2018_blf.toml --samples 300 --seed 1 --vary gains.k1=uniform:1:3 ...`
-  for the fraction of gains that keep |x2| <= 1.5."""),
+* Widen the sweep to kb1, kb2 and gamma (`idkit montecarlo design/sun2018_blf.toml --samples 300
+  --seed 1 --vary gains.kb2=uniform:0.5:3 ...`): the barrier widths, not k1, k2, set the constraint."""),
     ])
 
 
