@@ -166,7 +166,8 @@ so retuning k1, k2 alone does not rescue the constraint with this basis and refe
 * Raise kb2 / lower the reference amplitude until `k_b2 <= k_c2 - x*_10` holds
   (`idkit simulate design/sun2018_blf.toml --set ...`) and check whether the constraint then holds.
 * Widen the sweep to kb1, kb2 and gamma (`idkit montecarlo design/sun2018_blf.toml --samples 300
-  --seed 1 --vary gains.kb2=uniform:0.5:3 ...`): the barrier widths, not k1, k2, set the constraint."""),
+  --seed 1 --vary gains.kb2=uniform:0.5:3 ...`): whether the barrier widths, rather than k1, k2,
+  decide the constraint is untested here."""),
     ])
 
 
