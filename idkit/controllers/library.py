@@ -83,7 +83,7 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
     guess : mapping, optional
         Start values of the unknowns (default: the model's initial state, 0 for inputs).
     tol : float
-        Accepted ``||f||_inf`` relative to ``1 + ||f||`` scale of the terms.
+        Accepted ``||f||_inf``, relative to the size of the terms ``1 + max_i sum_j |df_i/dz_j| |z_j|``.
     max_iter : int
         Newton iterations.
 
@@ -122,11 +122,17 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
     rhs = ca.substitute(rhs, ca.vertcat(m.t, m.ud, m.p), ca.vertcat(0, ca.DM.zeros(m.nu), ca.DM(np.asarray(params, float))))
     F = ca.Function("trim", [zs], [rhs, ca.jacobian(rhs, zs)])
     res = math.inf
+
+    def tolerance(zv: np.ndarray) -> float:
+        # relative to the size of the terms: 1 + max_i sum_j |df_i/dz_j| |z_j|
+        Jv = np.array(F(zv)[1], float)
+        return tol * (1.0 + float(np.max(np.abs(Jv) @ np.abs(zv)))) if Jv.size else tol
+
     for _ in range(max_iter):
         fv, J = (np.array(v, float) for v in F(z))
         fv = fv.ravel()
         res = float(np.max(np.abs(fv))) if fv.size else 0.0
-        if res <= tol:
+        if res <= tolerance(z):
             break
         try:
             step = np.linalg.lstsq(J, -fv, rcond=None)[0]
@@ -144,7 +150,7 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
             break
     fv = np.array(F(z)[0], float).ravel()
     res = float(np.max(np.abs(fv))) if fv.size else 0.0
-    if not res <= tol:
+    if not (np.all(np.isfinite(z)) and res <= tolerance(z)):
         raise SolverError(f"no operating point found: ||f(x, u)|| = {res:.3g} after Newton (unknowns "
                           f"{', '.join(unknown)}); give a better operating_point.guess or other fixed values")
     vals = {**given, **dict(zip(unknown, z))}
