@@ -404,6 +404,11 @@ def plot_mc_gains(samples: Any, ok: np.ndarray, gain_box: Mapping[str, Sequence[
     ax.set_ylabel(label(names[1], units.get(names[1])) + (" (log scale)" if ax.get_yscale() == "log" else ""))
     ax.grid(True, which="both", alpha=0.25)
     legend_outside(ax)
-    what = "gains drawn uniformly from the certified box" if src is samples.gains else "plant parameter samples"
+    if src is not samples.gains:
+        what = "plant parameter samples"
+    elif box:
+        what = "gains drawn uniformly from the certified box"
+    else:
+        what = "gain samples (no certified box given)"
     ax.set_title(f"Monte Carlo samples: {what} ({len(xs)} samples)", fontsize=10)
     return fig
