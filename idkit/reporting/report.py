@@ -122,8 +122,8 @@ def figures(out_dir: str | Path, *, nominal: Any = None, mc_metrics: Mapping[str
     out_dir : path
         Folder of the PNG files.
     nominal : SimulationResult, optional
-        Nominal closed loop: ``nominal_tracking.png`` (tracked outputs and
-        references, errors, inputs, with limits and the transient).
+        Nominal closed loop, with ``run``: ``nominal_tracking.png`` (tracked
+        outputs and references, errors, inputs, with limits and the transient).
     mc_metrics : dict, optional
         Monte Carlo metrics (:func:`idkit.simulation.runner.simulate_samples` layout):
         ``mc_tracking.png`` and ``mc_constraints.png`` (histograms on axes chosen
