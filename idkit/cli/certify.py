@@ -11,7 +11,6 @@ not a certificate at all (not JSON, wrong JSON types).  The output paths
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 from pathlib import Path
