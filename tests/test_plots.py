@@ -316,3 +316,25 @@ def test_plot_runs_constrained_signal_and_overlay(tmp_path, captured):
             assert {f"u ({r.label})" for r in runs} <= set(texts)
         if p.name == "controller_states.png":
             assert set(drawn_names(fig)) == set(runs[0].controller.state_names)  # 5 controller states, none dropped
+
+
+def test_units_of_a_user_model_and_mixed_errors():
+    from types import SimpleNamespace as NS
+
+    from idkit.model import ModelBuilder
+    from idkit.reporting.units import unit_of
+
+    b = ModelBuilder("cart")
+    p = b.state("p", unit="m")
+    v = b.state("v", unit="m/s")
+    f = b.input("f", unit="N")
+    m = b.parameter("m", 2.0, lower=0.1, unit="kg")
+    b.ode("p", v)
+    b.ode("v", f / m)
+    b.output("y", p, unit="m")
+    model = b.build()
+    assert unit_of(model, "v") == "m/s" and unit_of(model, "m") == "kg" and unit_of(model, "nothing") is None
+    ctrl = NS(gains=[], states=(), reference_names=(), r=None)
+    run = NS(plant=model, controller=ctrl, errors={"e_p": p - 1.0, "e_mixed": p + v}, constraints=())
+    u = run_units(run)
+    assert u["e_p"] == "m" and "e_mixed" not in u  # an error of m and m/s has no unit: none is guessed
