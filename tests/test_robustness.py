@@ -144,7 +144,7 @@ def test_monte_carlo_workers_end_with_their_parent(tmp_path):
         import idkit.cli.main as cli
         def mc(argv):
             spec = RunSpec.from_file({str(ROOT / 'design/sun2018_blf.toml')!r}, ["simulation.t_final=20"])
-            n = 400
+            n = 6000
             s = Samples(n=n, params={{}}, gains={{"k1": np.linspace(1, 3, n)}}, rejected=0)
             run_local(spec, s, processes=2, chunk_size=2, progress=False)
             return 0
@@ -161,9 +161,11 @@ def test_monte_carlo_workers_end_with_their_parent(tmp_path):
         workers = [int(x) for x in out.split()]
     assert workers, "no worker processes started"
     time.sleep(2)
+    t_kill = time.time()
     p.send_signal(signal.SIGTERM)
-    p.communicate(timeout=60)
+    p.communicate(timeout=120)
     assert p.returncode == 143
+    assert time.time() - t_kill < 10, "the parent waited for its workers' queued chunks"
     time.sleep(1.5)
     alive = [w for w in workers if os.path.exists(f"/proc/{w}") and "zombie" not in
              Path(f"/proc/{w}/status").read_text().lower()]

@@ -445,9 +445,15 @@ def _exit_with_parent(parent: int) -> None:
 
 def _stop_workers(ex: Any) -> None:
     """Cancel what is queued and end the worker processes now (Ctrl-C, SIGTERM, an error)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown() forgets them
+    queue = getattr(ex, "_call_queue", None)
     ex.shutdown(wait=False, cancel_futures=True)
-    for proc in list((getattr(ex, "_processes", None) or {}).values()):
+    for proc in procs:
         proc.terminate()
+    if queue is not None:  # do not wait at exit to flush queued chunks into a pipe nobody reads
+        queue.cancel_join_thread()
+    for proc in procs:
+        proc.join(timeout=2)
 
 
 def _chunk_size(n: int, chunk_size: int | None, parts: int) -> int:
