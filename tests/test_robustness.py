@@ -323,3 +323,26 @@ def test_unwritable_parent_is_refused_before_work_and_outputs_are_0644(tmp_path,
     monkeypatch.setattr(os, "access", real)
     write_json_atomic(tmp_path / "r.json", {"a": 1})
     assert (tmp_path / "r.json").stat().st_mode & 0o777 == 0o666 & ~_umask()
+
+
+def test_sigterm_during_compilation_leaves_no_compiler_temporaries(tmp_path):
+    """A stand-in compiler ($CC) writes a temporary into $TMPDIR and hangs; SIGTERM must leave $TMPDIR empty."""
+    fake = tmp_path / "fake-cc"
+    fake.write_text("#!/bin/sh\necho partial > \"$TMPDIR/ccFAKE.s\"\ntouch \"$MARK\"\nsleep 60\n")
+    fake.chmod(0o755)
+    tmpdir, mark, out = tmp_path / "tmp", tmp_path / "started", tmp_path / "o"
+    tmpdir.mkdir()
+    env = {**os.environ, "CC": str(fake), "TMPDIR": str(tmpdir), "MARK": str(mark),
+           "IDKIT_CACHE": str(tmp_path / "cache")}
+    p = subprocess.Popen([PY, "-m", "idkit.cli.main", "simulate", str(ROOT / "design/sun2018_blf.toml"),
+                          "--set", "simulation.t_final=0.01", "--set", "simulation.transient=0", "--no-plots",
+                          "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not mark.exists() and time.time() - t0 < 120 and p.poll() is None:
+        time.sleep(0.05)
+    assert mark.exists(), p.stderr.read() if p.poll() is not None else "the compiler was not called"
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    assert list(tmpdir.iterdir()) == [] and not out.exists()
+    assert not [f for f in (tmp_path / "cache").iterdir() if f.suffix in (".so", ".part")]

@@ -81,6 +81,15 @@ def _usable_cache() -> Path | None:
     return d
 
 
+def _compiler_env(folder: str | Path) -> dict[str, str]:
+    """The environment of a compiler run: its own temporaries (``cc*.s``) go into ``folder``.
+
+    ``folder`` is the build's temporary directory, removed on any exit (also Ctrl-C and
+    SIGTERM, when the interrupted compiler cannot remove its files itself).
+    """
+    return {**os.environ, "TMPDIR": str(folder)}
+
+
 def _digest(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -175,7 +184,7 @@ def _cached_library(fn: ca.Function, tag: str, flags: tuple[str, ...], *, header
             return lib, True
         out = Path(tmp, "lib.so")
         proc = subprocess.run([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"], cwd=tmp,
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, env=_compiler_env(tmp))
         if proc.returncode != 0:
             return None, False
         _store_cached(out, lib)
@@ -354,7 +363,7 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
         out = Path(tmp, "lib.so")
         for extra in ((optional_flags, ()) if optional_flags else ((),)):
             proc = subprocess.run([cc, *flags, *extra, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"],
-                                  cwd=tmp, capture_output=True, text=True)
+                                  cwd=tmp, capture_output=True, text=True, env=_compiler_env(tmp))
             if proc.returncode == 0:
                 break
         else:
