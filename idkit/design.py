@@ -279,7 +279,8 @@ def parse_design(data: Mapping[str, Any], cls: type[T], *, file: str | None = No
         if msg is None:
             msg = _magnitude(values[name])
         if msg:
-            raise DesignError(msg, file=file, key=key)
+            raise DesignError(msg + ("" if name in kwargs else " (the default value: set it in the file or with --set)"),
+                              file=file, key=key)
     try:
         return cls(**kwargs)
     except (ValueError, TypeError) as exc:
