@@ -221,3 +221,12 @@ def test_zoh_allowed_when_the_model_does_not_read_the_input_rate():
         make_dataset(get_model("ehs_pump"), Log("e.csv", E["t"], cols), hold="zoh")
     ds = make_dataset(get_model("ehs_pump", input_rate=False), Log("e.csv", E["t"], cols), hold="zoh")
     assert ds.hold == "zoh"
+
+
+def test_multistart_in_parallel_is_deterministic(piezo_log):
+    m, ds = _piezo(piezo_log)
+    kw = dict(fixed={"M": 1.0, "n": 2.0, "beta": 0.2}, starts=3, agree=3, workers=2, max_iter=15)
+    a = identify(m, ds, **kw)  # no stop at the noise level (beta wrong): every start runs, two at a time
+    b = identify(m, ds, **kw)
+    assert a.solver["starts_tried"] == 3 and np.array_equal(a.values, b.values) and np.array_equal(a.x0, b.x0)
+    assert [r["cost"] for r in a.verdict["multistart"]["runs"]] == [r["cost"] for r in b.verdict["multistart"]["runs"]]

@@ -543,7 +543,7 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         qual = [prob.parts[k].ol.n >= 1000 for k in range(len(datasets))]
         if any(qual):
             for div in (64, 16, 4):
-                hs = [q.ol.n // div if ok and q.ol.n // div >= 200 else None for q, ok in zip(prob.parts, qual)]
+                hs = [q.ol.n // div if ok and q.ol.n // div >= 100 else None for q, ok in zip(prob.parts, qual)]
                 if any(h is not None for h in hs):
                     sub = _stack(model, datasets, free, fixed, subs, inits, weights, hs, compile)
                     sub.lb, sub.ub = prob.lb.copy(), prob.ub.copy()
@@ -562,14 +562,15 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
             screen = not np.array_equal(th, theta) or float(r0 @ r0) / max(r0.size, 1) >= 1e4
             if stages and screen:
                 for sub in stages:
-                    th, inf = _lm(sub, th, max_iter=min(max_iter, 15), t_start=t_start)
+                    th, inf = _lm(sub, th, max_iter=min(max_iter, 30), t_start=t_start)
                     its += inf["iterations"]
                 first = None
             th, inf = _lm(prob, th, max_iter=max_iter, t_start=t_start, first=first)
             its += inf["iterations"]
             cost = inf["cost"] if inf["status"] != "non-finite" else math.inf
             return th, {"cost": float(cost), "status": inf["status"], "iterations": its,
-                        "at_noise_level": math.isfinite(cost) and _at_noise_level(prob, inf["r"], sig0)}
+                        "at_noise_level": (inf["status"] == "converged" and math.isfinite(cost)
+                                           and _at_noise_level(prob, inf["r"], sig0))}
         except (np.linalg.LinAlgError, FloatingPointError, RuntimeError) as exc:  # a start that breaks the simulator
             return np.asarray(th0, dtype=float), {"cost": math.inf, "status": f"failed: {exc}", "iterations": 0}
 
@@ -613,14 +614,17 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
             theta, info = _lm(prob, theta, max_iter=max_iter, progress=progress, t_start=t_start)
             iters += info["iterations"]
     # declared initial-state bounds depend on the parameters: re-evaluate them at the estimate
-    p_hat = prob.params(theta)
-    lb_old, ub_old = prob.lb.copy(), prob.ub.copy()
-    prob.set_x0_bounds(p_hat)
-    if np.any(info["active"][nf:]) and not (np.allclose(lb_old, prob.lb) and np.allclose(ub_old, prob.ub)):
+    for _ in range(4):  # a state on a bound that moves with the parameters: refit until the bound settles
+        p_hat = prob.params(theta)
+        lb_old, ub_old = prob.lb.copy(), prob.ub.copy()
+        prob.set_x0_bounds(p_hat)
+        moved = not (np.allclose(lb_old, prob.lb, rtol=1e-9, atol=0) and np.allclose(ub_old, prob.ub, rtol=1e-9, atol=0))
+        on_bound = np.any((theta[nf:] <= lb_old[nf:] + 1e-12) | (theta[nf:] >= ub_old[nf:] - 1e-12)) if theta.size > nf else False
+        if not (moved and (on_bound or np.any(theta < prob.lb) or np.any(theta > prob.ub))):
+            break
         theta, info = _lm(prob, np.clip(theta, prob.lb, prob.ub), max_iter=max_iter, progress=progress,
                           t_start=t_start)
         iters += info["iterations"]
-        p_hat = prob.params(theta)
     return _result(model, datasets, prob, theta, info, free, ident, measured, sig0, sig, subs, inits, ms, iters,
                    t_start, t_check, fit_x0, allow_unidentifiable, noise)
 
@@ -707,7 +711,7 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
                     sd = math.sqrt(max(cov[j, j], 0.0))
                     e["std"] = sd
                     e["ci95"] = [float(max(x0k[i] - _Z95 * sd, x0_lo[i])), float(min(x0k[i] + _Z95 * sd, x0_hi[i]))]
-                tol = 1e-9 * max(1.0, abs(x0k[i]))
+                tol = 1e-6 * max(1.0, abs(x0k[i]))  # the bound at the estimate, after the last refit
                 if not (x0_lo[i] - tol <= x0k[i] <= x0_hi[i] + tol):
                     x0_viol.append(s if len(prob.parts) == 1 else f"{s} of {datasets[k].path}")
                 j += 1

@@ -5,8 +5,12 @@ The problem object needs ``eval(theta, with_jac) -> (r, J)``, ``lb``, ``ub``
 
 * Convergence is checked here, not taken from a flag: the Gauss-Newton
   decrement ``r'J (J'J)^+ J'r / r'r`` (the share of the residual the
-  linearised model could still remove) below ``1e-8``, or a scaled step below
-  ``1e-8`` after a decrease.
+  linearised model could still remove) below ``1e-8``, or the decrement in
+  cost units below ``1e-4 s^2`` (``s^2`` the residual variance: the
+  Gauss-Newton step is then shorter than 1 % of a standard deviation in the
+  covariance metric, i.e. statistically nothing is left to gain; this stops
+  the crawl along a poorly determined valley such as the Bouc-Wen
+  ``theta(0), x2(0)`` pair), or a scaled step below ``1e-8`` after a decrease.
 * Only finite trial steps are tried and only finite residuals accepted: a
   step whose linear solve, candidate point, residual or Jacobian is not
   finite is rejected (the damping is raised); a Jacobian that is not finite
@@ -113,7 +117,10 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
             dec = float(r @ (Js @ gn)) / max(cost, 1e-300) if Js.shape[1] else 0.0
         except np.linalg.LinAlgError:
             dec = math.inf
-        if dec < 1e-8 or (step < 1e-8 and it > 1):
+        # stationary when the Gauss-Newton step would remove less than 1e-8 of the cost, or would move the
+        # estimate by less than 1 % of a standard deviation (Mahalanobis: decrement < 1e-4 s^2)
+        s2 = cost / max(r.size - theta.size, 1)
+        if dec < 1e-8 or dec * cost < 1e-4 * s2 or (step < 1e-8 and it > 1):
             status = "converged"
             break
         A = Js.T @ Js

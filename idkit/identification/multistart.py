@@ -12,11 +12,12 @@ states start from the log (see :mod:`idkit.identification.initial`).
 
 Each start is a local fit (``local(theta0) -> (theta, summary)``).  The fits
 run in ``workers`` forked processes (the compiled simulation is inherited, not
-pickled); results arrive in completion order and the run stops once
+pickled); results are taken in start order (deterministic: the same log
+gives the same result whatever the timing) and the run stops once
 ``agree`` starts have reached the best cost found so far (same minimum:
 weighted cost within ``1e-6`` relative or ``1e-3`` absolute), or as soon as the
-best start found so far fits every output at its noise level (its summary says
-``at_noise_level``: the lack-of-fit test of :mod:`idkit.identification.verdict`
+best start found so far is stationary and fits every output at its noise level
+(its summary says ``at_noise_level``: the lack-of-fit test of :mod:`idkit.identification.verdict`
 passes, so no other minimum can fit better than the noise allows; this is what
 keeps a good start as cheap as a single fit).  The result says how many starts
 were tried and how many reached the best minimum.
@@ -150,8 +151,9 @@ def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]],
         try:
             ctx = mp.get_context("fork")
             with ctx.Pool(processes=min(workers, len(starts)), initializer=_worker_init) as pool:
-                it = pool.imap_unordered(_forked_local, [(token, k, np.asarray(th, float))
-                                                          for k, th in enumerate(starts)])
+                # results are taken in start order (the pool computes ahead): the early stop, and so the
+                # result, does not depend on which process finishes first
+                it = pool.imap(_forked_local, [(token, k, np.asarray(th, float)) for k, th in enumerate(starts)])
                 for k, theta, summ in it:
                     results[k] = (theta, summ)
                     if done():
