@@ -114,11 +114,11 @@ class Range:
         if isinstance(b, str):
             v = siblings.get(b)
             if isinstance(v, (int, float)) and not isinstance(v, bool):
-                return float(v), f"{b} = {v:g}"
+                return v, f"{b} = {v:.12g}"
             return None, b
         if b is None:
             return None, ""
-        return float(b), f"{b:g}"
+        return (b if isinstance(b, int) else float(b)), f"{b:.12g}"
 
     def describe(self, siblings: Mapping[str, Any] | None = None) -> str:
         """The range as text, e.g. ``[0, t_final = 20]``."""
@@ -146,7 +146,7 @@ class Range:
         bad = (lo is not None and (value < lo or (self.lo_open and value == lo))) or \
               (hi is not None and (value > hi or (self.hi_open and value == hi)))
         if bad:
-            return f"{value:g} is outside {self.describe(siblings)}"
+            return f"{value:.12g} is outside {self.describe(siblings)}"
         if self.steps_of is not None:
             horizon = siblings.get(self.steps_of)
             if isinstance(horizon, (int, float)) and value > 0 and horizon / value > MAX_STEPS:
@@ -276,8 +276,8 @@ def parse_design(data: Mapping[str, Any], cls: type[T], *, file: str | None = No
         key = f"{prefix}.{name}" if prefix else name
         rng = f.metadata.get("range")
         msg = rng.check(values[name], values) if isinstance(rng, Range) else None
-        if msg is None:
-            msg = _magnitude(values[name])
+        if msg is None and not (isinstance(rng, Range) and rng.lo is not None and rng.hi is not None):
+            msg = _magnitude(values[name])  # no declared two-sided range: the global limits
         if msg:
             raise DesignError(msg + ("" if name in kwargs else " (the default value: set it in the file or with --set)"),
                               file=file, key=key)

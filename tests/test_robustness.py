@@ -346,3 +346,33 @@ def test_sigterm_during_compilation_leaves_no_compiler_temporaries(tmp_path):
     assert p.returncode == 143, err
     assert list(tmpdir.iterdir()) == [] and not out.exists()
     assert not [f for f in (tmp_path / "cache").iterdir() if f.suffix in (".so", ".part")]
+
+
+def test_design_ranges_at_their_boundaries():
+    """Closed and open bounds, sibling bounds, the step rule and the global magnitude limit, at the edge."""
+    from dataclasses import dataclass
+
+    from idkit.design import MAX_STEPS, bounded, count, parse_design, positive, seed, step
+    from idkit.errors import DesignError
+
+    @dataclass(frozen=True)
+    class S:
+        t_final: float = positive(20.0, hi=1e9)
+        dt: float = step(1e-3)
+        transient: float = bounded(5.0, 0.0, "t_final")
+        n: int = count(3, 1, 10)
+        s: int = seed(0)
+        c: tuple[float, ...] = bounded((0.0,), -1.0, 1.0, min_len=1, max_len=3)
+        free: float = 1.0
+
+    ok = [{"transient": 0.0}, {"transient": 20.0}, {"t_final": 1e9, "dt": 1.0}, {"n": 1}, {"n": 10},
+          {"s": 2**63 - 1}, {"c": [-1.0, 1.0, 0.5]}, {"free": 1e15}, {"dt": 20.0}, {"dt": 20.0 / MAX_STEPS}]
+    bad = [({"transient": -1e-12}, "transient"), ({"transient": 20.000001}, "transient"), ({"t_final": 0.0}, "t_final"),
+           ({"dt": 0.0}, "dt"), ({"dt": 20.0 / MAX_STEPS / 1.01}, "dt"), ({"dt": 20.5}, "dt"), ({"n": 0}, "n"),
+           ({"n": 11}, "n"), ({"s": -1}, "s"), ({"s": 2**63}, "s"), ({"c": []}, "c"), ({"c": [0, 0, 0, 0]}, "c"),
+           ({"c": [1.5]}, "c"), ({"free": 1.0000001e15}, "free"), ({"free": 10**400}, "free"), ({"n": 2.0}, "n")]
+    for d in ok:
+        parse_design(d, S, file="f.toml", prefix="sim")
+    for d, key in bad:
+        with pytest.raises(DesignError, match=rf"key 'sim\.{key}'"):
+            parse_design(d, S, file="f.toml", prefix="sim")
