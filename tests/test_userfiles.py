@@ -511,3 +511,54 @@ def test_generic_on_a_delayed_time_varying_builtin_says_what_it_does_not_prove(t
     _write(tmp_path / "plant.py", FIRST_ORDER)
     plain = idkit.certify(_write(tmp_path / "p.toml", GENERIC), box=False, lmi=False)
     assert plain.data["extra"]["scope_limits"] == []
+
+
+def test_charpoly_and_hurwitz_minors_against_numpy():
+    from idkit.certification.conditions import FLOAT
+    from idkit.controllers.library import GainPolynomial, PolynomialOps, charpoly_coefficients, hurwitz_determinants
+
+    rng = np.random.default_rng(11)
+    stable = 0
+    for _ in range(200):
+        n = int(rng.integers(1, 6))
+        A = rng.normal(size=(n, n)) - rng.uniform(0, 2.5) * np.eye(n)
+        c = charpoly_coefficients(A.tolist(), FLOAT)
+        assert np.allclose(c, np.poly(A)[1:], rtol=1e-9, atol=1e-9)
+        hurwitz = bool(np.all(np.linalg.eigvals(A).real < 0))
+        stable += hurwitz
+        assert all(d > 0 for d in hurwitz_determinants(c)) == hurwitz
+    assert 50 < stable < 150
+    # expanded in a gain: det(sI - (A0 + g A1)) at g = 0.7 equals numpy's
+    A0, A1 = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+    from fractions import Fraction
+
+    Ap = [[GainPolynomial.constant(Fraction(A0[i, j]), 1) + GainPolynomial.variable(0, 1) * Fraction(A1[i, j])
+           for j in range(3)] for i in range(3)]
+    cp = charpoly_coefficients(Ap, PolynomialOps(1))
+    assert np.allclose([p.evaluate([0.7], FLOAT) for p in cp], np.poly(A0 + 0.7 * A1)[1:], rtol=1e-10)
+
+
+def test_generic_pid_gain_box_against_the_hand_boundary(tmp_path):
+    """PID on x' = -a x + k u (a = 1, k = 2): det = s^3 + (1 + 2 kp + 2 kd/tf) s^2/(...) ... checked by eigenvalues."""
+    import idkit
+
+    _write(tmp_path / "plant.py", FIRST_ORDER)
+    d = _write(tmp_path / "d.toml", GENERIC.replace('kind = "lqr"', 'kind = "pid"\nkp = 0.5\nki = 2.0\nkd = 0.01')
+               .replace("q = [1.0, 10.0]\n", "").replace("r = [0.1]\n", ""))
+    cert = idkit.certify(d, lmi=False)
+    gs = cert.data["gain_set"]
+    assert cert.verdict == "certified" and gs["verified"]
+    box = gs["box"]
+    a, k, tf = 1.0, 2.0, 0.01
+
+    def A(kp, ki, kd):  # states (x, I, y_f), assembled by hand
+        return np.array([[-a - k * kp - k * kd / tf, k, k * kd / tf], [-ki, 0, 0], [1 / tf, 0, -1 / tf]])
+
+    import itertools
+
+    for kp, ki, kd in itertools.product(box["kp"], box["ki"], box["kd"]):
+        assert np.all(np.linalg.eigvals(A(kp, ki, kd)).real < 0)
+    # the faces that conditions bind are where the hand loop loses stability: kp -> -(a + ...)/k, ki -> 0
+    assert box["ki"][0] > 0 and np.max(np.linalg.eigvals(A(box["kp"][0], -1e-3, box["kd"][0])).real) > 0
+    lo_kp = box["kp"][0]
+    assert np.max(np.linalg.eigvals(A(lo_kp - 0.05, box["ki"][1], box["kd"][0])).real) > -1e-9 or lo_kp < -0.45

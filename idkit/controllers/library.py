@@ -21,7 +21,7 @@ controller together) for the exact Routh-Hurwitz certificate.
 from __future__ import annotations
 
 import math
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -31,7 +31,8 @@ from idkit.controller import Controller, ControllerBuilder
 from idkit.errors import DesignError, SolverError
 from idkit.model import Model
 
-__all__ = ["tracked_signal", "trim", "lqr", "pid", "state_feedback", "closed_loop_jacobian", "reference_gain"]
+__all__ = ["tracked_signal", "trim", "lqr", "pid", "state_feedback", "closed_loop_jacobian", "reference_gain",
+           "charpoly_coefficients", "hurwitz_determinants", "GainPolynomial", "PolynomialOps"]
 
 
 def tracked_signal(plant: Model, name: str, params: Sequence[float]) -> ca.SX:
@@ -406,3 +407,179 @@ def closed_loop_jacobian(controller: Controller, params: Sequence[float], gains:
     J, Fv = fun(t, np.concatenate([np.asarray(x_op, float), np.asarray(xc_op, float)]), np.asarray(params, float),
                 np.asarray(gains, float), np.asarray(rv, float))
     return np.array(J, float), np.array(Fv, float).ravel()
+
+
+def _matmul(X: list, Y: list) -> list:
+    n, m, p = len(X), len(Y), len(Y[0])
+    out = []
+    for i in range(n):
+        row = []
+        for j in range(p):
+            acc: Any = 0
+            for k in range(m):
+                a, b = X[i][k], Y[k][j]
+                if isinstance(a, int) and a == 0 or isinstance(b, int) and b == 0:
+                    continue
+                acc = a * b if isinstance(acc, int) and acc == 0 else acc + a * b
+            row.append(acc)
+        out.append(row)
+    return out
+
+
+def charpoly_coefficients(A: list, ops: Any) -> list:
+    """Coefficients ``[c1, ..., cn]`` of ``det(sI - A) = s^n + c1 s^(n-1) + ... + cn`` (Faddeev-LeVerrier).
+
+    Works in any arithmetic of :class:`idkit.certification.conditions.Ops` (floats, balls, duals): only
+    sums, products and division by the integers ``1..n`` (taken as exact constants).
+
+    Parameters
+    ----------
+    A : list of lists
+        Square matrix (exact zeros as the int 0 are skipped).
+    ops : Ops
+        The arithmetic.
+    """
+    from fractions import Fraction
+
+    n = len(A)
+    M = [[1 if i == j else 0 for j in range(n)] for i in range(n)]
+    c = []
+    for k in range(1, n + 1):
+        AM = _matmul(A, M)
+        tr: Any = 0
+        for i in range(n):
+            tr = tr + AM[i][i]
+        ck = tr * ops.const(Fraction(-1, k))
+        c.append(ck)
+        M = [[AM[i][j] + ck if i == j else AM[i][j] for j in range(n)] for i in range(n)]
+    return c
+
+
+def _det(M: list) -> Any:
+    """Determinant by Laplace expansion along the first row (exact zeros skipped)."""
+    n = len(M)
+    if n == 1:
+        return M[0][0]
+    acc: Any = 0
+    for j in range(n):
+        a = M[0][j]
+        if isinstance(a, int) and a == 0:
+            continue
+        term = a * _det([row[:j] + row[j + 1:] for row in M[1:]])
+        acc = acc + term if j % 2 == 0 else acc - term
+    return acc
+
+
+def hurwitz_determinants(c: list) -> list:
+    """Leading principal minors ``[D1, ..., Dn]`` of the Hurwitz matrix of ``s^n + c1 s^(n-1) + ... + cn``.
+
+    The polynomial is Hurwitz iff every ``Dk > 0`` (Routh-Hurwitz); Laplace expansion, for small ``n``.
+
+    Parameters
+    ----------
+    c : list
+        ``[c1, ..., cn]`` in any arithmetic supporting ``+``, ``-``, ``*``.
+    """
+    n = len(c)
+    a = [1] + list(c)
+
+    def coef(k: int) -> Any:
+        return a[k] if 0 <= k <= n else 0
+
+    H = [[coef(2 * (j + 1) - (i + 1)) for j in range(n)] for i in range(n)]
+    return [_det([row[:k] for row in H[:k]]) for k in range(1, n + 1)]
+
+
+class GainPolynomial:
+    """A polynomial in named gains with exact rational coefficients (``{exponents: Fraction}``).
+
+    Used to expand the characteristic polynomial and the Hurwitz minors of an affine closed-loop
+    matrix ``A_0 + sum_k g_k A_k`` once, so that a condition evaluates a short sum of monomials
+    instead of the whole elimination (far less interval overestimation).
+
+    Parameters
+    ----------
+    terms : dict
+        ``{exponent tuple: coefficient}``.
+    nvars : int
+        Number of gains.
+    """
+
+    def __init__(self, terms: dict, nvars: int) -> None:
+        self.terms = {e: c for e, c in terms.items() if c != 0}
+        self.nvars = nvars
+
+    @classmethod
+    def constant(cls, c: Any, nvars: int) -> "GainPolynomial":
+        """The constant ``c`` (a Fraction or int)."""
+        from fractions import Fraction
+
+        return cls({(0,) * nvars: Fraction(c)}, nvars)
+
+    @classmethod
+    def variable(cls, k: int, nvars: int) -> "GainPolynomial":
+        """The ``k``-th gain."""
+        from fractions import Fraction
+
+        e = [0] * nvars
+        e[k] = 1
+        return cls({tuple(e): Fraction(1)}, nvars)
+
+    def _lift(self, other: Any) -> "GainPolynomial":
+        return other if isinstance(other, GainPolynomial) else GainPolynomial.constant(other, self.nvars)
+
+    def __add__(self, other: Any) -> "GainPolynomial":
+        out = dict(self.terms)
+        for e, c in self._lift(other).terms.items():
+            out[e] = out.get(e, 0) + c
+        return GainPolynomial(out, self.nvars)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> "GainPolynomial":
+        return GainPolynomial({e: -c for e, c in self.terms.items()}, self.nvars)
+
+    def __sub__(self, other: Any) -> "GainPolynomial":
+        return self + (-self._lift(other))
+
+    def __rsub__(self, other: Any) -> "GainPolynomial":
+        return self._lift(other) - self
+
+    def __mul__(self, other: Any) -> "GainPolynomial":
+        o = self._lift(other)
+        out: dict = {}
+        for e1, c1 in self.terms.items():
+            for e2, c2 in o.terms.items():
+                e = tuple(a + b for a, b in zip(e1, e2))
+                out[e] = out.get(e, 0) + c1 * c2
+        return GainPolynomial(out, self.nvars)
+
+    __rmul__ = __mul__
+
+    def evaluate(self, values: Sequence[Any], ops: Any) -> Any:
+        """The polynomial at ``values`` (one per gain) in the arithmetic ``ops``."""
+        acc: Any = 0
+        for e, c in self.terms.items():
+            term: Any = ops.const(c)
+            for v, k in zip(values, e):
+                for _ in range(k):
+                    term = term * v
+            acc = acc + term
+        return acc
+
+
+class PolynomialOps:
+    """The ``const`` of :class:`idkit.certification.conditions.Ops` for :class:`GainPolynomial` arithmetic.
+
+    Parameters
+    ----------
+    nvars : int
+        Number of gains.
+    """
+
+    def __init__(self, nvars: int) -> None:
+        self.nvars = nvars
+
+    def const(self, x: Any) -> GainPolynomial:
+        """The constant ``x``."""
+        return GainPolynomial.constant(x, self.nvars)

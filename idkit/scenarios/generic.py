@@ -157,6 +157,7 @@ class Certification:
     """What ``idkit certify`` checks besides the operating point."""
 
     corners: bool = True
+    gain_box: bool = True  # search a certified box of the PID / state-feedback gains (Routh-Hurwitz conditions)
 
 
 @dataclass(frozen=True)
@@ -523,6 +524,9 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
                                               "(integral-augmented) linearisation; K = R^-1 B^T P",
                                   closed_loop_B=s.design_B, closed_loop_K=s.K.T))
         extra["K"] = s.K.tolist()
+    conds, box_gains, note = _gain_conditions(s, p)
+    if note:
+        findings.append(note)
     iv = dict(identified) if identified is not None else (s.report.intervals if s.report is not None else {})
     iv = {k: v for k, v in iv.items() if k in model.parameters and v[0] < v[1]}
     if iv and design.certification.corners:
@@ -549,7 +553,100 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
                         f"{', '.join(use)} (each about its own equilibrium): a check at the corners, not a proof "
                         f"over the box.")
         extra["corner_parameters"] = {n: list(iv[n]) for n in use}
-    return CertificationProblem(design=NAME, point={}, conditions=[], riccati=ric, findings=findings, extra=extra)
+    point = {n: float(v) for n, v in zip(s.controller.gains.names, g)}
+    if conds and not design.certification.gain_box:
+        box_gains = ()
+        findings.append("No gain box searched (certification.gain_box = false): the Routh-Hurwitz conditions "
+                        "are proved at the design gains only.")
+    return CertificationProblem(design=NAME, point=point if conds else {}, conditions=conds, box_gains=box_gains,
+                                riccati=ric, findings=findings, extra=extra)
+
+
+_MAX_BOX_ORDER = 5   # Laplace expansion of the Hurwitz minors: fine up to 5 x 5
+
+
+def _gain_conditions(s: Setup, p: np.ndarray) -> tuple[list, tuple[str, ...], str]:
+    """Routh-Hurwitz conditions of the linearised closed loop as functions of the controller gains.
+
+    The closed-loop matrix is affine in the gains of a PID or a state feedback (the operating point
+    does not move with them), ``A_cl(g) = A_0 + sum_k g_k A_k``; checked numerically before use.  Its
+    characteristic polynomial (Faddeev-LeVerrier) and Hurwitz minors are written once against the
+    conditions' arithmetic, so the certifier proves them at the point and searches a certified box
+    of the gains (for the float-rounded matrices ``A_0, A_k``).  LQR gains are computed, not chosen:
+    no box for them.
+    """
+    from fractions import Fraction
+
+    from idkit.certification.conditions import Condition
+    from idkit.controllers.library import charpoly_coefficients, closed_loop_jacobian, hurwitz_determinants
+
+    ctrl = s.controller
+    kind = "lqr" if s.Q is not None else ("pid" if "y_filtered" in ctrl.state_names else "state_feedback")
+    if kind == "lqr":
+        return [], (), ""
+    names = ctrl.gains.names
+    g0 = ctrl.gains.nominal
+    n = s.model.nx + ctrl.nxc
+    if n > _MAX_BOX_ORDER:
+        return [], (), f"No gain box: the closed loop has order {n} > {_MAX_BOX_ORDER}."
+    pl = ctrl.plant.without_delays()
+    import casadi as ca_
+
+    rhs = ca_.substitute(ca_.substitute(pl.rhs, pl.u, ctrl.law), pl.ud, ca_.DM.zeros(pl.nu))
+    xall = ca_.vertcat(pl.x, ctrl.xc)
+    J = ca_.jacobian(ca_.vertcat(rhs, ctrl.rhs), xall)
+    rv = []
+    for _, k in ctrl.reference_names:
+        rv += [s.y_op] + [0.0] * k
+    dJ = ca_.Function("dJ", [pl.t, xall, pl.p, ctrl.g, ctrl.r], [ca_.jacobian(ca_.vec(J), ctrl.g)])
+    z = np.concatenate([s.x_op, s.xc_op])
+    D = np.array(dJ(0.0, z, p, g0, np.asarray(rv, float)), float).reshape(n, n, len(names), order="F")
+    A_at_g0, _ = closed_loop_jacobian(ctrl, p, g0, s.x_op, s.xc_op, s.y_op)
+    slopes = {nm: D[:, :, k] for k, nm in enumerate(names)}
+    A0 = A_at_g0 - sum(g0[k] * slopes[nm] for k, nm in enumerate(names))
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # affine in the gains?
+        gr = g0 * (1 + rng.uniform(-0.5, 0.5, g0.size)) + rng.uniform(-0.1, 0.1, g0.size)
+        Ar, _ = closed_loop_jacobian(ctrl, p, gr, s.x_op, s.xc_op, s.y_op)
+        pred = A0 + sum(gr[k] * slopes[nm] for k, nm in enumerate(names))
+        if not np.allclose(Ar, pred, rtol=1e-9, atol=1e-9 * (1 + np.max(np.abs(Ar)))):
+            return [], (), "No gain box: the linearised closed loop is not affine in the gains."
+    used = tuple(nm for nm in names if np.any(slopes[nm] != 0))
+    A0q = [[Fraction(float(v)) for v in row] for row in A0]
+    Sq = {nm: [[Fraction(float(v)) for v in row] for row in slopes[nm]] for nm in used}
+
+    from idkit.controllers.library import GainPolynomial, PolynomialOps
+
+    # expand once: entries A_0 + sum_k g_k A_k as polynomials in the used gains (exact rationals)
+    nv = len(used)
+    pops = PolynomialOps(nv)
+    Ap = []
+    for i in range(n):
+        row = []
+        for j in range(n):
+            e = GainPolynomial.constant(A0q[i][j], nv)
+            for k, nm in enumerate(used):
+                if Sq[nm][i][j] != 0:
+                    e = e + GainPolynomial.variable(k, nv) * Sq[nm][i][j]
+            row.append(e)
+        Ap.append(row)
+    cpoly = charpoly_coefficients(Ap, pops)
+    dpoly = hurwitz_determinants(cpoly)
+
+    def coefficient(k: int):
+        return lambda v, o: cpoly[k - 1].evaluate([v[nm] for nm in used], o)
+
+    def minor(k: int):
+        return lambda v, o: dpoly[k - 1].evaluate([v[nm] for nm in used], o)
+
+    src = ("Routh-Hurwitz of det(sI - A_cl(g)), A_cl(g) = A_0 + sum_k g_k A_k the linearised closed loop "
+           "(float-rounded A_0, A_k taken exactly)")
+    conds = [Condition(f"hurwitz.c{k}", f"c{k} > 0 (det(sI - A_cl) = s^{n} + c1 s^{n - 1} + ... + c{n})",
+                       coefficient(k), True, src, used) for k in range(1, n + 1)]
+    conds += [Condition(f"hurwitz.D{k}", f"Hurwitz minor D{k} > 0", minor(k), True, src, used)
+              for k in range(2, n)]
+    return conds, used, (f"Gain box: the Routh-Hurwitz conditions of the linearised loop in the gains "
+                         f"{', '.join(used)} (order {n}).")
 
 
 def with_params(design: Design, path: str) -> Design:
