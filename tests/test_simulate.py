@@ -348,3 +348,32 @@ def test_a_failing_compiler_falls_back_to_the_virtual_machine(monkeypatch, tmp_p
     assert res.metrics["compiled"] is False
     assert np.array_equal(res.states, ref.states)
     assert not list(tmp_path.glob("idk_driver_*.so"))
+
+
+def test_plain_python_baseline_matches_idkit():
+    # benchmarks/baselines/sun2018_rk4.py is written by hand from the paper (no CasADi, no idkit):
+    # the benchmark's Python/idkit ratio is only fair if it integrates the same scheme
+    import importlib.util
+    from pathlib import Path
+
+    from idkit.scenario import load_design
+
+    base = Path(__file__).resolve().parents[1] / "benchmarks" / "baselines"
+    spec = importlib.util.spec_from_file_location("sun2018_rk4_baseline", base / "sun2018_rk4.py")
+    plain = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plain)
+    spec = importlib.util.spec_from_file_location("cbaseline_consts", base / "cbaseline.py")
+    consts = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(consts)
+    from dataclasses import replace
+
+    mod, design = load_design("design/sun2018_blf.toml")
+    run = mod.runs(design)[0]
+    run = replace(run, t_final=3.0, transient=1.0)  # past tau2 = 2 s, so delayed reads hit the grid history
+    res = simulate_run(run)
+    n = res.states.shape[0]
+    rows, met = plain.run(n, run.dt, {**consts.SUN2018_PAR, "transient": 1.0}, consts.SUN2018_Z0)
+    rows = np.array(rows)
+    np.testing.assert_allclose(rows[:, :3], res.states, rtol=0, atol=1e-12)
+    assert abs(met["sse"] / n - res.metrics["tracking_rmse"]["e"] ** 2) < 1e-12
+    assert abs(met["emax"] - res.metrics["tracking_max_after_transient"]["e"]) < 1e-12

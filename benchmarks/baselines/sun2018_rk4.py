@@ -6,31 +6,17 @@ equations as ``sun2018_rk4.c`` (plant (34), the Section 4 tan-type BLF controlle
 states read from the grid history by cubic Hermite interpolation with the stage-1 derivatives as
 rates, history constant at the initial state with rate 0 before ``t = 0``).  Records
 ``(x1, x2, theta_hat, u, e)`` per grid point and the metrics idkit reports.
+
+Written lean, as a user timing Python would: the five Gaussian memberships unrolled, the
+constants and :mod:`math` functions bound to locals, the histories preallocated (no appends), no
+per-call lists or generators.  Same floating-point results as the straightforward loop up to
+rounding (the expressions keep the C transcription's order of operations).
 """
 from __future__ import annotations
 
 import math
 
 __all__ = ["run"]
-
-CENTRES = (-1.5, -0.75, 0.0, 0.75, 1.5)
-
-
-def _safe_sinc(x: float) -> float:
-    if abs(x) < 1e-4:
-        return 1.0 - x * x / 6.0 + x**4 / 120.0
-    return math.sin(x) / x
-
-
-def _basis_sq(x: float, w: float) -> float:
-    mu = [math.exp(-((x - c) ** 2) / (w * w)) for c in CENTRES]
-    s = sum(mu)
-    return sum((m / s) ** 2 for m in mu)
-
-
-def _blf(z: float, kb: float, k: float) -> tuple[float, float]:
-    a = math.pi * z * z / (2 * kb * kb)
-    return k * (math.pi * z / (2 * kb * kb)) * _safe_sinc(2 * a), z / math.cos(a) ** 2
 
 
 def run(n_steps: int, h: float, par: dict[str, float], z0: tuple[float, float, float]
@@ -56,76 +42,112 @@ def run(n_steps: int, h: float, par: dict[str, float], z0: tuple[float, float, f
     metrics : dict
         ``sse, emax, energy, zmax`` (as idkit accumulates them).
     """
+    exp, sin, cos, floor, pi = math.exp, math.sin, math.cos, math.floor, math.pi
     th1, th2, dA = par["theta1"], par["theta2"], par["d_amp"]
     g1, g2, kb1, kb2 = par["k1"], par["k2"], par["kb1"], par["kb2"]
     a1, a2, gam = par["a1"], par["a2"], par["gamma"]
     amp, om, w = par["amplitude"], par["omega"], par["width"]
     tau1, tau2, transient = par["tau1"], par["tau2"], par["transient"]
+    ww = w * w
+    q1, q2 = 2 * kb1 * kb1, 2 * kb2 * kb2          # 2 kb^2
+    ra1, ra2 = 2 * a1 * a1, 2 * a2 * a2            # 2 a^2
 
     def field(t: float, x1: float, x2: float, th: float, d1: float, d2: float
               ) -> tuple[float, float, float, float, float]:
-        yr = amp * math.cos(om * t)
-        P1 = _basis_sq(x1, w)
-        P2 = P1 * _basis_sq(x2, w)
+        yr = amp * cos(om * t)
+        # P'P of the normalised Gaussian basis, centres -1.5, -0.75, 0, 0.75, 1.5 (unrolled)
+        d = x1 + 1.5; m0 = exp(-d * d / ww)
+        d = x1 + 0.75; m1 = exp(-d * d / ww)
+        m2 = exp(-x1 * x1 / ww)
+        d = x1 - 0.75; m3 = exp(-d * d / ww)
+        d = x1 - 1.5; m4 = exp(-d * d / ww)
+        s = m0 + m1 + m2 + m3 + m4
+        b0, b1, b2, b3, b4 = m0 / s, m1 / s, m2 / s, m3 / s, m4 / s
+        P1 = b0 * b0 + b1 * b1 + b2 * b2 + b3 * b3 + b4 * b4
+        d = x2 + 1.5; m0 = exp(-d * d / ww)
+        d = x2 + 0.75; m1 = exp(-d * d / ww)
+        m2 = exp(-x2 * x2 / ww)
+        d = x2 - 0.75; m3 = exp(-d * d / ww)
+        d = x2 - 1.5; m4 = exp(-d * d / ww)
+        s = m0 + m1 + m2 + m3 + m4
+        b0, b1, b2, b3, b4 = m0 / s, m1 / s, m2 / s, m3 / s, m4 / s
+        P2 = P1 * (b0 * b0 + b1 * b1 + b2 * b2 + b3 * b3 + b4 * b4)
+        # BLF terms k sin(a) cos(a) / z and z / cos^2(a), a = pi z^2 / (2 kb^2), sinc safe near 0
         z1 = x1 - yr
-        s1, v1 = _blf(z1, kb1, g1)
-        alpha1 = -(s1 + th * P1 / (2 * a1 * a1) * v1 + 1.5 * v1)
-        s2, v2 = _blf(x2 - alpha1, kb2, g2)
-        u = -(s2 + th * P2 / (2 * a2 * a2) * v2 + 1.5 * v2)
-        dist = dA * math.cos(t)
-        return (x2 + th1 * x1 * x1 + math.sin(d1) + dist,
-                u + th2 * x1 * x2 - 0.2 * x1 + d2 * math.cos(d2) + dist,
-                P1 / (2 * a1 * a1) * v1 * v1 + P2 / (2 * a2 * a2) * v2 * v2 - gam * th, u, z1)
+        a = pi * z1 * z1 / q1
+        x = 2 * a
+        sc = 1.0 - x * x / 6.0 + x * x * x * x / 120.0 if abs(x) < 1e-4 else sin(x) / x
+        s1 = g1 * (pi * z1 / q1) * sc
+        c = cos(a)
+        v1 = z1 / (c * c)
+        alpha1 = -(s1 + th * P1 / ra1 * v1 + 1.5 * v1)
+        z2 = x2 - alpha1
+        a = pi * z2 * z2 / q2
+        x = 2 * a
+        sc = 1.0 - x * x / 6.0 + x * x * x * x / 120.0 if abs(x) < 1e-4 else sin(x) / x
+        s2 = g2 * (pi * z2 / q2) * sc
+        c = cos(a)
+        v2 = z2 / (c * c)
+        u = -(s2 + th * P2 / ra2 * v2 + 1.5 * v2)
+        dist = dA * cos(t)
+        return (x2 + th1 * x1 * x1 + sin(d1) + dist,
+                u + th2 * x1 * x2 - 0.2 * x1 + d2 * cos(d2) + dist,
+                P1 / ra1 * v1 * v1 + P2 / ra2 * v2 * v2 - gam * th, u, z1)
 
     pre1 = math.ceil(tau1 / h - 1e-9) + 2
     pre2 = math.ceil(tau2 / h - 1e-9) + 2
-    hist = [([z0[0]] * (pre1 + 1), [0.0] * (pre1 + 1), pre1), ([z0[1]] * (pre2 + 1), [0.0] * (pre2 + 1), pre2)]
+    v1s = [z0[0]] * (pre1 + n_steps + 1)
+    r1s = [0.0] * (pre1 + n_steps + 1)
+    v2s = [z0[1]] * (pre2 + n_steps + 1)
+    r2s = [0.0] * (pre2 + n_steps + 1)
 
-    def read(j: int, s: float) -> float:
-        vals, rates, pre = hist[j]
+    def read(vals: list[float], rates: list[float], pre: int, s: float) -> float:
         q = s / h
-        i = math.floor(q + 1e-9)
+        i = floor(q + 1e-9)
         th = q - i
-        if abs(th) < 1e-9:
-            th = 0.0
-        if th == 0.0:
-            i, th = i - 1, 1.0
-        y0, m0, y1 = vals[pre + i], rates[pre + i], vals[pre + i + 1]
-        m1 = rates[pre + i + 1] if i + 1 > 0 else 0.0
+        if -1e-9 < th < 1e-9:
+            i -= 1
+            th = 1.0
+        j = pre + i
+        m1 = rates[j + 1] if i + 1 > 0 else 0.0
         th2 = th * th
         th3 = th2 * th
-        return (2 * th3 - 3 * th2 + 1) * y0 + (th3 - 2 * th2 + th) * h * m0 + (-2 * th3 + 3 * th2) * y1 \
-            + (th3 - th2) * h * m1
+        return (2 * th3 - 3 * th2 + 1) * vals[j] + (th3 - 2 * th2 + th) * h * rates[j] \
+            + (-2 * th3 + 3 * th2) * vals[j + 1] + (th3 - th2) * h * m1
 
     x1, x2, th = z0
-    rows = []
+    rows = [None] * n_steps
     sse = emax = energy = 0.0
-    zmax = [0.0, 0.0, 0.0]
+    zm1 = zm2 = zm3 = 0.0
+    hh, h6 = h / 2, h / 6
+    t_on = transient - 1e-12
     for k in range(n_steps):
         t = k * h
-        f1 = field(t, x1, x2, th, read(0, t - tau1), read(1, t - tau2))
-        u, e = f1[3], f1[4]
-        if k == 0:
-            hist[0][1][pre1] = f1[0]
-            hist[1][1][pre2] = f1[1]
-        else:
-            hist[0][0].append(x1)
-            hist[0][1].append(f1[0])
-            hist[1][0].append(x2)
-            hist[1][1].append(f1[1])
-        t2 = t + h / 2
-        b1, b2 = read(0, t2 - tau1), read(1, t2 - tau2)
-        f2 = field(t2, x1 + h / 2 * f1[0], x2 + h / 2 * f1[1], th + h / 2 * f1[2], b1, b2)
-        f3 = field(t2, x1 + h / 2 * f2[0], x2 + h / 2 * f2[1], th + h / 2 * f2[2], b1, b2)
-        f4 = field(t + h, x1 + h * f3[0], x2 + h * f3[1], th + h * f3[2], read(0, t + h - tau1),
-                   read(1, t + h - tau2))
-        rows.append((x1, x2, th, u, e))
+        f10, f11, f12, u, e = field(t, x1, x2, th, read(v1s, r1s, pre1, t - tau1), read(v2s, r2s, pre2, t - tau2))
+        v1s[pre1 + k] = x1
+        r1s[pre1 + k] = f10
+        v2s[pre2 + k] = x2
+        r2s[pre2 + k] = f11
+        t2 = t + hh
+        b1, b2 = read(v1s, r1s, pre1, t2 - tau1), read(v2s, r2s, pre2, t2 - tau2)
+        f20, f21, f22, _, _ = field(t2, x1 + hh * f10, x2 + hh * f11, th + hh * f12, b1, b2)
+        f30, f31, f32, _, _ = field(t2, x1 + hh * f20, x2 + hh * f21, th + hh * f22, b1, b2)
+        t4 = t + h
+        f40, f41, f42, _, _ = field(t4, x1 + h * f30, x2 + h * f31, th + h * f32,
+                                    read(v1s, r1s, pre1, t4 - tau1), read(v2s, r2s, pre2, t4 - tau2))
+        rows[k] = (x1, x2, th, u, e)
         sse += e * e
-        if t >= transient - 1e-12 and abs(e) > emax:
-            emax = abs(e)
+        ae = abs(e)
+        if ae > emax and t >= t_on:
+            emax = ae
         energy += h * u * u
-        zmax = [max(zmax[0], abs(x1)), max(zmax[1], abs(x2)), max(zmax[2], abs(th))]
-        x1 += h / 6 * (f1[0] + 2 * f2[0] + 2 * f3[0] + f4[0])
-        x2 += h / 6 * (f1[1] + 2 * f2[1] + 2 * f3[1] + f4[1])
-        th += h / 6 * (f1[2] + 2 * f2[2] + 2 * f3[2] + f4[2])
-    return rows, {"sse": sse, "emax": emax, "energy": energy, "zmax": zmax}
+        if abs(x1) > zm1:
+            zm1 = abs(x1)
+        if abs(x2) > zm2:
+            zm2 = abs(x2)
+        if abs(th) > zm3:
+            zm3 = abs(th)
+        x1 += h6 * (f10 + 2 * f20 + 2 * f30 + f40)
+        x2 += h6 * (f11 + 2 * f21 + 2 * f31 + f41)
+        th += h6 * (f12 + 2 * f22 + 2 * f32 + f42)
+    return rows, {"sse": sse, "emax": emax, "energy": energy, "zmax": [zm1, zm2, zm3]}
