@@ -15,8 +15,10 @@
 2. 1,000 gain samples (k1, k2 ~ U[1, 3]) with ``simulate_samples`` (one compiled call, OpenMP
    over the samples) against the C floor ``t_C x 1000 / cores``.  Target: at most 1.5x.
 3. Per-step cost of the first run (the paper's controller) of every design file in design/,
-   horizon capped at ``--max-steps`` steps: cold compile (in a temporary cache, so no shared
-   cache is touched), the warm whole run and the cost per step.
+   horizon capped at ``--max-steps`` steps: the cold first run (a fresh interpreter with an
+   empty temporary ``IDKIT_CACHE``: nothing cached in memory or on disk, no shared cache
+   touched) and its compile time, then the fastest of 3 warm whole runs, its cost per step and
+   the compiled call's share (``integration_s``) of that same call.
 
 Run: ``.venv/bin/python benchmarks/bench_simulate.py [--samples N] [--max-steps N]``.
 The machine is shared: figures are noisy, ratios are measured in the same run.
@@ -24,7 +26,10 @@ The machine is shared: figures are noisy, ratios are measured in the same run.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -40,22 +45,54 @@ import cbaseline  # noqa: E402
 import sun2018_rk4  # noqa: E402
 
 
-def best(fn, repeat: int) -> tuple[float, object]:
-    """Smallest wall time of ``repeat`` calls, and the last result."""
-    t, _, out = timed(fn, repeat)
-    return t, out
-
-
 def timed(fn, repeat: int) -> tuple[float, float, object]:
-    """Smallest wall time and median CPU time of ``repeat`` calls, and the last result."""
-    out = None
-    ts, cs = [], []
+    """Smallest wall time of ``repeat`` calls, the median CPU time, and the result of the fastest call.
+
+    The result comes from the same call as the wall time, so figures read from it (``wall_s``,
+    ``integration_s``) belong to the same sample as the time printed beside them.
+    """
+    best_t, best_out = math.inf, None
+    cs = []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
-        ts.append(time.perf_counter() - t0)
+        t = time.perf_counter() - t0
         cs.append(time.process_time() - c0)
-    return min(ts), float(np.median(cs)), out
+        if t < best_t:
+            best_t, best_out = t, out
+    return best_t, float(np.median(cs)), best_out
+
+
+_COLD = """
+import json, sys, time
+from dataclasses import replace
+from idkit.scenario import load_design
+from idkit.simulation.runner import simulate_run
+mod, design = load_design(sys.argv[1])
+r = mod.runs(design)[0]
+steps = int(sys.argv[2])
+r = replace(r, t_final=steps * r.dt, transient=min(r.transient, steps * r.dt))
+t0 = time.perf_counter()
+res = simulate_run(r)
+print(json.dumps({"compile_s": res.metrics["compile_s"], "first_s": time.perf_counter() - t0}))
+"""
+
+
+def cold_first_run(path: Path, steps: int) -> dict[str, float]:
+    """First run of a design in a fresh interpreter with an empty disk cache (truly cold).
+
+    Parameters
+    ----------
+    path : Path
+        Design file.
+    steps : int
+        Horizon in steps.
+    """
+    with tempfile.TemporaryDirectory(prefix="idkit-cold-") as cache:
+        env = {**os.environ, "IDKIT_CACHE": cache}
+        out = subprocess.run([sys.executable, "-c", _COLD, str(path), str(steps)], env=env, check=True,
+                             capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -76,7 +113,7 @@ def main() -> None:
     n = int(round(run.t_final / run.dt))
     first = simulate_run(run)  # cold: builds and compiles the driver
     t_id, c_id, res = timed(lambda: simulate_run(run), args.repeat)
-    integ = min(simulate_run(run).metrics["integration_s"] for _ in range(args.repeat))
+    integ = res.metrics["integration_s"]  # of the fastest call, the one t_id is
     lib = cbaseline.compile_c(Path(tmp.name))
     t_c, c_c, (rec_c, met_c) = timed(lambda: cbaseline.run_c(lib, n, run.dt), args.repeat)
     t_py, c_py, (rows_py, met_py) = timed(
@@ -87,7 +124,7 @@ def main() -> None:
     print(f"sun2018, 20 s at 1 ms ({n} steps), best of {args.repeat}; cores: {cores}")
     print(f"  simulate_run, first call (driver compiled, -O2): {first.metrics['wall_s']:8.3f} s "
           f"(compile {first.metrics['compile_s']:.2f} s; cached on disk and in memory afterwards)")
-    print(f"  simulate_run, whole run (wall_s):       {t_id * 1e3:8.2f} ms  (compiled call alone {integ * 1e3:.2f} ms)")
+    print(f"  simulate_run, whole run (wall_s):       {t_id * 1e3:8.2f} ms  (its compiled call {integ * 1e3:.2f} ms)")
     print(f"  plain-C transcription (cc -O2), whole:  {t_c * 1e3:8.2f} ms")
     print(f"  plain-Python loop (floats, math):       {t_py * 1e3:8.1f} ms")
     print(f"  CasADi VM block runner (no compiler):   {vm * 1e3:8.1f} ms")
@@ -114,9 +151,11 @@ def main() -> None:
           f"{cpu / (ns * c_c):.2f} x {ns} C runs; "
           f"x2 <= 1.5 violated in {np.mean(mc['constraint_max']['x2'] > 1.5) * 100:.1f} % of samples")
 
-    print(f"\nper-step cost, first run of every design file (horizon capped at {args.max_steps} steps):")
-    print(f"  {'design':32s} {'run':>10s} {'dt':>8s} {'steps':>8s} {'compile':>8s} {'whole run':>10s} "
-          f"{'us/step':>8s} {'call us/step':>12s}")
+    print(f"\nper-step cost, first run of every design file (horizon capped at {args.max_steps} steps); "
+          f"'cold' = first call in a fresh interpreter with an empty IDKIT_CACHE (compile included), "
+          f"the other columns from the fastest of 3 warm calls (same call for all three):")
+    print(f"  {'design':32s} {'run':>10s} {'dt':>8s} {'steps':>8s} {'cold compile':>12s} {'cold 1st run':>12s} "
+          f"{'warm run':>10s} {'us/step':>8s} {'call us/step':>12s}")
     for path in sorted(Path("design").glob("*.toml")):
         if path.name.startswith("pipeline"):
             continue
@@ -124,11 +163,12 @@ def main() -> None:
         r = mod.runs(design)[0]
         steps = min(int(round(r.t_final / r.dt)), args.max_steps)
         r = replace(r, t_final=steps * r.dt, transient=min(r.transient, steps * r.dt))
-        cold = simulate_run(r)
-        tw, warm = best(lambda: simulate_run(r), 3)
+        cold = cold_first_run(path, steps)
+        simulate_run(r)  # warm this process's caches
+        tw, _, warm = timed(lambda: simulate_run(r), 3)
         ic = warm.metrics["integration_s"]
-        print(f"  {path.name:32s} {r.label:>10s} {r.dt:8.0e} {steps:8d} {cold.metrics['compile_s']:7.2f}s "
-              f"{tw * 1e3:8.1f}ms {tw / steps * 1e6:8.3f} {ic / steps * 1e6:12.3f}")
+        print(f"  {path.name:32s} {r.label:>10s} {r.dt:8.0e} {steps:8d} {cold['compile_s']:11.2f}s "
+              f"{cold['first_s']:11.2f}s {tw * 1e3:8.1f}ms {tw / steps * 1e6:8.3f} {ic / steps * 1e6:12.3f}")
     tmp.cleanup()
 
 
