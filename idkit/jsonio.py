@@ -83,6 +83,19 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
+class DuplicateKeyError(ValueError):
+    """A JSON object names the same key twice (``json`` would silently keep the last)."""
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise DuplicateKeyError(f"duplicate key {k[:60]!r} in one object (ambiguous: which one counts?)")
+        out[k] = v
+    return out
+
+
 def read_json(path: str | Path, *, what: str = "JSON file") -> Any:
     """Read a JSON file, every failure as one-line :class:`DataError` naming the file.
 
@@ -116,7 +129,9 @@ def read_json(path: str | Path, *, what: str = "JSON file") -> Any:
     except UnicodeDecodeError as exc:
         raise DataError(f"not UTF-8 text (byte {exc.start}); not a {what}", file=p) from None
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
+    except DuplicateKeyError as exc:
+        raise DataError(f"not valid JSON for idkit: {exc}", file=p) from None
     except json.JSONDecodeError as exc:
         raise DataError(f"not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})", file=p) from None
     except RecursionError:

@@ -264,7 +264,7 @@ def test_closed_loop_check_flipped(do1):
     (lambda c: c["gain_set"]["leaves"].__setitem__(0, {"path": "012"}), "path"),
     (lambda c: c.__setitem__("identified", {"M": [2.0, 1.0]}), "lo <= hi"),
     (lambda c: c["design_data"]["gains"].__setitem__("K", "ten"), "does not validate"),
-    (lambda c: c.__setitem__("scenario", "../../evil.py"), "does not run code"),
+    (lambda c: c.__setitem__("scenario", "../../evil.py"), "runs no code"),
 ])
 def test_malformed_is_bad_input(sf_ok, edit, word):
     c = copy.deepcopy(sf_ok)

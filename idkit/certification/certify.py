@@ -51,11 +51,22 @@ from idkit.certification.conditions import Condition, FLOAT, check_box, check_po
 from idkit.errors import CertificateError
 from idkit.jsonio import to_jsonable
 
-__all__ = ["certify", "verify_certificate", "verify_box", "find_box", "box_leaves", "plot_slices", "riccati_data",
-           "exact_relative_residual", "closed_loop_check", "RICCATI_RTOL",
-           "canonical_hash", "CERT_VERSION"]
+__all__ = ["certify", "verify_certificate", "verify_box", "find_box", "box_leaves", "box_faces", "face_box", "face_target", "face_note",
+           "plot_slices", "riccati_data", "exact_relative_residual", "closed_loop_check", "certificate_findings",
+           "proved_reason", "RICCATI_RTOL", "NO_BOX_FAILING", "NO_BOX_FOUND", "canonical_hash", "CERT_VERSION", "SEARCH_SPAN", "FACE_DEPTH",
+           "FACE_LEAVES", "BOX_METHOD", "BOX_NOTE", "FACE_KINDS"]
 
 CERT_VERSION = 2
+#: Largest distance of a face from the design point searched, relative to ``|gain|`` (:func:`find_box`).
+SEARCH_SPAN = 10.0
+#: Bisection depth per box gain, and piece budget, of the face checks (:func:`box_faces`).
+FACE_DEPTH, FACE_LEAVES = 12, 200
+#: ``gain_set.method`` and ``gain_set.note`` (fixed texts, compared by ``idkit verify``).
+BOX_METHOD = ("arb ball arithmetic on a bisection tiling: per piece, monotone gains fixed at their worst end "
+              "(dual-number derivative enclosures), interval evaluation over the rest")
+BOX_NOTE = "the box covers the scalar conditions; Riccati equations are certified at the point"
+#: What may bound a face of a certified box (``gain_set.faces[].bound_by``).
+FACE_KINDS = ("condition", "pull-back margin", "search limit", "box limit", "search budget")
 
 
 # ----------------------------------------------------------------------------------------------- helpers
@@ -196,12 +207,17 @@ def verify_box(conds: Sequence[Condition], point: Mapping[str, Any], box: Mappin
         stack.append(path + "1")
         stack.append(path + "0")
     leaves.sort(key=lambda r: r["path"])
-    return {"verified": True, "leaves": leaves, "reason": f"proved on {len(leaves)} pieces"}
+    return {"verified": True, "leaves": leaves, "reason": proved_reason(len(leaves))}
+
+
+def proved_reason(n: int) -> str:
+    """``"proved on 1 piece"`` / ``"proved on n pieces"``: the ``reason`` of a verified box."""
+    return f"proved on {n} piece{'' if n == 1 else 's'}"
 
 
 def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequence[str],
              limits: Mapping[str, tuple[float, float]] | None = None, *, search_depth: int = 12, search_leaves: int = 200,
-             iterations: int = 14, shrink: float = 0.005, passes: int = 2, span: float = 10.0,
+             iterations: int = 14, shrink: float = 0.005, passes: int = 2, span: float = SEARCH_SPAN,
              faces: list[dict[str, Any]] | None = None) -> Box | None:
     """Largest box around the design point found by coordinate ascent on the log-volume.
 
@@ -359,6 +375,146 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
     return make(lo, hi)
 
 
+def face_box(box: Mapping[str, Sequence[Any]], gain: str, side: str, beyond: Any) -> Box:
+    """The box ``box`` with exactly one face, the ``side`` (``"lower"``/``"upper"``) face of ``gain``, moved to ``beyond``.
+
+    Parameters
+    ----------
+    box : mapping
+        ``gain -> (lo, hi)`` (converted exactly by :class:`Fraction`).
+    gain : str
+        The gain whose face moves.
+    side : str
+        ``"lower"`` or ``"upper"``.
+    beyond : number, str or Fraction
+        The new position of that face.
+    """
+    out = {g: (Fraction(v[0]), Fraction(v[1])) for g, v in box.items()}
+    lo, hi = out[gain]
+    out[gain] = (Fraction(beyond), hi) if side == "lower" else (lo, Fraction(beyond))
+    return out
+
+
+def box_faces(conds: Sequence[Condition], point: Mapping[str, Any], box: Box, gains: Sequence[str],
+              limits: Mapping[str, tuple[float, float]] | None, search: Sequence[Mapping[str, Any]],
+              *, span: float = SEARCH_SPAN) -> list[dict[str, Any]]:
+    """What binds each face of the certified ``box``, decided on that box itself.
+
+    For each face, the box with exactly that face moved outwards to ``beyond`` (where the search
+    failed, or the search / box limit) and every other face as certified is checked with
+    :func:`verify_box` (depth ``FACE_DEPTH d``, at most ``FACE_LEAVES`` pieces).  ``bound_by`` is
+    ``"condition"`` when a condition fails there (``refuted`` with the ``witness`` box and the
+    ``piece`` on which a point provably violates it, else not provable at that depth),
+    ``"search budget"`` when the check runs out of pieces, and, when every condition is still
+    proved there, ``"search limit"`` / ``"box limit"`` (``beyond`` is the limit) or
+    ``"pull-back margin"`` (the face is held in only by the final 0.5 % pull-back).
+
+    Parameters
+    ----------
+    conds : sequence of Condition
+        Every condition of the problem.
+    point : mapping
+        The design point.
+    box : Box
+        The certified box (exact).
+    gains : sequence of str
+        The box gains (split order).
+    limits : mapping or None
+        The scenario's ``box_limits``.
+    search : sequence of mapping
+        :func:`find_box`'s face records (where each face's search stopped).
+    span : float
+        The search span of :func:`find_box`.
+
+    Returns
+    -------
+    list of dict
+        One record per face, gains in order, lower face first: ``gain, side, bound_by, condition,
+        beyond`` (exact rational text), ``refuted``, ``witness`` (``{"box", "piece"}`` or None), ``note``.
+    """
+    base = exact_point(point)
+    by = {(f["gain"], f["side"]): f for f in search}
+    out = []
+    for g in gains:
+        for side in ("lower", "upper"):
+            kind, bey = face_target(point, g, side, limits, span)
+            srec = by.get((g, side), {})
+            if srec.get("bound_by") in ("condition", "search budget") and srec.get("beyond") is not None:
+                kind, bey = "pull-back margin", Fraction(repr(float(srec["beyond"])))
+            moved = face_box(box, g, side, bey)
+            res = verify_box(conds, point, moved, list(gains), max_depth=FACE_DEPTH * len(gains),
+                             max_leaves=FACE_LEAVES, base=base)
+            rec: dict[str, Any] = {"gain": g, "side": side, "beyond": str(bey), "condition": None, "refuted": False,
+                                   "witness": None}
+            if res["verified"]:
+                rec["bound_by"] = kind
+            elif res.get("failed_condition"):
+                rec.update(bound_by="condition", condition=res["failed_condition"], refuted=bool(res.get("refuted")))
+                if rec["refuted"]:
+                    rec["witness"] = {"box": {k: [str(a), str(b)] for k, (a, b) in moved.items()},
+                                      "piece": res["failed_path"]}
+            else:
+                rec["bound_by"] = "search budget"
+            rec["note"] = face_note(rec, span)
+            out.append(rec)
+    return out
+
+
+def face_note(rec: Mapping[str, Any], span: float = SEARCH_SPAN) -> str:
+    """The sentence of a face record (:func:`box_faces`), from its ``gain, side, bound_by, condition, refuted, beyond``.
+
+    Parameters
+    ----------
+    rec : mapping
+        The face record.
+    span : float
+        The search span.
+    """
+    g, side, cid = rec["gain"], rec["side"], rec.get("condition")
+    where = f"{g} {'>=' if side == 'lower' else '<='} {float(Fraction(rec['beyond'])):.8g}"
+    kind = rec["bound_by"]
+    if kind == "condition":
+        if rec.get("refuted"):
+            return f"{cid} is violated at a point of the certified box with this face at {where}"
+        return f"{cid} is not provable on the certified box with this face at {where} (depth {FACE_DEPTH} per gain)"
+    if kind == "search limit":
+        return (f"every condition is still proved with this face at the search limit ({where}, {span:g} x |{g}| from "
+                f"the point): the set may extend further")
+    if kind == "box limit":
+        return f"every condition is still proved with this face at the scenario's box limit ({where})"
+    if kind == "pull-back margin":
+        return (f"every condition is still proved with this face at {where} (the other faces as certified): only the "
+                f"final 0.5 % pull-back holds it in")
+    return f"the check of the box with this face at {where} ran out of pieces ({FACE_LEAVES})"
+
+
+def face_target(point: Mapping[str, Any], gain: str, side: str, limits: Mapping[str, tuple[float, float]] | None,
+                span: float = SEARCH_SPAN) -> tuple[str, Fraction]:
+    """``("search limit" | "box limit", position)``: where :func:`find_box` stops a face at the latest.
+
+    Parameters
+    ----------
+    point : mapping
+        The design point.
+    gain : str
+        The box gain.
+    side : str
+        ``"lower"`` or ``"upper"``.
+    limits : mapping or None
+        The scenario's ``box_limits``.
+    span : float
+        Search span relative to ``|gain|`` (1 for a zero gain).
+    """
+    x = float(point[gain]) if not isinstance(point[gain], str) else float(Fraction(point[gain]))
+    r = abs(x) if x != 0 else 1.0
+    lim = (limits or {}).get(gain, (-math.inf, math.inf))
+    if side == "lower":
+        cap, lm = x - span * r, float(lim[0])
+        return ("box limit", Fraction(repr(lm))) if lm >= cap else ("search limit", Fraction(repr(cap)))
+    cap, lm = x + span * r, float(lim[1])
+    return ("box limit", Fraction(repr(lm))) if lm <= cap else ("search limit", Fraction(repr(cap)))
+
+
 # ----------------------------------------------------------------------------------------------- riccati
 #: Largest exact relative residual ``||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F)`` of a
 #: rounded ``P`` accepted as a solution of the Riccati equation.
@@ -483,9 +639,60 @@ def _face_sentence(faces: Sequence[Mapping[str, Any]], box: Box) -> str:
     for f in faces:
         g, side = f["gain"], f["side"]
         v = box[g][0] if side == "lower" else box[g][1]
-        what = (f"{f['condition']}" if f["bound_by"] == "condition" else f["bound_by"])
+        what = (f"{f['condition']}" + ("" if f.get("refuted") else ", not provable beyond")
+                if f["bound_by"] == "condition" else f["bound_by"])
         parts.append(f"{g} {'>=' if side == 'lower' else '<='} {float(v):.6g} ({what})")
     return "Faces of the box and what bounds them: " + "; ".join(parts) + "."
+
+
+#: ``gain_set.reason`` when no box is searched or found.
+NO_BOX_FAILING = "some condition does not hold at the design point, so no box around it"
+NO_BOX_FOUND = "no box around the design point could be proved"
+
+
+def certificate_findings(conds_out: Sequence[Mapping[str, Any]], ric_out: Sequence[Mapping[str, Any]],
+                         gain_set: Mapping[str, Any], problem_findings: Sequence[str]) -> list[str]:
+    """The ``findings`` sentences of a certificate, from its condition, Riccati and box entries.
+
+    A function of the stored entries alone, so ``idkit verify`` recomputes the sentences from
+    the (re-checked) entries and compares them.
+
+    Parameters
+    ----------
+    conds_out : sequence of mapping
+        The ``conditions`` entries.
+    ric_out : sequence of mapping
+        The ``riccati`` entries.
+    gain_set : mapping
+        The ``gain_set`` entry.
+    problem_findings : sequence of str
+        The scenario's own sentences (``CertificationProblem.findings``).
+    """
+    findings: list[str] = []
+    for d in conds_out:
+        if d["holds"] is False:
+            findings.append(f"Condition {d['id']} ({d['expression']}) fails at the design point: margin "
+                            f"{d['value']:.6g} (rigorous enclosure [{d['lower']:.6g}, {d['upper']:.6g}]).")
+        elif d["holds"] is None:
+            findings.append(f"Condition {d['id']} ({d['expression']}) could not be decided at the design point: "
+                            f"margin {d['value']:.6g}, enclosure [{d['lower']:.6g}, {d['upper']:.6g}] contains 0.")
+    for e in ric_out:
+        st, sentence = _riccati_status(e)
+        if st is not True:
+            findings.append(sentence + ".")
+        lm = e.get("lmi") or {}
+        if lm.get("feasible") and lm.get("bounds_nothing"):
+            findings.append(f"{e['equation']}: the LMI form (Riccati inequality with P > 0) is feasible, but Q is not "
+                            f"positive definite, so it bounds nothing.")
+    if gain_set.get("verified") is True:
+        found = {g: (Fraction(lo), Fraction(hi)) for g, (lo, hi) in gain_set["box_exact"].items()}
+        widths = ", ".join(f"{g} in [{float(lo):.6g}, {float(hi):.6g}]" for g, (lo, hi) in found.items())
+        n = len(gain_set["leaves"])
+        findings.append(f"Every condition holds on the box {widths} ({proved_reason(n)}; bounds rounded to 6 "
+                        f"digits here, exact in gain_set.box_exact).")
+        findings.append(_face_sentence(gain_set.get("faces") or [], found))
+    findings.extend(problem_findings)
+    return findings
 
 
 # ----------------------------------------------------------------------------------------------- certify
@@ -518,58 +725,36 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
     """
     point = dict(problem.point)
     conds_out = []
-    findings: list[str] = []
     for c in problem.conditions:
-        r = check_point(c, point)
-        d = r.to_dict()
+        d = check_point(c, point).to_dict()
         d.update({"strict": c.strict, "source": c.source})
         conds_out.append(d)
-        if r.holds is False:
-            findings.append(f"Condition {c.id} ({c.expression}) fails at the design point: margin {r.value:.6g} "
-                            f"(rigorous enclosure [{r.lower:.6g}, {r.upper:.6g}]).")
-        elif r.holds is None:
-            findings.append(f"Condition {c.id} ({c.expression}) could not be decided at the design point: margin "
-                            f"{r.value:.6g}, enclosure [{r.lower:.6g}, {r.upper:.6g}] contains 0.")
     ric_out = [_riccati_entry(rp, lmi=lmi) for rp in problem.riccati]
-    for e in ric_out:
-        st, sentence = _riccati_status(e)
-        if st is not True:
-            findings.append(sentence + ".")
-        lm = e.get("lmi") or {}
-        if lm.get("feasible") and lm.get("bounds_nothing"):
-            findings.append(f"{e['equation']}: the LMI form (Riccati inequality with P > 0) is feasible, but Q is not "
-                            f"positive definite, so it bounds nothing.")
     gain_set: dict[str, Any] = {"gains": list(problem.box_gains), "box": None, "verified": False}
     all_hold = all(c["holds"] is True for c in conds_out)
     if box and problem.box_gains:
         if not all_hold:
-            gain_set["reason"] = "some condition does not hold at the design point, so no box around it"
+            gain_set["reason"] = NO_BOX_FAILING
         else:
-            faces: list[dict[str, Any]] = []
-            found = find_box(problem.conditions, point, list(problem.box_gains), problem.box_limits, faces=faces)
+            search: list[dict[str, Any]] = []
+            found = find_box(problem.conditions, point, list(problem.box_gains), problem.box_limits, faces=search)
             if max_depth is None:
                 max_depth = 16 * len(problem.box_gains)
             if found is None:
-                gain_set["reason"] = "no box around the design point could be proved"
+                gain_set["reason"] = NO_BOX_FOUND
             else:
                 vb = verify_box(problem.conditions, point, found, list(problem.box_gains), max_depth=max_depth,
                                 max_leaves=max_leaves)
+                faces = (box_faces(problem.conditions, point, found, list(problem.box_gains), problem.box_limits,
+                                   search) if vb["verified"] else [])
                 gain_set.update({
                     "box": {g: [float(lo), float(hi)] for g, (lo, hi) in found.items()},
                     "box_exact": {g: [str(lo), str(hi)] for g, (lo, hi) in found.items()},
                     "verified": vb["verified"], "reason": vb["reason"], "split_order": list(problem.box_gains),
                     "leaves": vb["leaves"], "max_depth": max_depth,
-                    "faces": faces,
-                    "method": "arb ball arithmetic on a bisection tiling: per piece, monotone gains fixed at their "
-                              "worst end (dual-number derivative enclosures), interval evaluation over the rest",
-                    "note": "the box covers the scalar conditions; Riccati equations are certified at the point",
+                    "faces": faces, "method": BOX_METHOD, "note": BOX_NOTE,
                 })
-                if vb["verified"]:
-                    widths = ", ".join(f"{g} in [{float(lo):.6g}, {float(hi):.6g}]" for g, (lo, hi) in found.items())
-                    findings.append(f"Every condition holds on the box {widths} (proved on {len(vb['leaves'])} "
-                                    f"pieces; bounds rounded to 6 digits here, exact in gain_set.box_exact).")
-                    findings.append(_face_sentence(faces, found))
-    findings.extend(problem.findings)
+    findings = certificate_findings(conds_out, ric_out, gain_set, problem.findings)
     origin = problem.origin
     cert: dict[str, Any] = {
         "version": CERT_VERSION, "idkit_version": _idkit_version(), "design": problem.design,

@@ -37,8 +37,8 @@ from typing import Any, Mapping, Sequence
 
 from idkit.errors import DataError, DesignError
 
-__all__ = ["verify_certificate", "check_structure", "parse_rational", "MAX_NESTING", "MAX_RATIONAL_DIGITS",
-           "MAX_EXPONENT", "MAX_PIECES"]
+__all__ = ["verify_certificate", "check_structure", "parse_rational", "user_files", "MAX_NESTING",
+           "MAX_RATIONAL_DIGITS", "MAX_EXPONENT", "MAX_PIECES", "RTOL_CLAIM", "RTOL_DIAGNOSTIC", "CERT_FIELDS"]
 
 #: Deepest nesting of JSON containers accepted in a certificate.
 MAX_NESTING = 32
@@ -46,8 +46,18 @@ MAX_NESTING = 32
 MAX_RATIONAL_DIGITS = 400
 #: Largest magnitude of a decimal exponent accepted (``1e999999999`` is refused).
 MAX_EXPONENT = 400
-#: Most pieces of a gain box re-proved.
-MAX_PIECES = 100_000
+#: Most pieces of a gain box re-proved: what ``idkit certify`` can write (its ``max_leaves``).
+MAX_PIECES = 4096
+#: Relative tolerance of a stored float claim recomputed by the same code from the same exact inputs
+#: (condition values and enclosures, ``extra`` figures, exact relative residuals).
+RTOL_CLAIM = 1e-9
+#: Relative tolerance of the float solvers' diagnostics (``riccati[].solver``, ``riccati[].lmi``), which are
+#: recomputed by solving again; the exact claims do not rest on them.
+RTOL_DIAGNOSTIC = 1e-6
+#: Fields a version-2 certificate may hold (anything else is refused).
+CERT_FIELDS = ("version", "idkit_version", "design", "scenario", "design_data", "plant_parameters", "identified",
+               "verdict", "point", "conditions", "riccati", "gain_set", "findings", "extra", "plots", "integrity")
+_NOT_GIVEN: Any = object()
 _MAX_STRING = 100_000
 _MAX_NODES = 5_000_000
 _MAX_INT_BITS = 64
@@ -147,8 +157,10 @@ def parse_rational(x: Any, where: str, source: str | None = None) -> Fraction:
     if m and (m.group(1) or m.group(2)):
         if len(m.group(1) or "") + len(m.group(2) or "") > MAX_RATIONAL_DIGITS:
             raise _bad(f"{where}: decimal with more than {MAX_RATIONAL_DIGITS} digits", source)
-        if m.group(3) is not None and (len(m.group(3)) > 6 or abs(int(m.group(3))) > MAX_EXPONENT):
-            raise _bad(f"{where}: decimal exponent beyond +-{MAX_EXPONENT} ({t[:40]!r})", source)
+        if m.group(3) is not None:
+            digits = m.group(3).lstrip("+-").lstrip("0")
+            if len(digits) > 6 or (digits and int(digits) > MAX_EXPONENT):
+                raise _bad(f"{where}: decimal exponent beyond +-{MAX_EXPONENT} ({t[:40]!r})", source)
         return Fraction(t)
     raise _bad(f"{where}: not a rational number ({t[:40]!r})", source)
 
@@ -184,30 +196,140 @@ def _identified(x: Any, source: str | None) -> dict[str, tuple[float, float]] | 
     return out
 
 
-def _rebuild(cert: Mapping[str, Any], source: str | None) -> tuple[Any, Any, Any]:
-    """``(scenario module, design, problem)`` from the embedded design."""
+_PATH_KEYS = ("model", "params", "file", "scenario", "design_file", "path")
+
+
+def user_files(cert: Mapping[str, Any]) -> list[str]:
+    """The user files (code or data) a certificate's embedded design names, as ``"where = value"``.
+
+    A scenario that is not built in (a file or an installed plug-in), a generic plant model
+    that is not built in, and every string value that looks like a path (``.py``, a path
+    separator) under a key that names a file.  ``idkit verify`` rebuilds such a design only
+    from the user's own design file (``--design``), never from the certificate.
+
+    Parameters
+    ----------
+    cert : mapping
+        The parsed certificate.
+    """
+    from idkit.models import MODELS
+    from idkit.scenario import SCENARIOS
+    from idkit.userfiles import looks_like_path
+
+    out: list[str] = []
+    name = cert.get("scenario")
+    if isinstance(name, str) and name not in SCENARIOS:
+        out.append(f"scenario = {name[:80]!r}")
+    data = cert.get("design_data")
+    stack: list[tuple[Any, str]] = [(data, "design_data")]
+    while stack:
+        v, where = stack.pop()
+        if isinstance(v, dict):
+            stack.extend((x, f"{where}.{k}") for k, x in v.items())
+        elif isinstance(v, list):
+            stack.extend((x, f"{where}[{i}]") for i, x in enumerate(v))
+        elif isinstance(v, str) and v:
+            key = where.rsplit(".", 1)[-1]
+            code = where == "design_data.plant.model" and v not in MODELS
+            if code or (key in _PATH_KEYS and (looks_like_path(v) or v.endswith((".py", ".json", ".csv", ".toml")))) \
+                    or v.strip().endswith(".py") or ".py:" in v:
+                out.append(f"{where} = {v[:80]!r}")
+    return sorted(out)
+
+
+def _rebuild(cert: Mapping[str, Any], source: str | None, user: tuple[Any, Any] | None) -> tuple[Any, Any, Any]:
+    """``(scenario module, design, problem)``: from the user's design when given, else from the embedded one."""
     from idkit.design import parse_design
     from idkit.scenario import load_scenario
 
-    name = _get(cert, "scenario", str, "", source)
-    data = _get(cert, "design_data", dict, "", source)
     ident = _identified(cert.get("identified"), source)
-    from idkit.scenario import SCENARIOS
-
-    from idkit.userfiles import looks_like_path
-
-    if name not in SCENARIOS and (looks_like_path(name) or ".py" in name):
-        raise _bad(f"scenario {name!r} is a file: idkit verify does not run code named by a certificate (only "
-                   f"registered scenarios are rebuilt)", source)
     try:
-        mod = load_scenario(name)
-        design = parse_design(data, mod.Design, file=source, prefix="design_data")
+        if user is not None:  # equal to the embedded design (checked before); the user vouches for its code
+            mod, design = user
+        else:
+            name = _get(cert, "scenario", str, "", source)
+            data = _get(cert, "design_data", dict, "", source)
+            mod = load_scenario(name)
+            design = parse_design(data, mod.Design, file=source, prefix="design_data")
         if not hasattr(mod, "certification"):
-            raise DesignError(f"scenario {name!r} has no certification conditions")
+            raise DesignError(f"scenario {cert.get('scenario')!r} has no certification conditions")
         problem = mod.certification(design, identified=ident)
     except DesignError as exc:
         raise DataError(f"the embedded design does not validate: {exc}", file=source) from None
     return mod, design, problem
+
+
+def _fingerprint(problem: Any) -> Any:
+    from idkit.jsonio import to_jsonable
+
+    return to_jsonable({"point": dict(problem.point), "extra": dict(problem.extra), "findings": list(problem.findings),
+                        "riccati": [[rp.A, rp.M, rp.Q] for rp in problem.riccati],
+                        "limits": dict(problem.box_limits)})
+
+
+def _check_identified_keys(mod: Any, design: Any, problem: Any, ident: Mapping[str, Any] | None,
+                           source: str | None) -> None:
+    """Refuse identified ranges that name nothing of the design's plant and change nothing of the problem."""
+    import dataclasses
+
+    if not ident:
+        return
+    if len(ident) > 64:
+        raise _bad(f"identified names {len(ident)} parameters (at most 64)", source)
+    names: set[str] = set()
+    plant = getattr(design, "plant", None)
+    if plant is not None and dataclasses.is_dataclass(plant):
+        names |= {f.name for f in dataclasses.fields(plant)}
+        names |= set(getattr(plant, "values", None) or {})
+    if hasattr(mod, "setup"):
+        try:
+            names |= set(mod.setup(design).model.parameters.as_dict())
+        except Exception:  # noqa: BLE001 - the names are a convenience; the effect test below decides
+            pass
+    base = _fingerprint(problem)
+    for k in ident:
+        if k in names:
+            continue
+        rest = {q: v for q, v in ident.items() if q != k}
+        if _fingerprint(mod.certification(design, identified=rest or None)) == base:
+            raise _bad(f"identified.{k}: not a parameter of the design's plant and without effect on the problem",
+                       source)
+
+
+def _close(a: Any, b: Any, rel: float, where: str = "", scale: float = 0.0) -> str | None:
+    """First place where the stored ``a`` and the recomputed ``b`` differ (floats to ``rel``), else None."""
+    num = (int, float)
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{where}.{k}".lstrip(".")
+            d = _close(a[k], b[k], rel, f"{where}.{k}")
+            if d is not None:
+                return d
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return where.lstrip(".") or "(top level)"
+        flat: list[float] = []
+        stack = [b]
+        while stack:
+            v = stack.pop()
+            if isinstance(v, list):
+                stack.extend(v)
+            elif isinstance(v, num) and not isinstance(v, bool):
+                flat.append(abs(float(v)))
+        sc = max(flat, default=0.0)
+        for i, (x, y) in enumerate(zip(a, b)):
+            d = _close(x, y, rel, f"{where}[{i}]", sc)
+            if d is not None:
+                return d
+        return None
+    if isinstance(a, num) and isinstance(b, num) and not isinstance(a, bool) and not isinstance(b, bool):
+        x, y = float(a), float(b)
+        if x == y or abs(x - y) <= rel * max(abs(x), abs(y), scale):
+            return None
+        return where.lstrip(".") or "(top level)"
+    return None if (type(a) is type(b) and a == b) else (where.lstrip(".") or "(top level)")
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -230,8 +352,10 @@ def _first_difference(a: Any, b: Any, where: str = "") -> str:
     return where.lstrip(".") or "(top level)"
 
 
-def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None) -> tuple[list[str], list[Any]]:
+def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None
+                       ) -> tuple[list[str], list[Any], list[dict[str, Any]]]:
     from idkit.certification.conditions import check_point
+    from idkit.jsonio import to_jsonable
 
     problems: list[str] = []
     stored = _get(cert, "conditions", list, "", source)
@@ -250,28 +374,37 @@ def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None
         problems.append(f"the scenario's conditions {missing[:5]} are missing from the certificate")
     if extra:
         problems.append(f"the certificate lists conditions {extra[:5]} that the scenario does not have")
-    recomputed = []
+    if not missing and not extra and [c.get("id") for c in stored] != want:
+        problems.append("the conditions are not in the scenario's order")
+    recomputed, fresh_all = [], []
     for c in problem.conditions:
         r = check_point(c, problem.point)
         recomputed.append(r.holds)
+        fresh = to_jsonable(dict(r.to_dict(), strict=c.strict, source=c.source))
+        fresh_all.append(fresh)
         s = by_id.get(c.id)
         if s is None:
             continue
         if s.get("holds") is not r.holds:
             problems.append(f"condition {c.id}: stored holds = {s.get('holds')!r} but re-evaluation at the design point "
                             f"gives {r.holds!r} (enclosure [{r.lower:.6g}, {r.upper:.6g}])")
-        if s.get("strict") is not c.strict:
+        elif s.get("strict") is not c.strict:
             problems.append(f"condition {c.id}: stored strict = {s.get('strict')!r}, the scenario's is {c.strict!r}")
-        if s.get("expression") != c.expression:
+        elif s.get("expression") != c.expression:
             problems.append(f"condition {c.id}: stored expression differs from the scenario's")
-    return problems, recomputed
+        else:
+            d = _close(s, fresh, RTOL_CLAIM)
+            if d is not None:
+                problems.append(f"condition {c.id}: stored field {d!r} is {s.get(d, '(missing)')!r}, recomputed "
+                                f"{fresh.get(d, '(none)')!r} (floats compared to {RTOL_CLAIM:g} relative)")
+    return problems, recomputed, fresh_all
 
 
 def _verify_riccati(cert: Mapping[str, Any], problem: Any, source: str | None) -> tuple[list[str], list[Any]]:
-    from idkit.certification.certify import (_riccati_status, closed_loop_check, exact_relative_residual,
-                                             riccati_data)
-    from idkit.certification.exact import fmpq_matrix, hamiltonian_axis_proof, riccati_certificate
+    from idkit.certification.certify import _riccati_entry, _riccati_status, exact_relative_residual, riccati_data
+    from idkit.certification.exact import fmpq_matrix, riccati_certificate
     from idkit.errors import CertificateError
+    from idkit.jsonio import to_jsonable
 
     problems: list[str] = []
     stored = _get(cert, "riccati", list, "", source)
@@ -289,68 +422,102 @@ def _verify_riccati(cert: Mapping[str, Any], problem: Any, source: str | None) -
     statuses: list[Any] = []
     for rp in problem.riccati:
         e = by_eq.get(rp.equation)
-        Aq, Mq, Qq = riccati_data(rp)
-        n = Aq.nrows()
-        fresh: dict[str, Any] = {"equation": rp.equation, "hamiltonian_axis": hamiltonian_axis_proof(Aq, Mq, Qq),
-                                 "exact": None}
-        gcl = closed_loop_check(rp)
-        if gcl is not None:
-            fresh["gain_closed_loop"] = gcl
+        # every stored field is recomputed: the float solve (and the LMI when stored) again, the exact
+        # certificate from the stored rational P against the design's own A, M, Q
+        fresh = to_jsonable(_riccati_entry(rp, lmi=isinstance(e, dict) and "lmi" in e))
         if e is None:
             statuses.append(_riccati_status(fresh)[0])
             continue
+        Aq, Mq, Qq = riccati_data(rp)
+        n = Aq.nrows()
+        expected = dict(fresh)
+        reported: set[str] = set()
         ex = e.get("exact")
         if ex is not None:
             if not isinstance(ex, dict):
                 raise _bad(f"riccati {rp.equation}: 'exact' is not a table", source)
             P = _matrix(ex.get("P"), n, f"riccati {rp.equation}: exact.P", source)
-            margin = parse_rational((ex.get("strict_inequality") or {}).get("margin", "0")
-                                    if isinstance(ex.get("strict_inequality"), dict) else "0",
+            si = ex.get("strict_inequality")
+            margin = parse_rational(si.get("margin", "0") if isinstance(si, dict) else "0",
                                     f"riccati {rp.equation}: strict_inequality.margin", source)
             try:
-                again = riccati_certificate(Aq, Mq, Qq, fmpq_matrix(P), margin=margin)
+                again = to_jsonable(riccati_certificate(Aq, Mq, Qq, fmpq_matrix(P), margin=margin))
             except CertificateError as exc:
                 problems.append(f"{rp.equation}: the stored P cannot be checked against the design's A, M, Q ({exc})")
                 again = None
+                reported.add("exact")
             if again is not None:
-                fresh["exact"] = again
-                fresh["exact_relative_residual"] = exact_relative_residual(again)
-                if not _same(again, ex):
+                expected["exact"] = again
+                expected["exact_relative_residual"] = exact_relative_residual(again)
+                expected["P"] = [[float(Fraction(v)) for v in row] for row in again["P"]]
+                if _close(ex, again, 0.0) is not None:
                     problems.append(f"{rp.equation}: the stored exact certificate is not the one recomputed from the "
                                     f"design's A, M, Q and the stored P (first difference at "
-                                    f"'{_first_difference(ex, again)}')")
-                if e.get("positive_definite") is True and not again["P_positive_definite"]:
-                    problems.append(f"{rp.equation}: claims P > 0 but the exact check says otherwise")
-        elif e.get("P") is not None:
-            problems.append(f"{rp.equation}: a P is stored without its exact certificate")
-        if not _same(e.get("hamiltonian_axis"), fresh["hamiltonian_axis"]):
+                                    f"'{_close(ex, again, 0.0)}')")
+                    reported.add("exact")
+        elif fresh.get("exact") is not None:
+            problems.append(f"{rp.equation}: the exact certificate is missing, but solving the design's equation "
+                            f"gives a P with one")
+            reported |= {"exact", "P", "exact_relative_residual"}
+        if _close(e.get("hamiltonian_axis"), fresh["hamiltonian_axis"], 0.0) is not None:
             problems.append(f"{rp.equation}: the stored imaginary-axis proof is not the one recomputed from the design")
+            reported.add("hamiltonian_axis")
+        gcl = fresh.get("gain_closed_loop")
         if gcl is not None and e.get("gain_closed_loop") is None:
             problems.append(f"{rp.equation}: the A - B K^T check is missing (the scenario defines B and K)")
-        elif gcl is not None and not _same(e.get("gain_closed_loop"), gcl):
+            reported.add("gain_closed_loop")
+        elif gcl is not None and _close(e.get("gain_closed_loop"), gcl, RTOL_CLAIM) is not None:
             problems.append(f"{rp.equation}: the stored A - B K^T check is not the one recomputed from the design")
+            reported.add("gain_closed_loop")
         elif gcl is None and e.get("gain_closed_loop") is not None:
             problems.append(f"{rp.equation}: an A - B K^T check is stored, but the scenario defines none")
-        st, sentence = _riccati_status(fresh)
-        statuses.append(st)
+            reported.add("gain_closed_loop")
+        for k in sorted(set(e) | set(expected)):
+            if k in reported:
+                continue
+            if k not in e or k not in expected:
+                problems.append(f"{rp.equation}: field {k!r} is {'missing' if k not in e else 'not one idkit writes'}")
+                continue
+            rel = RTOL_DIAGNOSTIC if k in ("solver", "lmi", "residual", "relative_residual") else RTOL_CLAIM
+            d = _close(e[k], expected[k], rel, k)
+            if d is not None:
+                problems.append(f"{rp.equation}: stored {d!r} is not what solving the design's equation again gives "
+                                f"({'float diagnostics' if rel == RTOL_DIAGNOSTIC else 'claims'} compared to "
+                                f"{rel:g} relative)")
+        statuses.append(_riccati_status(expected)[0])
     return problems, statuses
 
 
-def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None) -> list[str]:
-    from idkit.certification.certify import _eval_box, box_leaves
-    from idkit.certification.conditions import check_box, exact_point
+_GS_FIELDS = ("gains", "box", "box_exact", "verified", "reason", "split_order", "leaves", "max_depth", "faces",
+              "method", "note")
+
+
+def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_hold: bool) -> list[str]:
+    from idkit.certification.certify import (BOX_METHOD, BOX_NOTE, NO_BOX_FAILING, _eval_box, box_leaves,
+                                             proved_reason)
+    from idkit.certification.conditions import exact_point
 
     problems: list[str] = []
     gs = _get(cert, "gain_set", dict, "", source)
-    if gs.get("verified") is not True:
-        if gs.get("verified") is not False:
-            raise _bad("gain_set.verified must be true or false", source)
-        return problems
+    unknown = sorted(set(gs) - set(_GS_FIELDS))
+    if unknown:
+        problems.append(f"gain_set has fields idkit does not write: {unknown[:5]}")
     gains = list(problem.box_gains)
     stored_gains = _get(gs, "gains", list, "gain_set.", source)
     if stored_gains != gains:
         problems.append(f"gain_set.gains {stored_gains} are not the scenario's box gains {gains}")
         return problems
+    if gs.get("verified") is not True:
+        if gs.get("verified") is not False:
+            raise _bad("gain_set.verified must be true or false", source)
+        if gs.get("box") is None:
+            # no box claimed: only the reason can be checked (certify --no-box writes none)
+            if not all_hold and gains and gs.get("reason") not in (NO_BOX_FAILING, None):
+                problems.append(f"gain_set.reason {gs.get('reason')!r} is not {NO_BOX_FAILING!r}")
+            elif "leaves" in gs or "faces" in gs:
+                problems.append("gain_set stores pieces or faces without a box")
+        return problems
+    late = ["gain_set is marked verified, but a condition does not hold at the design point"] if not all_hold else []
     order = _get(gs, "split_order", list, "gain_set.", source)
     if order != gains:
         problems.append(f"gain_set.split_order {order} is not the box gains {gains}")
@@ -366,13 +533,15 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None) -> li
         if not (isinstance(iv, list) and len(iv) == 2):
             raise _bad(f"gain_set.box_exact.{g} must be [lo, hi]", source)
         lo, hi = (parse_rational(v, f"gain_set.box_exact.{g}", source) for v in iv)
+        if max(abs(lo), abs(hi)) > Fraction(1.7976931348623157e308):
+            raise _bad(f"gain_set.box_exact.{g}: an end beyond the largest float (about 1.8e308)", source)
         bx[g] = (lo, hi)
         if not lo <= hi:
             problems.append(f"gain_set: empty interval for {g}")
         f = fl[g]
         if not (isinstance(f, list) and len(f) == 2 and f[0] == float(lo) and f[1] == float(hi)):
             problems.append(f"gain_set: float box for {g} differs from the exact box")
-        pt = Fraction(problem.point[g]) if not isinstance(problem.point[g], str) else Fraction(problem.point[g])
+        pt = Fraction(problem.point[g])
         if not lo <= pt <= hi:
             problems.append(f"gain_set: the design point {g} = {float(pt):g} is outside the box")
     leaves = _get(gs, "leaves", list, "gain_set.", source)
@@ -380,16 +549,29 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None) -> li
         problems.append("gain_set is marked verified but stores no pieces")
         return problems
     if len(leaves) > MAX_PIECES:
-        raise _bad(f"gain_set has {len(leaves)} pieces (at most {MAX_PIECES} are re-proved)", source)
-    max_len = 64 * max(1, len(gains))
+        raise _bad(f"gain_set has {len(leaves)} pieces (idkit certify writes at most {MAX_PIECES})", source)
+    max_depth = 16 * len(gains)
+    descr = late
+    if gs.get("max_depth") != max_depth or isinstance(gs.get("max_depth"), bool):
+        descr.append(f"gain_set.max_depth {gs.get('max_depth')!r} is not idkit certify's {max_depth}")
+    if gs.get("method") != BOX_METHOD:
+        descr.append("gain_set.method is not the method idkit uses")
+    if gs.get("note") != BOX_NOTE:
+        descr.append("gain_set.note is not the note idkit writes")
+    if gs.get("reason") != proved_reason(len(leaves)):
+        descr.append(f"gain_set.reason {gs.get('reason')!r} is not {proved_reason(len(leaves))!r}")
     paths = []
     for i, lf in enumerate(leaves):
         p = lf.get("path") if isinstance(lf, dict) else None
-        if not isinstance(p, str) or set(p) - {"0", "1"} or len(p) > max_len:
-            raise _bad(f"gain_set.leaves[{i}].path must be a string of 0/1 of length <= {max_len}", source)
+        if not isinstance(p, str) or set(p) - {"0", "1"} or len(p) > max_depth:
+            raise _bad(f"gain_set.leaves[{i}].path must be a string of 0/1 of length <= {max_depth}", source)
+        if sorted(lf) != ["min_lower", "min_lower_nonstrict", "path"]:
+            raise _bad(f"gain_set.leaves[{i}] must hold exactly path, min_lower, min_lower_nonstrict", source)
         paths.append(p)
     if len(set(paths)) != len(paths):
         problems.append("gain_set pieces repeat")
+    if paths != sorted(paths):
+        problems.append("gain_set pieces are not in order")
     ps = sorted(paths)
     for a, b in zip(ps, ps[1:]):
         if b.startswith(a):
@@ -400,35 +582,120 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None) -> li
     if kraft != 1 << longest:
         problems.append(f"gain_set pieces do not tile the box (Kraft sum {Fraction(kraft, 1 << longest)})")
     if problems:
-        return problems
+        return problems + descr
     base = exact_point(problem.point)
-    for p in paths:
+    for lf, p in zip(leaves, paths):
         sub = box_leaves(bx, gains, p)
-        state, _, wid = _eval_box(problem.conditions, problem.point, sub, base)
+        state, worst, wid = _eval_box(problem.conditions, problem.point, sub, base)
         if state is not True:
             problems.append(f"gain_set: condition {wid} is not proved on piece {p!r} "
                             f"({'violated at a point of it' if state is False else 'inconclusive'}; recomputed)")
             break
-    faces = gs.get("faces") or []
+        d = _close({"a": lf["min_lower"], "b": lf["min_lower_nonstrict"]},
+                   {"a": worst["strict"], "b": worst["nonstrict"]}, RTOL_CLAIM)
+        if d is not None:
+            problems.append(f"gain_set: the stored lower bounds of piece {p!r} are not the recomputed ones")
+            break
+    if problems:
+        return problems + descr
+    problems += _verify_faces(gs, problem, bx, gains, base, source)
+    return problems + descr
+
+
+def _verify_faces(gs: Mapping[str, Any], problem: Any, bx: Mapping[str, tuple[Fraction, Fraction]],
+                  gains: list[str], base: Any, source: str | None) -> list[str]:
+    """Each face: present once, its ``beyond`` outward, and the claim about the box with that face moved re-proved."""
+    from idkit.certification.certify import (FACE_DEPTH, FACE_KINDS, FACE_LEAVES, box_leaves, face_box, face_note,
+                                             face_target, verify_box)
+    from idkit.certification.conditions import check_box
+
+    faces = gs.get("faces")
+    if not isinstance(faces, list):
+        raise _bad("gain_set.faces must be a list of face records", source)
+    problems: list[str] = []
+    want = [(g, s) for g in gains for s in ("lower", "upper")]
+    got = []
+    for i, f in enumerate(faces):
+        if not isinstance(f, dict):
+            raise _bad(f"gain_set.faces[{i}] is not a table", source)
+        for k, t in (("gain", str), ("side", str), ("bound_by", str), ("beyond", str), ("note", str),
+                     ("refuted", bool)):
+            _get(f, k, t, f"gain_set.faces[{i}].", source)
+        if sorted(f) != sorted(["gain", "side", "bound_by", "beyond", "note", "refuted", "condition", "witness"]):
+            raise _bad(f"gain_set.faces[{i}] must hold exactly gain, side, bound_by, condition, beyond, refuted, "
+                       f"witness, note", source)
+        got.append((f["gain"], f["side"]))
+    if got != want:
+        miss = [f"{g} {s}" for g, s in want if (g, s) not in got]
+        problems.append(f"gain_set.faces do not record every face once, in order ({'missing: ' + ', '.join(miss[:4]) if miss else 'repeated or reordered'})")
+        return problems
     conds = {c.id: c for c in problem.conditions}
-    if isinstance(faces, list):
-        for f in faces:
-            if not isinstance(f, dict) or not isinstance(f.get("witness"), dict):
+    depth = FACE_DEPTH * len(gains)
+    for f in faces:
+        g, side, kind = f["gain"], f["side"], f["bound_by"]
+        label = f"gain_set.faces: the {side} face of {g}"
+        if kind not in FACE_KINDS:
+            problems.append(f"{label}: bound_by {kind!r} is not one of {', '.join(FACE_KINDS)}")
+            continue
+        bey = parse_rational(f["beyond"], f"gain_set.faces {g} {side} beyond", source)
+        if f["beyond"] != str(bey) or f["note"] != face_note(f):
+            problems.append(f"{label}: its beyond/note text is not what idkit writes for this record")
+            continue
+        lo, hi = bx[g]
+        if not (bey < lo if side == "lower" else bey > hi):
+            problems.append(f"{label}: beyond = {float(bey):g} does not move it outwards")
+            continue
+        lim_kind, lim = face_target(problem.point, g, side, problem.box_limits)
+        if kind in ("search limit", "box limit") and (kind != lim_kind or bey != lim):
+            problems.append(f"{label}: claims the {kind}, but that limit is the {lim_kind} at {float(lim):g}")
+            continue
+        moved = face_box(bx, g, side, bey)
+        cid = f["condition"]
+        if kind == "condition":
+            if cid not in conds:
+                problems.append(f"{label}: the binding condition {cid!r} is not one of the scenario's")
                 continue
-            cid = f.get("condition")
-            wb = f["witness"]
-            if cid not in conds or sorted(wb) != sorted(gains):
-                problems.append(f"gain_set.faces: a witness names an unknown condition or gains ({cid!r})")
+            if f["refuted"]:
+                w = f["witness"]
+                if not (isinstance(w, dict) and sorted(w) == ["box", "piece"] and isinstance(w["piece"], str)
+                        and not set(w["piece"]) - {"0", "1"} and len(w["piece"]) <= depth
+                        and isinstance(w["box"], dict) and sorted(w["box"]) == sorted(gains)):
+                    raise _bad(f"{label}: witness must be {{box, piece}} with a 0/1 piece of length <= {depth}", source)
+                wb = {k: tuple(parse_rational(v, f"{label} witness {k}", source) for v in w["box"][k])
+                      for k in gains}
+                if wb != moved:
+                    problems.append(f"{label}: the witness box is not the certified box with exactly this face moved "
+                                    f"to beyond")
+                    continue
+                if check_box(conds[cid], problem.point, box_leaves(moved, gains, w["piece"]), base).holds is not False:
+                    problems.append(f"{label}: the witness that {cid} binds it does not re-verify")
                 continue
-            sub = {g: tuple(parse_rational(v, f"gain_set.faces witness {g}", source) for v in wb[g]) for g in gains}
-            if check_box(conds[cid], problem.point, sub, base).holds is not False:
-                problems.append(f"gain_set.faces: the witness that {cid} binds the {f.get('side')} face of "
-                                f"{f.get('gain')} does not re-verify")
+            if f["witness"] is not None:
+                problems.append(f"{label}: a witness is stored for a condition only claimed not provable")
+                continue
+            res = verify_box([conds[cid]], problem.point, moved, gains, max_depth=depth, max_leaves=FACE_LEAVES,
+                             base=base)
+            if res["verified"]:
+                problems.append(f"{label}: {cid} is claimed not provable with the face moved, but it is proved there")
+            continue
+        if cid is not None or f["witness"] is not None or f["refuted"]:
+            problems.append(f"{label}: bound_by {kind!r} names a condition or a witness")
+            continue
+        res = verify_box(problem.conditions, problem.point, moved, gains, max_depth=depth, max_leaves=FACE_LEAVES,
+                         base=base)
+        if kind == "search budget":
+            if res["verified"] or res.get("failed_condition"):
+                problems.append(f"{label}: claims the search budget, but the check "
+                                f"{'proves every condition' if res['verified'] else 'fails ' + str(res['failed_condition'])} there")
+        elif not res["verified"]:
+            problems.append(f"{label}: claims {kind!r} (every condition proved with the face at {float(bey):g}), but "
+                            f"{res.get('failed_condition') or 'the check'} fails there")
     return problems
 
 
-def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = None, source: str | None = None
-                       ) -> list[str]:
+def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = None,
+                       identified: Any = _NOT_GIVEN, user_design: tuple[Any, Any] | None = None,
+                       source: str | None = None, notes: list[str] | None = None) -> list[str]:
     """Re-derive a certificate from the design embedded in it and re-prove every claim.
 
     Parameters
@@ -436,10 +703,19 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     cert : any
         The parsed JSON of ``cert.json``.
     design_data : mapping, optional
-        Canonical design data (``design_to_dict`` of a validated design) that the
-        embedded design must equal (``idkit verify --design FILE``).
+        Canonical design data (``design_to_dict`` of a validated design) that the embedded design
+        must equal (``idkit verify --design FILE``).  Compared before anything is built.
+    identified : mapping or None, optional
+        With ``design_data``: the identified ranges ``{name: (lo, hi)}`` the user gives
+        (``--params``; None for none) that the embedded ``identified`` must equal.  Not given:
+        None is assumed when ``design_data`` is given.
+    user_design : (module, design), optional
+        The user's scenario module and validated design (``load_design``) behind ``design_data``;
+        a design naming user code is rebuilt from it.
     source : str, optional
         File name for messages.
+    notes : list, optional
+        Filled with plain remarks that are not failures (identified ranges used, another idkit version).
 
     Returns
     -------
@@ -450,39 +726,99 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     ------
     DataError
         The certificate is malformed: not a JSON object, absurd sizes
-        (:func:`check_structure`, :func:`parse_rational`), wrong types, or an
-        embedded design that does not validate (exit code 2).
+        (:func:`check_structure`, :func:`parse_rational`), wrong types, an embedded design
+        that does not validate, or a design naming user files (:func:`user_files`) without the
+        user's own equal design file (exit code 2).
     """
-    from idkit.certification.certify import CERT_VERSION, canonical_hash
+    from idkit.certification.certify import CERT_VERSION, _idkit_version, canonical_hash, certificate_findings
+    from idkit.jsonio import to_jsonable
 
     if not isinstance(cert, dict):
         raise _bad("not a JSON object", source)
     check_structure(cert, source)
     version = cert.get("version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise _bad(f"field 'version' must be an integer, got {version!r}"[:120], source)
     if version != CERT_VERSION or cert.get("design_data") is None:
         return [f"certificate version {version!r} does not embed its design (needs version {CERT_VERSION}): it cannot "
                 f"be re-derived; certify the design again"]
+    if user_design is not None and design_data is None:
+        from idkit.design import design_to_dict
+
+        design_data = to_jsonable(design_to_dict(user_design[1]))
+    names = user_files(cert)
+    if names and design_data is None:
+        raise DataError(f"not verified: its design names user files ({'; '.join(names[:2])}); idkit verify runs no "
+                        f"code and reads no file a certificate names: give your own design file with --design FILE",
+                        file=source)
     problems: list[str] = []
+    ident_raw = cert.get("identified")
+    _identified(ident_raw, source)
+    if design_data is not None:
+        # compare before anything is built or imported
+        if not _same(design_data, cert["design_data"]):
+            return [f"the embedded design differs from the given design file (first difference at "
+                    f"'{_first_difference(_same_form(cert['design_data']), _same_form(design_data))}')"]
+        if user_design is not None and cert.get("scenario") != getattr(user_design[0], "NAME", None):
+            return [f"scenario {cert.get('scenario')!r} is not the given design file's "
+                    f"{getattr(user_design[0], 'NAME', None)!r}"]
+        given = None if identified is _NOT_GIVEN or identified is None else \
+            {k: [float(lo), float(hi)] for k, (lo, hi) in dict(identified).items()}
+        if not _same(given, ident_raw):
+            return [f"the certificate used identified ranges {sorted(ident_raw or {})} but "
+                    f"{'none were given (--params)' if given is None else 'the given ones are ' + str(sorted(given))}"
+                    f"{'' if given is None or sorted(given) != sorted(ident_raw or {}) else ' with other values'}: it "
+                    f"does not equal the given design"]
+    unknown = sorted(set(cert) - set(CERT_FIELDS))
+    if unknown:
+        problems.append(f"fields idkit does not write: {unknown[:5]}")
     integ = cert.get("integrity")
-    if not isinstance(integ, dict) or integ.get("sha256") != canonical_hash(cert):
+    if not isinstance(integ, dict) or integ.get("sha256") != canonical_hash(cert) or \
+            integ.get("scope") != "canonical JSON of every other field" or len(integ) != 2:
         problems.append("content hash does not match (the certificate was modified)")
     verdict = _get(cert, "verdict", str, "", source)
     _get(cert, "design", str, "", source)
-    _mod, _design, problem = _rebuild(cert, source)
-    if design_data is not None and not _same(design_data, cert["design_data"]):
-        problems.append(f"the embedded design differs from the given design file (first difference at "
-                        f"'{_first_difference(_same_form(cert['design_data']), _same_form(design_data))}')")
+    plots = cert.get("plots")
+    if plots is not None and not (isinstance(plots, list) and all(isinstance(x, str) for x in plots)):
+        raise _bad("field 'plots' must be a list of file names", source)
+    user = user_design if names else None
+    if names and user is None:
+        # design_data given and equal (same absolute paths): the files are the ones the user's design names
+        pass
+    mod, design, problem = _rebuild(cert, source, user)
+    ident = _identified(ident_raw, source)
+    _check_identified_keys(mod, design, problem, ident, source)
+    if ident and notes is not None:
+        notes.append(f"the problem used identified ranges embedded in the certificate for {', '.join(sorted(ident))} "
+                     f"(not the design file's values)")
+    iv = cert.get("idkit_version")
+    if not isinstance(iv, str):
+        raise _bad("field 'idkit_version' must be text", source)
+    if iv != _idkit_version() and notes is not None:
+        notes.append(f"made by idkit {iv[:40]}, re-verified by idkit {_idkit_version()}")
     dd = cert["design_data"]
     if not _same(cert.get("plant_parameters"), dd.get("plant") if isinstance(dd, dict) else None):
         problems.append("plant_parameters are not the embedded design's plant table")
     if cert["design"] != problem.design:
         problems.append(f"design name {cert['design']!r} is not the scenario's {problem.design!r}")
+    if problem.origin is not None and cert.get("scenario") != problem.origin.scenario:
+        problems.append(f"scenario {cert.get('scenario')!r} is not the rebuilt problem's {problem.origin.scenario!r}")
     if not _same(cert.get("point"), {k: (v if isinstance(v, str) else float(v)) for k, v in problem.point.items()}):
         problems.append("the stored design point is not the one the embedded design gives")
-    p1, holds = _verify_conditions(cert, problem, source)
+    d = _close(to_jsonable(cert.get("extra")), to_jsonable(dict(problem.extra)), RTOL_CLAIM, "extra")
+    if d is not None:
+        problems.append(f"stored {d!r} is not what the rebuilt problem gives")
+    p1, holds, fresh_conds = _verify_conditions(cert, problem, source)
     p2, statuses = _verify_riccati(cert, problem, source)
     problems += p1 + p2
-    problems += _verify_box(cert, problem, source)
+    problems += _verify_box(cert, problem, source, all(h is True for h in holds))
+    if not problems:
+        # the findings are a function of the (now re-checked) entries and the scenario's own sentences
+        want = certificate_findings(cert["conditions"], cert["riccati"], cert["gain_set"], list(problem.findings))
+        got = cert.get("findings")
+        if got != to_jsonable(want):
+            k = next((i for i, (a, b) in enumerate(zip(got or [], want)) if a != b), min(len(got or []), len(want)))
+            problems.append(f"findings differ from the sentences recomputed from the certificate (at findings[{k}])")
     states = list(holds) + list(statuses)
     if any(s is False for s in states):
         expected = "refuted"

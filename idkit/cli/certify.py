@@ -187,17 +187,28 @@ def verify_main(argv: list[str]) -> int:
     every claim is re-proved (:func:`idkit.certification.verify.verify_certificate`);
     with ``--design FILE`` the embedded design must also equal that design file.
     """
-    from idkit.certification.certify import verify_certificate
+    from idkit.certification.verify import verify_certificate
 
     ap = _Parser(prog="idkit verify", description="re-derive a certificate from its embedded design")
     ap.add_argument("cert")
     ap.add_argument("--design", default=None, metavar="FILE",
-                    help="also check that the embedded design equals this design file")
+                    help="also check that the embedded design equals this design file (needed when the design "
+                         "names a plant or scenario file: that code is then loaded as your design file names it)")
+    ap.add_argument("--params", default=None, metavar="RESULT.JSON",
+                    help="with --design: the identification result the certificate was made with (certify --params)")
     args = ap.parse_args(argv)
+    if args.params and not args.design:
+        raise DesignError("idkit verify: --params needs --design (they are compared together with the certificate)")
     cert = read_json(args.cert, what="certificate")  # unreadable or not JSON: bad input, exit 2
-    design_data = design_data_from_file(args.design) if args.design else None
+    user = None
+    if args.design:
+        from idkit.scenario import load_design
+
+        user = load_design(args.design)  # the user's own file: its code is the user's
+    identified = load_identified(args.params) if args.params else None
+    notes: list[str] = []
     try:
-        problems = verify_certificate(cert, design_data=design_data, source=args.cert)
+        problems = verify_certificate(cert, user_design=user, identified=identified, source=args.cert, notes=notes)
     except (TypeError, KeyError, AttributeError, ValueError, IndexError, OverflowError) as exc:
         # not even the shape of a certificate (wrong JSON types): bad input, exit 2
         raise DataError(f"malformed certificate ({type(exc).__name__}: {' '.join(str(exc).split())[:100]})",
@@ -208,7 +219,10 @@ def verify_main(argv: list[str]) -> int:
             print(f"  - {p}")
         return 1
     print(f"{args.cert}: certificate verifies (design {cert.get('design')}, verdict {cert.get('verdict')}; "
-          f"re-derived from the embedded design{' = ' + args.design if args.design else ''})")
+          f"re-derived from the embedded design{' = ' + args.design if args.design else ''}"
+          f"{' with ' + args.params if args.params else ''})")
+    for n in notes:
+        print(f"  note: {n}")
     return 0
 
 

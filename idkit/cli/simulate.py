@@ -26,17 +26,18 @@ import json
 import math
 import os
 import shutil
+import sys
 from dataclasses import replace
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
 from idkit.errors import DataError
 from idkit.jsonio import staged_directory, write_json_atomic
 
-__all__ = ["main", "box_corner_runs", "refined_run"]
+__all__ = ["main", "box_corner_runs", "check_gains_certificate", "refined_run"]
 
 
 def _outputs(result: Any) -> dict[str, np.ndarray]:
@@ -53,7 +54,51 @@ def _inward(lo: Fraction, hi: Fraction) -> tuple[float, float]:
     return a, b
 
 
-def box_corner_runs(run: Any, cert_path: str, design: Any) -> tuple[list[Any], dict[str, Any]]:
+def check_gains_certificate(cert_path: str, module: Any, design: Any,
+                            identified: Mapping[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+    """Read ``--gains cert.json`` and verify it for this design, before anything is built or run.
+
+    The embedded design (and identified ranges) must equal the simulated ones; the comparison
+    comes first, so no code a certificate names is ever imported (a design naming a plant file is
+    rebuilt from the user's own design).
+
+    Parameters
+    ----------
+    cert_path : str
+        The certificate.
+    module : module
+        The design's scenario module.
+    design : object
+        The validated design being simulated.
+    identified : mapping, optional
+        The identified ranges of ``--params`` (None without).
+
+    Raises
+    ------
+    DataError
+        Malformed, or it does not verify for this design, or it has no verified gain box (exit 2).
+    """
+    from idkit.certification.verify import verify_certificate
+    from idkit.jsonio import read_json
+
+    cert = read_json(cert_path, what="certificate")
+    try:
+        problems = verify_certificate(cert, user_design=(module, design), identified=identified, source=cert_path)
+    except (TypeError, KeyError, AttributeError, ValueError, IndexError, OverflowError) as exc:
+        raise DataError(f"malformed certificate ({type(exc).__name__}: {' '.join(str(exc).split())[:100]})",
+                        file=cert_path) from None
+    if problems:
+        more = f" (and {len(problems) - 1} more; run idkit verify)" if len(problems) > 1 else ""
+        raise DataError(f"the certificate does not verify for this design: {problems[0]}{more}", file=cert_path)
+    gs = cert["gain_set"]
+    if gs.get("verified") is not True or not gs.get("box_exact"):
+        raise DataError(f"the certificate has no verified gain box ({gs.get('reason', 'none')})", file=cert_path,
+                        column="gain_set")
+    return cert
+
+
+def box_corner_runs(run: Any, cert_path: str, design: Any, cert: Mapping[str, Any] | None = None
+                    ) -> tuple[list[Any], dict[str, Any]]:
     """Runs of ``run``'s controller at the corners of a certificate's verified gain box.
 
     The certificate must verify for this design: it is re-derived from its
@@ -82,19 +127,9 @@ def box_corner_runs(run: Any, cert_path: str, design: Any) -> tuple[list[Any], d
         Malformed certificate, one that does not verify for this design, or
         one without a verified gain box (exit 2).
     """
-    from idkit.certification.verify import verify_certificate
-    from idkit.design import design_to_dict
-    from idkit.jsonio import read_json, to_jsonable
-
-    cert = read_json(cert_path, what="certificate")
-    problems = verify_certificate(cert, design_data=to_jsonable(design_to_dict(design)), source=cert_path)
-    if problems:
-        more = f" (and {len(problems) - 1} more; run idkit verify)" if len(problems) > 1 else ""
-        raise DataError(f"the certificate does not verify for this design: {problems[0]}{more}", file=cert_path)
+    if cert is None:  # the design's class lives in its scenario module
+        cert = check_gains_certificate(cert_path, sys.modules[type(design).__module__], design)
     gs = cert["gain_set"]
-    if gs.get("verified") is not True or not gs.get("box_exact"):
-        raise DataError(f"the certificate has no verified gain box ({gs.get('reason', 'none')})", file=cert_path,
-                        column="gain_set")
     names = list(gs["split_order"])
     if len(names) > 12:
         raise DataError(f"gain box has {len(names)} gains: 2^{len(names)} corners is too many to run (at most 12)",
@@ -246,10 +281,15 @@ def main(argv: list[str]) -> int:
     from idkit.api import design_sets, identified_runs
 
     mod, design = load_design(args.design, design_sets(args.design, args.set, args.params))
+    cert = None
+    if args.gains:  # compare the certificate with this design before anything is built
+        from idkit.cli.certify import load_identified
+
+        cert = check_gains_certificate(args.gains, mod, design, load_identified(args.params) if args.params else None)
     runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners)
     box_info = None
     if args.gains:
-        corner_runs, box_info = box_corner_runs(runs[0], args.gains, design)
+        corner_runs, box_info = box_corner_runs(runs[0], args.gains, design, cert=cert)
         runs += corner_runs
     for run in runs:  # sized before the first one runs
         check_budget(estimate_run(run), budget, what=f"run {run.label}")
