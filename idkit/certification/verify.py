@@ -38,7 +38,7 @@ from typing import Any, Mapping, Sequence
 from idkit.errors import DataError, DesignError
 
 __all__ = ["verify_certificate", "check_structure", "parse_rational", "user_files", "MAX_NESTING",
-           "MAX_RATIONAL_DIGITS", "MAX_EXPONENT", "MAX_PIECES", "RTOL_CLAIM", "RTOL_DIAGNOSTIC", "CERT_FIELDS"]
+           "MAX_RATIONAL_DIGITS", "MAX_EXPONENT", "MAX_PIECES", "RTOL_CLAIM", "RTOL_DIAGNOSTIC", "CERT_FIELDS", "effective_identified"]
 
 #: Deepest nesting of JSON containers accepted in a certificate.
 MAX_NESTING = 32
@@ -267,33 +267,51 @@ def _fingerprint(problem: Any) -> Any:
                         "limits": dict(problem.box_limits)})
 
 
+def effective_identified(mod: Any, design: Any, identified: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    """The identified ranges that change the scenario's problem (the others are dropped).
+
+    ``idkit certify --params`` keeps only these in the certificate; ``idkit verify`` refuses a
+    certificate whose ``identified`` names any other (a range without effect claims nothing).
+
+    Parameters
+    ----------
+    mod : module
+        The scenario module.
+    design : object
+        The validated design.
+    identified : mapping or None
+        ``{name: (lo, hi)}``.
+
+    Returns
+    -------
+    dict or None
+        The entries whose removal changes the problem (None when there are none).
+    """
+    if not identified:
+        return None
+    if len(identified) > 64:
+        raise DataError(f"{len(identified)} identified parameters (at most 64 are checked for their effect)")
+    base = _fingerprint(mod.certification(design, identified=dict(identified)))
+    keep = {}
+    for k in identified:
+        rest = {q: v for q, v in identified.items() if q != k}
+        if _fingerprint(mod.certification(design, identified=rest or None)) != base:
+            keep[k] = identified[k]
+    return keep or None
+
+
 def _check_identified_keys(mod: Any, design: Any, problem: Any, ident: Mapping[str, Any] | None,
                            source: str | None) -> None:
-    """Refuse identified ranges that name nothing of the design's plant and change nothing of the problem."""
-    import dataclasses
-
+    """Refuse identified ranges that change nothing of the problem (names idkit certify would not keep)."""
     if not ident:
         return
     if len(ident) > 64:
         raise _bad(f"identified names {len(ident)} parameters (at most 64)", source)
-    names: set[str] = set()
-    plant = getattr(design, "plant", None)
-    if plant is not None and dataclasses.is_dataclass(plant):
-        names |= {f.name for f in dataclasses.fields(plant)}
-        names |= set(getattr(plant, "values", None) or {})
-    if hasattr(mod, "setup"):
-        try:
-            names |= set(mod.setup(design).model.parameters.as_dict())
-        except Exception:  # noqa: BLE001 - the names are a convenience; the effect test below decides
-            pass
-    base = _fingerprint(problem)
-    for k in ident:
-        if k in names:
-            continue
-        rest = {q: v for q, v in ident.items() if q != k}
-        if _fingerprint(mod.certification(design, identified=rest or None)) == base:
-            raise _bad(f"identified.{k}: not a parameter of the design's plant and without effect on the problem",
-                       source)
+    kept = effective_identified(mod, design, ident) or {}
+    unused = [k for k in ident if k not in kept]
+    if unused:
+        raise _bad(f"identified.{unused[0]}: a range without effect on the problem (not a parameter the scenario "
+                   f"reads); idkit certify does not write such entries", source)
 
 
 def _close(a: Any, b: Any, rel: float, where: str = "", scale: float = 0.0) -> str | None:
@@ -493,8 +511,8 @@ _GS_FIELDS = ("gains", "box", "box_exact", "verified", "reason", "split_order", 
 
 
 def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_hold: bool) -> list[str]:
-    from idkit.certification.certify import (BOX_METHOD, BOX_NOTE, NO_BOX_FAILING, _eval_box, box_leaves,
-                                             proved_reason)
+    from idkit.certification.certify import (BOX_METHOD, BOX_NOTE, NO_BOX_FAILING, NO_BOX_FOUND, _eval_box,
+                                             box_leaves, proved_reason, verify_box)
     from idkit.certification.conditions import exact_point
 
     problems: list[str] = []
@@ -512,10 +530,31 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_h
             raise _bad("gain_set.verified must be true or false", source)
         if gs.get("box") is None:
             # no box claimed: only the reason can be checked (certify --no-box writes none)
-            if not all_hold and gains and gs.get("reason") not in (NO_BOX_FAILING, None):
-                problems.append(f"gain_set.reason {gs.get('reason')!r} is not {NO_BOX_FAILING!r}")
-            elif "leaves" in gs or "faces" in gs:
-                problems.append("gain_set stores pieces or faces without a box")
+            allowed = (NO_BOX_FAILING, None) if not all_hold else (NO_BOX_FOUND, None)
+            if gs.get("reason") not in allowed or (gs.get("reason") is not None and not gains):
+                problems.append(f"gain_set.reason {gs.get('reason')!r} is not what certify writes here")
+            if sorted(gs) != sorted(["gains", "box", "verified"] + (["reason"] if "reason" in gs else [])):
+                problems.append("gain_set stores pieces, faces or texts without a box")
+            return problems
+        # a box stored as not verified: recompute its proof attempt with certify's budget
+        if not all_hold:
+            problems.append("gain_set stores a box, but a condition does not hold at the design point")
+            return problems
+        bx_raw = _get(gs, "box_exact", dict, "gain_set.", source)
+        if sorted(bx_raw) != sorted(gains):
+            return problems + ["gain_set.box_exact does not name exactly the box gains"]
+        bx0 = {}
+        for g in gains:
+            iv = bx_raw[g]
+            if not (isinstance(iv, list) and len(iv) == 2):
+                raise _bad(f"gain_set.box_exact.{g} must be [lo, hi]", source)
+            bx0[g] = tuple(parse_rational(v, f"gain_set.box_exact.{g}", source) for v in iv)
+        res = verify_box(problem.conditions, problem.point, bx0, gains, max_depth=16 * len(gains),
+                         max_leaves=MAX_PIECES)
+        if res["verified"]:
+            problems.append("gain_set.verified is false, but the stored box is proved (recomputed)")
+        elif gs.get("reason") != res["reason"] or gs.get("leaves") != [] or gs.get("faces") != []:
+            problems.append("gain_set: the reason, pieces or faces of the unverified box are not the recomputed ones")
         return problems
     late = ["gain_set is marked verified, but a condition does not hold at the design point"] if not all_hold else []
     order = _get(gs, "split_order", list, "gain_set.", source)

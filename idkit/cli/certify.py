@@ -71,7 +71,8 @@ def problem_from_design(path: str, overrides: list[str], identified: Mapping[str
         ``table.key=value`` overrides applied before validation (``--set``).
     identified : mapping or None
         Identified parameter intervals ``{name: (lo, hi)}`` (:func:`load_identified`),
-        passed to the scenario's ``certification``.
+        passed to the scenario's ``certification``; only those that change the problem are kept
+        (:func:`idkit.certification.verify.effective_identified`).
 
     Returns
     -------
@@ -85,12 +86,15 @@ def problem_from_design(path: str, overrides: list[str], identified: Mapping[str
     from idkit.design import apply_overrides, read_toml
     from idkit.scenario import design_from_data
 
+    from idkit.certification.verify import effective_identified
+
     data = apply_overrides(read_toml(path), overrides, file=path)
     mod, design = design_from_data(data, path)
     name = mod.NAME
     if not hasattr(mod, "certification"):
         raise DesignError(f"scenario {name!r} has no certification conditions", file=path, key="scenario")
-    return name, mod.certification(design, identified=identified)
+    # only the identified ranges that change the problem are used (and embedded in the certificate)
+    return name, mod.certification(design, identified=effective_identified(mod, design, identified))
 
 
 def _check_result_model(design: str, sets: list[str], params: str) -> None:
