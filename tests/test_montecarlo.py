@@ -308,3 +308,57 @@ def test_real_cluster_matches_local(sun_study, tmp_path):
                 p.kill()
                 p.wait(timeout=10)
         log.close()
+
+
+@pytest.mark.parametrize("extra,rc,match", [
+    (["--seed", "-1", "--samples", "3"], 2, "--seed must be an integer in [0, 2**63-1], got -1"),
+    (["--seed", "1", "--samples", "1000000000000"], 4, "monte carlo of 1000000000000 samples of blf needs about"),
+    (["--seed", "1", "--samples", "100000000"], 4, "over the memory budget"),
+    (["--seed", "1", "--samples", "100000", "--max-memory", "20M"], 4, "over the memory budget of 20 MiB"),
+])
+def test_montecarlo_command_refuses_bad_seed_and_oversized_requests(tmp_path, capsys, extra, rc, match):
+    # one line, the documented exit code (docs/exit_codes.md), nothing written, no sample drawn
+    from idkit.cli.main import main
+
+    out = tmp_path / "mc"
+    got = main(["montecarlo", SUN, *extra, "--t-final", "0.5", "--no-progress", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert got == rc and match in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_montecarlo_estimate_counts_the_samples_table():
+    # the per-sample part grows linearly with the samples and covers at least the samples.csv cells
+    from idkit.simulation.montecarlo import estimate_montecarlo
+
+    run = RunSpec.from_file(SUN, t_final=0.5).build()
+    a, b = estimate_montecarlo(run, 1000), estimate_montecarlo(run, 2000, extra_columns=3)
+    cols = 2 + 2 * len(run.errors) + len(run.constraints) + len(run.plant.inputs) + len(run.plant.states)
+    assert a.metrics >= 1000 * cols * (8 + 60) and b.metrics > 2 * a.metrics
+    assert a.history == b.history  # one history set per thread, not per sample
+
+
+def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
+    import socket
+    import time
+
+    pytest.importorskip("dask.distributed")
+    from idkit.cli.main import main
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "mc"
+    t0 = time.perf_counter()
+    rc = main(["montecarlo", SUN, "--samples", "3", "--seed", "1", "--t-final", "0.2", "--no-progress",
+               "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out)])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert rc == 2 and f"cannot reach scheduler tcp://127.0.0.1:{port}" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
+    assert elapsed < 25  # the short connection timeout, not dask's 30 s default and a traceback
+
+
+def test_negative_seed_is_a_design_error():
+    with pytest.raises(DesignError, match="seed"):
+        draw_samples(3, -1)

@@ -9,7 +9,9 @@ cluster with ``--scheduler ADDR``; the numbers are the same.
 
 Writes ``DIR/summary.json`` (``wall_s``, quantiles of every metric, pass rates of the
 constraints and of the ``--bound``/``--rmse-bound`` tracking bounds) and ``DIR/samples.csv``
-(each sample's inputs and metrics), with a progress bar on stderr.
+(each sample's inputs and metrics), with a progress bar on stderr.  The request is sized
+first against ``--max-memory`` (exit code 4 when over); an unreachable ``--scheduler`` is a
+one-line error after a short connection timeout.
 """
 from __future__ import annotations
 
@@ -75,13 +77,18 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+    ap.add_argument("--max-memory", default=None, metavar="SIZE",
+                    help="memory budget of the request (4G, 500M; default: half the RAM); exit code 4 when over")
     args = ap.parse_args(argv)
 
     from idkit.errors import DesignError
     from idkit.jsonio import check_output_dir, read_json, staged_directory, write_json_atomic
-    from idkit.simulation.montecarlo import (RunSpec, draw_varied, parse_vary, run_dask, run_local, summarize,
-                                             write_samples_csv)
+    from idkit.simulation.budget import check_budget, parse_size
+    from idkit.simulation.montecarlo import (RunSpec, check_seed, draw_varied, estimate_montecarlo, parse_vary,
+                                             run_dask, run_local, summarize, write_samples_csv)
 
+    check_seed(args.seed, option="--seed")
+    budget = parse_size(args.max_memory) if args.max_memory is not None else None
     if args.samples < 1:
         raise DesignError(f"--samples must be at least 1, got {args.samples}")
     if args.chunk is not None and args.chunk < 1:
@@ -117,6 +124,9 @@ def main(argv: list[str]) -> int:
         unknown = sorted(set(bd) - errors)
         if unknown:
             raise DesignError(f"{opt}: no tracking error {unknown[0]!r} (errors: {sorted(errors)})")
+    # sized before any sample is drawn (exit code 4 when over --max-memory)
+    check_budget(estimate_montecarlo(run, args.samples, threads=args.threads, extra_columns=len(vary) + len(box)),
+                 budget, what=f"monte carlo of {args.samples} samples of {run.label}")
     samples, mapping = draw_varied(args.samples, args.seed, spec, vary, box)
     compile_opt = False if args.no_compile else None
     t0 = time.perf_counter()

@@ -45,7 +45,55 @@ from idkit.scenario import Run
 __all__ = ["RunSpec", "ParameterDistribution", "Samples", "MonteCarloResult", "ProgressBar",
            "parameter_distribution", "draw_samples", "split_samples", "run_local", "run_dask", "summarize",
            "QUANTILES", "metric_quantiles", "samples_table", "write_samples_csv", "VarySpec", "parse_vary",
-           "resolve_vary", "draw_varied"]
+           "resolve_vary", "draw_varied", "estimate_montecarlo", "check_seed", "CONNECT_TIMEOUT_S"]
+
+#: Peak extra memory of writing one samples.csv cell (measured with tracemalloc: about 61 B a cell
+#: for write_csv on 200,000 x 20 cells; 96 are counted), on top of the arrays themselves.
+_SAMPLES_CSV_BYTES_PER_CELL = 96
+#: Seconds to wait for a Dask scheduler before "cannot reach scheduler".
+CONNECT_TIMEOUT_S = 5.0
+
+
+def check_seed(seed: Any, *, option: str = "seed") -> int:
+    """The seed as an int in ``[0, 2**63 - 1]``.
+
+    Raises
+    ------
+    DesignError
+        A seed that is not an integer in that range (numpy refuses negative seeds).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) <= 2**63 - 1:
+        raise DesignError(f"{option} must be an integer in [0, 2**63-1], got {seed!r}")
+    return int(seed)
+
+
+def estimate_montecarlo(run: Run, samples: int, *, threads: int = 1, extra_columns: int = 0) -> Any:
+    """Upper memory estimate of a Monte Carlo of ``samples`` runs (metrics only) and its samples.csv.
+
+    Parameters
+    ----------
+    run : Run
+        The closed loop.
+    samples : int
+        Number of samples.
+    threads : int
+        Threads of each compiled call (each holds one set of delay histories).
+    extra_columns : int
+        Sampled inputs written per sample (varied keys, certificate gains).
+
+    Returns
+    -------
+    idkit.simulation.budget.Estimate
+        :func:`~idkit.simulation.budget.estimate_run` with the text of samples.csv added to the
+        per-sample part.
+    """
+    from idkit.simulation.budget import estimate_run
+
+    est = estimate_run(run, samples=samples, chunk=max(1, int(threads)), record=False)
+    plant, ctrl = run.plant, run.controller
+    n_cols = (2 + extra_columns + 2 * len(run.errors) + len(run.constraints) + len(plant.inputs)
+              + len(plant.states) + len(ctrl.states))
+    return replace(est, metrics=est.metrics + _SAMPLES_CSV_BYTES_PER_CELL * int(samples) * n_cols)
 
 
 # ------------------------------------------------------------------------------------------------ run spec
@@ -289,7 +337,7 @@ def draw_samples(n: int, seed: int, distribution: ParameterDistribution | None =
     """
     if n < 1:
         raise DesignError(f"number of samples must be positive, got {n}")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed))
     params: dict[str, np.ndarray] = {}
     rejected = 0
     if distribution is not None and distribution.names:
@@ -526,7 +574,8 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
 
 def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_size: int | None = None,
              n_workers: int = 2, processes: bool = True, progress: bool = True, compile: bool | None = None,
-             threads: int = 1, stream: TextIO | None = None) -> MonteCarloResult:
+             threads: int = 1, stream: TextIO | None = None,
+             connect_timeout: float = CONNECT_TIMEOUT_S) -> MonteCarloResult:
     """Run the samples as chunks on a :mod:`dask.distributed` cluster.
 
     Parameters
@@ -549,11 +598,16 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
         As in :func:`idkit.simulation.runner.simulate_run` (each worker compiles once, cached).
     threads : int
         Threads of each mapped call on a worker.
+    stream : TextIO, optional
+        Where the progress bar goes (stderr).
+    connect_timeout : float
+        Seconds to wait for the scheduler at ``scheduler`` (an address).
 
     Raises
     ------
     DesignError
-        When ``dask.distributed`` is not installed.
+        When ``dask.distributed`` is not installed, or the scheduler cannot be reached within
+        ``connect_timeout``.
     """
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -569,7 +623,11 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
         client = Client(cluster)
         owned = [client, cluster]
     elif isinstance(scheduler, str):
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=connect_timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise DesignError(f"cannot reach scheduler {scheduler} within {connect_timeout:g} s "
+                              f"({type(exc).__name__})") from None
         owned = [client]
     else:
         client = scheduler
@@ -938,6 +996,7 @@ def draw_varied(n: int, seed: int, spec: RunSpec, vary: Sequence[VarySpec],
     """
     if n < 1:
         raise DesignError(f"number of samples must be positive, got {n}")
+    check_seed(seed)
     keys = [v.key for v in vary]
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:
