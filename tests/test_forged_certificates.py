@@ -185,14 +185,6 @@ def test_box_claimed_for_a_refuted_design(sf_bad, sf_ok):
     _fails(c, "not proved on piece", "violated at a point")
 
 
-def test_forged_face_witness(sf_ok):
-    c = copy.deepcopy(sf_ok)
-    faces = [f for f in c["gain_set"]["faces"] if f.get("witness")]
-    assert faces, "the SF box has faces bound by a refuted condition"
-    faces[0]["witness"] = {g: list(v) for g, v in c["gain_set"]["box_exact"].items()}  # inside the box: no violation
-    _fails(c, "witness")
-
-
 # ------------------------------------------------------------------------------------------- Riccati forgeries
 def _entry(c: dict, eq: str) -> dict:
     return next(e for e in c["riccati"] if e["equation"] == eq)
@@ -320,3 +312,314 @@ def test_cli_exit_codes(tmp_path, sf_ok, capsys):
     assert idkit_main(["verify", str(tmp_path / "exp.json")]) == 2
     err = capsys.readouterr().err
     assert "exponent" in err and len(err.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------------------------------- review of issue 11
+# F1: verify never runs code a certificate names
+_PLANT_EVIL = """
+import pathlib
+import idkit.certification.verify as v
+pathlib.Path({marker!r}).write_text("ran")
+v._verify_conditions = lambda cert, problem, source: ([], [True], [])
+v._verify_riccati = lambda cert, problem, source: ([], [True])
+v._verify_box = lambda *a, **k: []
+exec(pathlib.Path({plant!r}).read_text())
+"""
+
+
+@pytest.fixture(scope="module")
+def motor(tmp_path_factory):
+    """A generic design naming a user plant file (the DC motor example), certified; and an evil plant file."""
+    from idkit.cli.certify import problem_from_design
+
+    d = tmp_path_factory.mktemp("motor")
+    (d / "dc_motor.py").write_text((ROOT / "examples" / "dc_motor" / "dc_motor.py").read_text())
+    toml = "\n".join(line for line in (ROOT / "examples" / "dc_motor" / "motor_pid.toml").read_text().splitlines()
+                     if not line.startswith("params"))
+    (d / "motor.toml").write_text(toml)
+    marker = d / "MARKER"
+    (d / "evil.py").write_text(_PLANT_EVIL.format(marker=str(marker), plant=str(d / "dc_motor.py")))
+    _, prob = problem_from_design(str(d / "motor.toml"), [], None)
+    cert = json.loads(json.dumps(certify(prob, lmi=False)))
+    return d, cert, marker
+
+
+def test_user_plant_file_is_not_run_without_design(motor, tmp_path, capsys):
+    d, cert, marker = motor
+    assert cert["design_data"]["plant"]["model"] == str(d / "dc_motor.py")
+    with pytest.raises(DataError, match="names user files.*--design"):
+        verify_certificate(copy.deepcopy(cert))
+    forged = copy.deepcopy(cert)
+    forged["design_data"]["plant"]["model"] = str(d / "evil.py")
+    forged["plant_parameters"] = forged["design_data"]["plant"]
+    (tmp_path / "evil.json").write_text(json.dumps(_rehash(forged)))
+    assert idkit_main(["verify", str(tmp_path / "evil.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "evil.py" in err[0] and "--design" in err[0]
+    # with the user's own design file: compared first, nothing of the certificate is imported
+    assert idkit_main(["verify", str(tmp_path / "evil.json"), "--design", str(d / "motor.toml")]) == 1
+    assert "differs from the given design file (first difference at 'plant.model')" in capsys.readouterr().out
+    import idkit.certification.verify as v
+
+    assert not marker.exists() and v._verify_box.__name__ == "_verify_box"
+    # simulate --gains has the design: compare first, build after
+    from idkit.cli.simulate import check_gains_certificate
+    from idkit.scenario import load_design
+
+    mod, design = load_design(str(d / "motor.toml"))
+    with pytest.raises(DataError, match="does not verify for this design.*plant.model"):
+        check_gains_certificate(str(tmp_path / "evil.json"), mod, design)
+    assert not marker.exists()
+    # the genuine certificate verifies with the user's design file (its plant file is the user's)
+    (tmp_path / "m.json").write_text(json.dumps(cert))
+    assert idkit_main(["verify", str(tmp_path / "m.json"), "--design", str(d / "motor.toml")]) == 0
+
+
+# F2: faces decided on the certified box itself
+def test_faces_bind_at_the_certified_box(sf_ok):
+    from idkit.certification.certify import FACE_LEAVES, face_box, verify_box
+    from idkit.certification.conditions import check_box
+    from idkit.certification.certify import box_leaves
+
+    mod, design = load_design(SF)
+    prob = mod.certification(design)
+    gs = sf_ok["gain_set"]
+    gains = gs["split_order"]
+    conds = {c.id: c for c in prob.conditions}
+    assert [(f["gain"], f["side"]) for f in gs["faces"]] == [(g, s) for g in gains for s in ("lower", "upper")]
+    kinds = set()
+    for f in gs["faces"]:
+        kinds.add(f["bound_by"])
+        moved = face_box(gs["box_exact"], f["gain"], f["side"], f["beyond"])
+        lo, hi = (Fraction(v) for v in gs["box_exact"][f["gain"]])
+        assert (Fraction(f["beyond"]) < lo) if f["side"] == "lower" else (Fraction(f["beyond"]) > hi)
+        if f["bound_by"] == "condition":
+            c = conds[f["condition"]]
+            if f["refuted"]:  # a point of the moved box violates the named condition
+                wb = {g: tuple(Fraction(v) for v in f["witness"]["box"][g]) for g in gains}
+                assert wb == moved
+                assert check_box(c, prob.point, box_leaves(moved, gains, f["witness"]["piece"])).holds is False
+            else:
+                assert not verify_box([c], prob.point, moved, gains, max_depth=12 * 4, max_leaves=FACE_LEAVES)["verified"]
+        else:  # nothing fails with that face moved: the record says what holds it
+            assert verify_box(prob.conditions, prob.point, moved, gains, max_depth=48,
+                              max_leaves=FACE_LEAVES)["verified"]
+    assert "condition" in kinds and "search limit" in kinds
+
+
+def _face(c: dict, gain: str, side: str) -> dict:
+    return next(f for f in c["gain_set"]["faces"] if f["gain"] == gain and f["side"] == side)
+
+
+def test_face_records_forged(sf_ok):
+    from idkit.certification.certify import face_note
+
+    refuted = [f for f in sf_ok["gain_set"]["faces"] if f["bound_by"] == "condition" and f["refuted"]]
+    free = [f for f in sf_ok["gain_set"]["faces"] if f["bound_by"] != "condition"]
+    assert refuted and free
+    # another condition named (note rewritten to match)
+    c = copy.deepcopy(sf_ok)
+    f = _face(c, refuted[0]["gain"], refuted[0]["side"])
+    f["condition"] = "remark4.b" if f["condition"] != "remark4.b" else "remark4.a"
+    f["note"] = face_note(f)
+    _fails(c, "does not re-verify")
+    # a free face relabelled as bound by a condition that is in fact proved there
+    c = copy.deepcopy(sf_ok)
+    f = _face(c, free[0]["gain"], free[0]["side"])
+    f.update(bound_by="condition", condition="remark4.b", refuted=False, witness=None)
+    f["note"] = face_note(f)
+    _fails(c, "proved there")
+    # a witness taken from another face
+    c = copy.deepcopy(sf_ok)
+    f = _face(c, free[0]["gain"], free[0]["side"])
+    f.update(bound_by="condition", condition=refuted[0]["condition"], refuted=True,
+             witness=copy.deepcopy(refuted[0]["witness"]))
+    f["note"] = face_note(f)
+    _fails(c, "not the certified box with exactly this face moved")
+    # a condition face relabelled search limit
+    c = copy.deepcopy(sf_ok)
+    f = _face(c, refuted[0]["gain"], refuted[0]["side"])
+    f.update(bound_by="search limit", condition=None, refuted=False, witness=None)
+    f["note"] = face_note(f)
+    _fails(c, "search limit")
+    c = copy.deepcopy(sf_ok)
+    c["gain_set"]["faces"] = []
+    _fails(c, "every face")
+    c = copy.deepcopy(sf_ok)
+    c["gain_set"]["faces"] = c["gain_set"]["faces"][1:]
+    _fails(c, "missing: c1 lower")
+
+
+@pytest.mark.parametrize("edit, word", [
+    (lambda gs: gs.pop("faces"), "faces must be a list"),
+    (lambda gs: gs.__setitem__("faces", "all bound"), "faces must be a list"),
+    (lambda gs: gs["faces"].__setitem__(0, 3), "not a table"),
+    (lambda gs: gs["faces"][0].__setitem__("beyond", 0.0), "must be str"),
+    (lambda gs: gs["faces"][0].pop("witness"), "must hold exactly"),
+])
+def test_face_records_malformed(sf_ok, edit, word):
+    c = copy.deepcopy(sf_ok)
+    edit(c["gain_set"])
+    with pytest.raises(DataError, match=word):
+        verify_certificate(_rehash(c))
+
+
+# F3: every stored Riccati field recomputed
+@pytest.fixture(scope="module")
+def do1_lmi():
+    return _cert_lmi(DO1)
+
+
+def _cert_lmi(path: str) -> dict:
+    mod, design = load_design(path)
+    return json.loads(json.dumps(certify(mod.certification(design), lmi=True)))
+
+
+def test_riccati_fields_recomputed(do1_lmi):
+    assert verify_certificate(copy.deepcopy(do1_lmi)) == []
+    e0 = _entry(do1_lmi, "eq20.admissible")
+    assert e0["exact"] is not None and e0["solution_exists"] is True
+    c = copy.deepcopy(do1_lmi)  # a solvable equation claimed to have no solution
+    e = _entry(c, "eq20.admissible")
+    e.update(solution_exists=False, positive_definite=None, stabilizing=None, P=None, exact=None,
+             exact_relative_residual=None, reason="no stabilising solution (proved)")
+    _fails(c, "eq20.admissible: the exact certificate is missing")
+    c = copy.deepcopy(do1_lmi)
+    _entry(c, "eq20.admissible")["P"][0][0] *= 1.5
+    _fails(c, "stored 'P[0][0]'")
+    c = copy.deepcopy(do1_lmi)
+    _entry(c, "eq20.admissible")["solver"]["P"][0][0] *= 1.5
+    _fails(c, "stored 'solver.P[0][0]'")
+    c = copy.deepcopy(do1_lmi)
+    _entry(c, "eq20.admissible")["exact_relative_residual"] = 1e-30
+    _fails(c, "stored 'exact_relative_residual'")
+    c = copy.deepcopy(do1_lmi)
+    e = _entry(c, "eq20.admissible")
+    del e["exact"], e["P"]
+    _fails(c, "exact certificate is missing")
+    c = copy.deepcopy(do1_lmi)
+    _entry(c, "eq20.admissible")["lmi"]["feasible"] = not _entry(c, "eq20.admissible")["lmi"]["feasible"]
+    _fails(c, "stored 'lmi.feasible'")
+    c = copy.deepcopy(do1_lmi)
+    _entry(c, "eq20")["proved_by"] = "a referee"
+    _fails(c, "'proved_by' is not one idkit writes")
+
+
+# F4: stored numbers and texts recomputed
+@pytest.mark.parametrize("edit, word", [
+    (lambda c: c["conditions"][1].update(value=1e6, margin=1e6), "stored field 'margin'"),
+    (lambda c: c["conditions"][1].update(lower=c["conditions"][1]["lower"] * (1 + 1e-6)), "stored field 'lower'"),
+    (lambda c: c["conditions"][1].update(upper=1e6), "stored field 'upper'"),
+    (lambda c: c["conditions"][1].update(source="made up"), "stored field 'source'"),
+    (lambda c: c["conditions"][1].update(method="trust me"), "stored field 'method'"),
+    (lambda c: c.__setitem__("findings", ["Theorem 1 proves global stability including the dead band."]),
+     "findings differ"),
+    (lambda c: c["extra"].__setitem__(next(iter(c["extra"])), -5), "stored 'extra."),
+    (lambda c: c["gain_set"].update(reason="proved on 4096 pieces"), "gain_set.reason"),
+    (lambda c: c["gain_set"].update(method="magic"), "gain_set.method"),
+    (lambda c: c["gain_set"].update(note="the box also covers Riccati"), "gain_set.note"),
+    (lambda c: c["gain_set"].update(max_depth=1), "gain_set.max_depth"),
+    (lambda c: c["gain_set"]["leaves"][0].update(min_lower=1e9), "lower bounds of piece"),
+    (lambda c: c.__setitem__("reviewed_by", "a referee"), "fields idkit does not write"),
+    (lambda c: c["gain_set"].update(verified=False), "verified is false, but the stored box is proved"),
+])
+def test_stored_numbers_and_texts_recomputed(sf_ok, edit, word):
+    assert sf_ok["extra"], "the SF certificate has extra figures"
+    c = copy.deepcopy(sf_ok)
+    edit(c)
+    _fails(c, word)
+
+
+def test_other_idkit_version_is_a_note(sf_ok):
+    c = copy.deepcopy(sf_ok)
+    c["idkit_version"] = "99.0"
+    notes: list[str] = []
+    assert verify_certificate(_rehash(c), notes=notes) == []
+    assert any("made by idkit 99.0" in n for n in notes)
+
+
+# F5: identified ranges are said, compared and refused when unknown
+def test_identified_ranges_said_compared_refused(tmp_path, capsys):
+    from idkit.cli.certify import problem_from_design
+
+    ranges = {"V10": (4.8e-4, 5.0e-4), "D1": (5.4e-5, 5.6e-5), "not_a_parameter": (1.0, 2.0)}
+    _, prob = problem_from_design(EHS, [], ranges)
+    cert = json.loads(json.dumps(certify(prob, lmi=False)))
+    assert sorted(cert["identified"]) == ["D1", "V10"]  # only ranges with an effect are kept
+    notes: list[str] = []
+    assert verify_certificate(copy.deepcopy(cert), notes=notes) == []
+    assert any("identified ranges embedded in the certificate for D1, V10" in n for n in notes)
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps(cert))
+    assert idkit_main(["verify", str(p)]) == 0
+    assert "identified ranges embedded in the certificate" in capsys.readouterr().out
+    assert idkit_main(["verify", str(p), "--design", EHS]) == 1
+    assert "used identified ranges ['D1', 'V10'] but none were given" in capsys.readouterr().out
+    res = tmp_path / "result.json"
+    res.write_text(json.dumps({"parameters": {k: {"value": (lo + hi) / 2, "ci95": [lo, hi]}
+                                              for k, (lo, hi) in ranges.items() if k != "not_a_parameter"}}))
+    assert idkit_main(["verify", str(p), "--design", EHS, "--params", str(res)]) == 0
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"parameters": {"V10": {"value": 4.9e-4, "ci95": [4.7e-4, 5.0e-4]},
+                                                "D1": {"value": 5.5e-5, "ci95": [5.4e-5, 5.6e-5]}}}))
+    assert idkit_main(["verify", str(p), "--design", EHS, "--params", str(other)]) == 1
+    capsys.readouterr()
+    c = copy.deepcopy(cert)
+    c["identified"]["not_a_parameter"] = [1.0, 2.0]
+    with pytest.raises(DataError, match="identified.not_a_parameter: a range without effect"):
+        verify_certificate(_rehash(c))
+
+
+def test_identified_range_added_to_a_bare_certificate(sf_ok):
+    c = copy.deepcopy(sf_ok)
+    c["identified"] = {"M": [0.5, 2.0]}  # the SF conditions do not read M
+    with pytest.raises(DataError, match="identified.M"):
+        verify_certificate(_rehash(c))
+
+
+# F6: duplicate JSON keys
+def test_duplicate_keys_refused(tmp_path, sf_ok, capsys):
+    text = json.dumps(sf_ok)
+    assert text.count('"verdict": "certified"') == 1
+    (tmp_path / "dup.json").write_text(text.replace('"verdict": "certified"',
+                                                    '"verdict": "refuted", "verdict": "certified"'))
+    assert idkit_main(["verify", str(tmp_path / "dup.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "duplicate key 'verdict'" in err[0]
+
+
+# F7: smaller ones
+def test_version_types_and_exponents(tmp_path, sf_ok, capsys):
+    from idkit.certification.certify import proved_reason
+    from idkit.certification.verify import parse_rational
+
+    for v in ("2", True, 2.0, None):
+        c = copy.deepcopy(sf_ok)
+        c["version"] = v
+        (tmp_path / "v.json").write_text(json.dumps(c))
+        assert idkit_main(["verify", str(tmp_path / "v.json")]) == 2, v
+        assert "'version' must be an integer" in capsys.readouterr().err
+    assert parse_rational("1e-000400", "x") == Fraction(1, 10 ** 400)
+    assert parse_rational("25e-0001", "x") == Fraction(5, 2)
+    with pytest.raises(DataError, match="exponent beyond"):
+        parse_rational("1e-0000401", "x")
+    c = copy.deepcopy(sf_ok)
+    c["gain_set"]["box_exact"]["K"][1] = "1e400"
+    (tmp_path / "big.json").write_text(json.dumps(_rehash(c)))
+    assert idkit_main(["verify", str(tmp_path / "big.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "beyond the largest float" in err[0] and "OverflowError" not in err[0]
+    assert proved_reason(1) == "proved on 1 piece" and proved_reason(3) == "proved on 3 pieces"
+    assert sf_ok["gain_set"]["reason"] == proved_reason(len(sf_ok["gain_set"]["leaves"]))
+
+
+def test_more_pieces_than_certify_writes_is_bad_input(sf_ok):
+    from idkit.certification.verify import MAX_PIECES
+
+    assert MAX_PIECES == 4096
+    c = copy.deepcopy(sf_ok)
+    k = 14  # 16,384 pieces: an exact tiling, but more than certify can write
+    c["gain_set"]["leaves"] = [{"path": format(i, f"0{k}b"), "min_lower": 1.0, "min_lower_nonstrict": None}
+                               for i in range(1 << k)]
+    with pytest.raises(DataError, match="at most 4096"):  # refused before any piece is re-proved
+        verify_certificate(_rehash(c))

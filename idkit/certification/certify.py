@@ -777,7 +777,7 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
 
 # ----------------------------------------------------------------------------------------------- verify
 def verify_certificate(cert: Mapping[str, Any], *, design_data: Mapping[str, Any] | None = None,
-                       source: str | None = None) -> list[str]:
+                       source: str | None = None, **kwargs: Any) -> list[str]:
     """Re-derive a certificate from its embedded design (see :func:`idkit.certification.verify.verify_certificate`).
 
     Parameters
@@ -785,13 +785,15 @@ def verify_certificate(cert: Mapping[str, Any], *, design_data: Mapping[str, Any
     cert : mapping
         The parsed certificate.
     design_data : mapping, optional
-        Canonical design data the embedded design must equal.
+        Canonical design data the embedded design must equal (compared before anything is built).
     source : str, optional
         File name for error messages.
+    **kwargs
+        ``identified``, ``user_design``, ``notes`` of :func:`idkit.certification.verify.verify_certificate`.
     """
     from idkit.certification.verify import verify_certificate as _verify
 
-    return _verify(cert, design_data=design_data, source=source)
+    return _verify(cert, design_data=design_data, source=source, **kwargs)
 
 
 # ----------------------------------------------------------------------------------------------- plots
