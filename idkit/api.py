@@ -287,11 +287,15 @@ class Certificate:
         fig.tight_layout()
         return fig
 
-    def verify(self) -> list[str]:
-        """Re-check from the contents alone (:func:`idkit.certification.certify.verify_certificate`)."""
+    def verify(self, design: str | Path | None = None) -> list[str]:
+        """Re-check from the contents alone (:func:`idkit.certification.certify.verify_certificate`).
+
+        ``design``: the user's design file the embedded design must equal (needed when it names a
+        plant or scenario file: that code is loaded only as the user's own file names it).
+        """
         from idkit.certification.certify import verify_certificate
 
-        return verify_certificate(self.data)
+        return verify_certificate(self.data, user_design=_user_design(design))
 
 
 def design_sets(design: str, overrides: Sequence[str], params: Any) -> list[str]:
@@ -358,24 +362,28 @@ def certify(design: str | Path, *, params: str | Path | None = None, overrides: 
     return Certificate(cert, str(out) if out is not None else None)
 
 
-def verify(cert: str | Path | Mapping[str, Any] | Certificate) -> list[str]:
-    """Re-check a certificate from its contents alone; returns the problems found (empty: it verifies)."""
-    import json
+def _user_design(design: str | Path | None) -> Any:
+    if design is None:
+        return None
+    from idkit.scenario import load_design
 
+    return load_design(str(design))
+
+
+def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Path | None = None) -> list[str]:
+    """Re-check a certificate from its contents alone; returns the problems found (empty: it verifies).
+
+    ``design``: the user's design file the embedded design must equal (``idkit verify --design``).
+    """
     from idkit.certification.certify import verify_certificate
+    from idkit.jsonio import read_json
 
     if isinstance(cert, Certificate):
-        return cert.verify()
+        return cert.verify(design)
     if isinstance(cert, Mapping):
-        return verify_certificate(cert)
-    p = str(cert)
-    try:
-        data = json.loads(Path(p).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError("file not found", file=p) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(f"not valid JSON: {exc}", file=p) from None
-    return verify_certificate(data)
+        return verify_certificate(cert, user_design=_user_design(design))
+    data = read_json(str(cert), what="certificate")  # duplicate keys, NaN, ... refused
+    return verify_certificate(data, user_design=_user_design(design), source=str(cert))
 
 
 def apply_result(run: Any, report: IdentificationReport) -> Any:

@@ -209,10 +209,10 @@ def test_non_strict_condition_at_zero_margin_verifies(toy_module):
     bad = copy.deepcopy(cert)
     bad["gain_set"]["leaves"][0]["min_lower_nonstrict"] = -1e-3
     assert any("hash" in p for p in verify_certificate(bad))
-    # the stored bounds are informative only: with the hash recomputed the pieces are re-proved and verify
+    # the stored bounds are recomputed too: with the hash recomputed the forged bound is still found
     from idkit.certification.certify import canonical_hash
     bad["integrity"]["sha256"] = canonical_hash(bad)
-    assert verify_certificate(bad) == []
+    assert any("lower bounds of piece" in p for p in verify_certificate(bad))
     # c slightly negative: the design point is refuted
     neg = certify(_problem(toy_module, case="loose", c=-1e-12))
     assert neg["verdict"] == "refuted"

@@ -99,7 +99,8 @@ def test_gains_needs_a_certificate_that_verifies_for_this_design(tmp_path, sf_ce
     (tmp_path / "unv.json").write_text(json.dumps(unv))
     assert idkit_main(["simulate", SF, "--out", str(tmp_path / "c"), "--gains", str(tmp_path / "unv.json"),
                        *SETS]) == 2
-    assert "no verified gain box" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no verified gain box" in err or "verified is false, but the stored box is proved" in err
 
 
 def test_corner_gains_recorded_and_inside_the_box(tmp_path, sf_cert):

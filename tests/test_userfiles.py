@@ -408,7 +408,7 @@ def test_api_certify_and_simulate_generic(tmp_path):
         dt = 1e-3
         ''')
     cert = idkit.certify(d, box=False, lmi=False)
-    assert cert.verdict == "certified" and cert.verify() == []
+    assert cert.verdict == "certified" and cert.verify(design=d) == []
     # x' = -x + 2 u, u = 0.5 - 1.5 (x - 1) + N (r - 1), N = (a + k K) / k = 2: closed-loop pole -4
     assert np.allclose(cert.data["extra"]["A_cl"], [[-4.0]])
     [(run, res)] = idkit.simulate(d)
@@ -465,7 +465,7 @@ def test_unstable_closed_loop_is_refuted(tmp_path, capsys):
     cert = json.loads(out.read_text())
     assert cert["verdict"] == "refuted"
     assert cert["riccati"][0]["gain_closed_loop"]["hurwitz"] is False
-    assert main(["verify", str(out)]) == 0
+    assert main(["verify", str(out), "--design", str(d)]) == 0
     # the characteristic polynomial by hand: states (x, I, y_f) with kd = 0 -> s^2 + (a + k kp) s + k ki (y_f decoupled)
     a, k, kp, ki = 1.0, 2.0, -2.0, 0.5
     roots = np.roots([1.0, a + k * kp, k * ki])
