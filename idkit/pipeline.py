@@ -339,7 +339,9 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     for dotted in cfg.design.identified_into:
         _set_dotted(design_data, dotted, values, str(path))
     design = parse_design(design_data, mod.Design, file=design_file)
-    problem = mod.certification(design, identified=intervals)
+    from idkit.certification.verify import effective_identified  # only ranges that change the problem are embedded
+
+    problem = mod.certification(design, identified=effective_identified(mod, design, intervals))
     cert = certify(problem)
     timings["certify_s"] = time.perf_counter() - t0
     box = cert.get("gain_set", {}).get("box") or {}

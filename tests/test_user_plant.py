@@ -89,7 +89,8 @@ def test_certify_lqr_matches_scipy_and_verifies(workdir, identified):
     cert_path = workdir / "lqr.cert.json"
     p = idkit("certify", "motor_lqr.toml", "--params", "result.json", "--out", str(cert_path), "--no-lmi", cwd=workdir)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert idkit("verify", str(cert_path), cwd=workdir).returncode == 0
+    assert idkit("verify", str(cert_path), "--design", "motor_lqr.toml", "--params", "result.json",
+                 cwd=workdir).returncode == 0
     cert = json.loads(cert_path.read_text())
     assert cert["verdict"] == "certified"
     vals = {k: e["value"] for k, e in identified["parameters"].items()}
@@ -110,7 +111,8 @@ def test_certify_lqr_matches_scipy_and_verifies(workdir, identified):
     # a corrupted closed-loop claim no longer verifies
     bad = json.loads(cert_path.read_text())
     bad["riccati"][0]["gain_closed_loop"]["data"][0][0] = "1000"
-    assert idkit("verify", str(_write(workdir / "bad.cert.json", bad)), cwd=workdir).returncode == 1
+    assert idkit("verify", str(_write(workdir / "bad.cert.json", bad)), "--design", "motor_lqr.toml", "--params",
+                 "result.json", cwd=workdir).returncode == 1
 
 
 def _write(path: Path, data: dict) -> Path:

@@ -801,6 +801,9 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
         if user_design is not None and cert.get("scenario") != getattr(user_design[0], "NAME", None):
             return [f"scenario {cert.get('scenario')!r} is not the given design file's "
                     f"{getattr(user_design[0], 'NAME', None)!r}"]
+        if identified is not _NOT_GIVEN and identified and user_design is not None:
+            # the user's ranges as certify keeps them (those that change the user's own problem)
+            identified = effective_identified(user_design[0], user_design[1], identified)
         given = None if identified is _NOT_GIVEN or identified is None else \
             {k: [float(lo), float(hi)] for k, (lo, hi) in dict(identified).items()}
         if not _same(given, ident_raw):
