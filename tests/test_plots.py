@@ -198,7 +198,7 @@ def test_plot_result_groups_by_unit_and_drops_nothing():
     from idkit.simulation.runner import simulate_run
 
     mod, design = load_design(ROOT / "design" / "teleop_bnftsmc.toml")
-    run = dataclasses.replace(mod.runs(design)[0], t_final=0.05)
+    run = dataclasses.replace(mod.runs(design)[0], t_final=0.05, transient=0.025)
     res = simulate_run(run)
     fig = res.plot(run=run)
     ylabels = check_figure(fig)
@@ -299,7 +299,7 @@ def test_plot_runs_constrained_signal_and_overlay(tmp_path, captured):
     from idkit.simulation.runner import simulate_run
 
     mod, design = load_design(ROOT / "design" / "li2020_piezo_sf.toml")
-    runs = [dataclasses.replace(r, t_final=1.5) for r in mod.runs(design)[:2]]
+    runs = [dataclasses.replace(r, t_final=1.5, transient=0.75) for r in mod.runs(design)[:2]]
     results = [simulate_run(r) for r in runs]
     limits = {c["name"]: c["limit"] for c in results[0].metrics["constraints"]}
     assert limits == {"u": 3.0}  # |u| <= u_max, u = sat(v) is a signal, not a state or input

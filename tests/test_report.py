@@ -132,7 +132,7 @@ def test_tables_carry_units():
     from idkit.simulation.runner import simulate_run
 
     mod, design = load_design(ROOT / "design" / "li2020_piezo_sf.toml")
-    run = dataclasses.replace(mod.runs(design)[0], t_final=0.2)
+    run = dataclasses.replace(mod.runs(design)[0], t_final=0.2, transient=0.1)
     res = simulate_run(run)
     df = metrics_table({run.label: res}, runs={run.label: run})
     assert "rmse e [m]" in df.columns and "energy v [V^2 s]" in df.columns

@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 from idkit.simulation.closedloop import assemble
 from idkit.controller import ControllerBuilder
 from idkit.design import parse_design, read_toml
-from idkit.errors import ModelError
+from idkit.errors import DesignError, ModelError
 from idkit.model import ModelBuilder
 from idkit.references import ReferenceSpec
 from idkit.scenario import Run
@@ -95,7 +95,7 @@ def _sun_run(t_final=20.0, dt=1e-3):
     data = read_toml("design/sun2018_blf.toml")
     data["simulation"]["t_final"] = t_final
     data["simulation"]["dt"] = dt
-    data["simulation"]["transient"] = min(float(data["simulation"]["transient"]), t_final)
+    data["simulation"]["transient"] = min(float(data["simulation"]["transient"]), 0.5 * t_final)
     d = parse_design(data, sun2018.Design, file="design/sun2018_blf.toml")
     return sun2018.runs(d)[0]
 
@@ -377,3 +377,107 @@ def test_plain_python_baseline_matches_idkit():
     np.testing.assert_allclose(rows[:, :3], res.states, rtol=0, atol=1e-12)
     assert abs(met["sse"] / n - res.metrics["tracking_rmse"]["e"] ** 2) < 1e-12
     assert abs(met["emax"] - res.metrics["tracking_max_after_transient"]["e"]) < 1e-12
+
+
+def _blowup_run(**kw):
+    # x' = p x^2, x(0) = 1: x(t) = 1 / (1 - p t), which blows up at t = 1/p
+    b = ModelBuilder("blowup_p")
+    x = b.state("x", initial=1.0)
+    b.input("u")
+    p = b.parameter("p", 0.2)
+    b.ode("x", p * x**2)
+    b.output("y", x)
+    plant = b.build()
+    args = dict(t_final=2.0, dt=1e-3, errors={"e": x}, transient=1.5)
+    args.update(kw)
+    return Run("blowup", plant, _zero_controller(plant), {}, **args)
+
+
+@pytest.mark.parametrize("compile", [False, None])
+def test_diverged_samples_have_no_metrics(compile):
+    # p = 0.2 stays finite (analytic maximum after the transient: x(t_final - dt)); p = 1 diverges at
+    # t = 1 before the 1.5 s transient (its maximum after the transient must not read 0, perfect
+    # tracking), p = 3 at t = 1/3: every maximum and integral of a diverged sample is NaN, as
+    # simulate_run reports None
+    run = _blowup_run()
+    mc = simulate_samples(run, params={"p": np.array([0.2, 1.0, 3.0])}, compile=compile)
+    assert mc["finite"].tolist() == [True, False, False]
+    t_last = 2.0 - 1e-3
+    assert mc["tracking_max_after_transient"]["e"][0] == pytest.approx(1 / (1 - 0.2 * t_last), rel=1e-10)
+    assert mc["state_max_abs"]["x"][0] == pytest.approx(1 / (1 - 0.2 * t_last), rel=1e-10)
+    for group in ("tracking_rmse", "tracking_max_after_transient", "control_energy", "state_max_abs"):
+        for v in mc[group].values():
+            assert np.all(np.isnan(v[1:])), (group, v)
+    single = simulate_run(replace_gain(run, p=1.0), compile=compile).metrics
+    assert single["tracking_max_after_transient"]["e"] is None and single["state_max_abs"]["x"] is None
+    assert 0.9 < mc["diverged_at_s"][1] < 1.1 and 0.3 < mc["diverged_at_s"][2] < 0.4
+
+
+def replace_gain(run, **params):
+    """``run`` with plant parameters overridden."""
+    from dataclasses import replace
+
+    return replace(run, params={**run.params, **params})
+
+
+def test_diverged_samples_are_blank_in_samples_csv(tmp_path):
+    import csv
+
+    from idkit.simulation.montecarlo import Samples, write_samples_csv
+
+    run = _blowup_run()
+    p = np.array([0.2, 1.0])
+    mc = simulate_samples(run, params={"p": p})
+    write_samples_csv(tmp_path / "s.csv", Samples(2, {"p": p}, {}, 0, 0), mc)
+    rows = list(csv.DictReader(open(tmp_path / "s.csv")))
+    assert rows[1]["finite"] == "0" and rows[1]["max_after_transient:e"] == "" and rows[1]["rmse:e"] == ""
+    assert rows[0]["finite"] == "1" and float(rows[0]["max_after_transient:e"]) > 1
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(t_final=0.0105), "not a multiple of dt"),
+    (dict(record_every=0), "record_every must be a positive integer"),
+    (dict(record_every=-2), "record_every must be a positive integer"),
+    (dict(transient=3.0), r"transient = 3 s leaves no step after it before t_final = 2 s"),
+    (dict(transient=2.0), r"transient = 2 s leaves no step"),
+])
+def test_bad_horizon_stride_or_transient_is_refused(kw, match):
+    run = _blowup_run(**kw)
+    with pytest.raises(DesignError, match=match):
+        simulate_run(run)
+    with pytest.raises(DesignError, match=match):
+        simulate_samples(run, params={"p": np.array([0.1, 0.2])})
+
+
+def test_transient_at_the_last_step_is_accepted():
+    run = _blowup_run(transient=2.0 - 1e-3)
+    m = simulate_run(run).metrics
+    assert m["tracking_max_after_transient"]["e"] == pytest.approx(1 / (1 - 0.2 * (2.0 - 1e-3)), rel=1e-10)
+
+
+@pytest.mark.parametrize("samples", [dict(gains={"k": []}), dict(params={"p": np.array([])})])
+def test_zero_samples_is_a_design_error(samples):
+    with pytest.raises(DesignError, match="zero samples"):
+        simulate_samples(_blowup_run(), **samples)
+
+
+def test_simulate_command_messages(tmp_path, capsys):
+    # --no-plots says no plots were written; the step printed is the one integrated, with the grid it is
+    # recorded on (refinement keeps the half-step run, recorded on the design's 1 ms grid)
+    import json
+
+    from idkit.cli.main import main
+
+    out = tmp_path / "sim"
+    assert main(["simulate", "design/sun2018_blf.toml", "--set", "simulation.t_final=0.05", "--no-plots",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "and plots" not in text and not list(out.glob("*.png"))
+    m = json.loads((out / "metrics.json").read_text())
+    run = next(iter(m["runs"].values()))
+    used = run["step_refinement"]["dt_used"]
+    assert f"integrated at step {used:g} s (checked against {2 * used:g} s), recorded every 0.001 s" in text
+    import csv
+
+    rows = list(csv.DictReader(open(out / "trajectory.csv")))
+    assert float(rows[1]["t"]) - float(rows[0]["t"]) == pytest.approx(1e-3)

@@ -314,7 +314,9 @@ def main(argv: list[str]) -> int:
         if ref is not None and not ref["reliable"]:
             errs += f"; NUMERICALLY UNRELIABLE: {ref['reason']}"
         elif ref is not None:
-            errs += f"; dt {ref['dt_used']:g} s"
+            # the kept result is the finer run, recorded on the design's grid (dt x record_every)
+            errs += (f"; integrated at step {ref['dt_used']:g} s (checked against {2 * ref['dt_used']:g} s), "
+                     f"recorded every {run.dt * run.record_every:g} s")
         viol = [c["name"] for c in m["constraints"] if c["violated"]]
         if viol or not m["integration_reliable"]:
             failed.append(run.label)
@@ -344,7 +346,7 @@ def main(argv: list[str]) -> int:
                 from idkit.reporting.plots import plot_box_envelope
 
                 plot_box_envelope(results[0][1], corner_res, tmp, run=results[0][0], limits=limits)
-    print(f"wrote {out}/metrics.json, {out}/trajectory.csv and plots")
+    print(f"wrote {out}/metrics.json, {out}/trajectory.csv" + ("" if args.no_plots else " and plots"))
     if failed:
         print(f"FAILED: {len(failed)} of {len(results)} runs are numerically unreliable or violate a constraint: "
               f"{', '.join(failed[:8])}{' ...' if len(failed) > 8 else ''}")

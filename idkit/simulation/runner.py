@@ -431,6 +431,26 @@ def _metrics(run: Run, cl: ClosedLoopSystem, layout: StepLayout, carry: np.ndarr
     }
 
 
+def _checked_steps(run: Run) -> int:
+    """Number of steps of ``run``, after checking its horizon, step, transient and record stride."""
+    if not (math.isfinite(run.dt) and math.isfinite(run.t_final) and run.dt > 0 and run.t_final > 0):
+        raise DesignError(f"run {run.label}: dt and t_final must be positive")
+    n_steps = int(round(run.t_final / run.dt))
+    if n_steps < 1 or abs(n_steps * run.dt - run.t_final) > 1e-9 * max(1.0, run.t_final):
+        raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}")
+    every = run.record_every
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise DesignError(f"run {run.label}: record_every must be a positive integer, got {every!r}")
+    tr = run.transient
+    if not (math.isfinite(tr) and tr >= 0):
+        raise DesignError(f"run {run.label}: transient must be a non-negative number, got {tr!r}")
+    if (n_steps - 1) * run.dt < tr - 1e-12:
+        # no grid point 0 .. t_final - dt lies after the transient: the maximum after it is undefined
+        raise DesignError(f"run {run.label}: transient = {tr:g} s leaves no step after it before "
+                          f"t_final = {run.t_final:g} s (dt = {run.dt:g} s); use transient < t_final")
+    return n_steps
+
+
 def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
     """Simulate one closed-loop run.
 
@@ -454,13 +474,16 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
         each bound the exact solution satisfies) and ``integration_reliable``.  When the run diverges (a non-finite
         state), maxima and integrals are ``None``: they would only describe the
         run up to the divergence.
+
+    Raises
+    ------
+    DesignError
+        A horizon that is not a positive multiple of ``dt``, a ``record_every``
+        that is not a positive integer, or a transient that leaves no step of
+        the grid ``0 .. t_final - dt`` after it.
     """
     t_start = time.perf_counter()
-    if not run.dt > 0 or not run.t_final > 0:
-        raise DesignError(f"run {run.label}: dt and t_final must be positive")
-    n_steps = int(round(run.t_final / run.dt))
-    if abs(n_steps * run.dt - run.t_final) > 1e-9 * max(1.0, run.t_final):
-        raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}")
+    n_steps = _checked_steps(run)
     cl = _assemble(run)
     su = driver_setup(cl, run.dt, record=True, compile=compile)
     layout = su.layout
@@ -468,7 +491,7 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
     z0 = initial_state(run)
     C0, E0 = _initial_carries(cl, layout, z0, P[:, None], su, run.transient)
     t_sim = time.perf_counter()
-    every = max(1, int(run.record_every))
+    every = int(run.record_every)
     if su.library is not None:
         C, R = su.run(C0, P[:, None], E0, n_steps, run.dt, every=every)
         recs = []
@@ -528,8 +551,16 @@ def simulate_samples(
         ``n``, ``tracking_rmse`` / ``tracking_max_after_transient``
         (name -> array), ``control_energy`` (input -> array),
         ``state_max_abs`` (state -> array), ``constraint_max`` (signal ->
-        array), ``limits``, ``finite`` (bool array), ``wall_s``,
-        ``compile_s``.
+        array), ``limits``, ``finite`` (bool array), ``diverged_at_s``, ``wall_s``,
+        ``compile_s``.  As in :func:`simulate_run`, the maxima and integrals of a
+        sample that diverged are NaN.
+
+    Raises
+    ------
+    DesignError
+        Sample arrays of different or zero length, an unknown name, or a run whose
+        horizon is not a multiple of its step, whose transient leaves no step, or
+        whose ``record_every`` is not a positive integer.
     """
     t_start = time.perf_counter()
     params = dict(params or {})
@@ -538,7 +569,10 @@ def simulate_samples(
     if len(lens) > 1:
         raise DesignError("all sample arrays must have the same length")
     ns = lens.pop() if lens else 1
-    n_steps = int(round(run.t_final / run.dt))
+    if ns < 1:
+        empty = sorted(k for k, v in {**params, **gains}.items() if len(v) == 0)
+        raise DesignError(f"run {run.label}: zero samples (empty sample arrays: {', '.join(empty)})")
+    n_steps = _checked_steps(run)
     cl = _assemble(run)
     su = driver_setup(cl, run.dt, record=False, compile=compile)
     layout = su.layout
@@ -566,13 +600,20 @@ def simulate_samples(
         C = np.hstack(parts)
     out: dict[str, Any] = {"n": ns}
     sl = layout.metric_slices
-    out["tracking_rmse"] = {n: np.sqrt(C[sl["sse"][0] + i] / n_steps) for i, n in enumerate(layout.error_names)}
-    out["tracking_max_after_transient"] = {n: C[sl["emax"][0] + i] for i, n in enumerate(layout.error_names)}
-    out["control_energy"] = {n: C[sl["energy"][0] + i] for i, n in enumerate(cl.input_names)}
-    out["state_max_abs"] = {n: C[sl["zmax"][0] + i] for i, n in enumerate(cl.state_names)}
-    out["constraint_max"] = {n: C[sl["limmax"][0] + i] for i, n in enumerate(layout.limit_names)}
+    finite = (C[sl["nonfinite"][0]] == 0) & np.all(np.isfinite(C[1:1 + layout.nz]), axis=0)
+
+    def num(row: np.ndarray) -> np.ndarray:
+        # as simulate_run: once a sample diverged its maxima and integrals are NaN (None there), not the
+        # part before the divergence (and never the 0 of a maximum that only ever saw NaN)
+        return np.where(finite, row, np.nan)
+
+    out["tracking_rmse"] = {n: num(np.sqrt(C[sl["sse"][0] + i] / n_steps)) for i, n in enumerate(layout.error_names)}
+    out["tracking_max_after_transient"] = {n: num(C[sl["emax"][0] + i]) for i, n in enumerate(layout.error_names)}
+    out["control_energy"] = {n: num(C[sl["energy"][0] + i]) for i, n in enumerate(cl.input_names)}
+    out["state_max_abs"] = {n: num(C[sl["zmax"][0] + i]) for i, n in enumerate(cl.state_names)}
+    out["constraint_max"] = {n: num(C[sl["limmax"][0] + i]) for i, n in enumerate(layout.limit_names)}
     out["limits"] = dict(cl.limits)
-    out["finite"] = (C[sl["nonfinite"][0]] == 0) & np.all(np.isfinite(C[1:1 + layout.nz]), axis=0)
+    out["finite"] = finite
     out["diverged_at_s"] = np.where(C[sl["first_bad"][0]] > 0, (C[sl["first_bad"][0]] - 1) * run.dt, np.nan)
     out["wall_s"] = time.perf_counter() - t_start
     out["compile_s"] = info["compile_s"]
