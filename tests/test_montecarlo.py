@@ -242,6 +242,7 @@ def test_montecarlo_command_refuses_bad_vary(tmp_path, capsys, vary, match):
                "--no-progress", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and match in err and len(err.strip().splitlines()) == 1
+    assert err.count(vary.split("=")[0]) == 1, err  # the key is named once
     assert not out.exists()
 
 

@@ -882,19 +882,21 @@ def parse_vary(item: str, *, option: str = "--vary") -> VarySpec:
     key = key.strip()
     if not eq or not key or "." not in key:
         raise DesignError(f"{option} {item!r}: expected table.key=uniform:LO:HI or table.key=normal:MU:SD")
-    parts = dist.strip().split(":")
+    dist = dist.strip()
+    what = f"{option} value {dist!r}"  # the key is named once, by the error's key part
+    parts = dist.split(":")
     if len(parts) != 3 or parts[0] not in ("uniform", "normal"):
-        raise DesignError(f"{option} {item!r}: expected uniform:LO:HI or normal:MU:SD", key=key)
+        raise DesignError(f"{what}: expected uniform:LO:HI or normal:MU:SD", key=key)
     try:
         a, b = float(parts[1]), float(parts[2])
     except ValueError:
-        raise DesignError(f"{option} {item!r}: {parts[1]!r} and {parts[2]!r} must be numbers", key=key) from None
+        raise DesignError(f"{what}: {parts[1]!r} and {parts[2]!r} must be numbers", key=key) from None
     if not (math.isfinite(a) and math.isfinite(b)):
-        raise DesignError(f"{option} {item!r}: the numbers must be finite", key=key)
+        raise DesignError(f"{what}: the numbers must be finite", key=key)
     if parts[0] == "uniform" and not a < b:
-        raise DesignError(f"{option} {item!r}: needs LO < HI", key=key)
+        raise DesignError(f"{what}: needs LO < HI", key=key)
     if parts[0] == "normal" and not b > 0:
-        raise DesignError(f"{option} {item!r}: needs SD > 0", key=key)
+        raise DesignError(f"{what}: needs SD > 0", key=key)
     return VarySpec(key, parts[0], a, b)
 
 
