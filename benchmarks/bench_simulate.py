@@ -71,7 +71,7 @@ from idkit.simulation.runner import simulate_run
 mod, design = load_design(sys.argv[1])
 r = mod.runs(design)[0]
 steps = int(sys.argv[2])
-r = replace(r, t_final=steps * r.dt, transient=min(r.transient, steps * r.dt))
+r = replace(r, t_final=steps * r.dt, transient=min(r.transient, 0.5 * steps * r.dt))
 t0 = time.perf_counter()
 res = simulate_run(r)
 print(json.dumps({"compile_s": res.metrics["compile_s"], "first_s": time.perf_counter() - t0}))
@@ -162,7 +162,7 @@ def main() -> None:
         mod, design = load_design(str(path))
         r = mod.runs(design)[0]
         steps = min(int(round(r.t_final / r.dt)), args.max_steps)
-        r = replace(r, t_final=steps * r.dt, transient=min(r.transient, steps * r.dt))
+        r = replace(r, t_final=steps * r.dt, transient=min(r.transient, 0.5 * steps * r.dt))
         cold = cold_first_run(path, steps)
         simulate_run(r)  # warm this process's caches
         tw, _, warm = timed(lambda: simulate_run(r), 3)
