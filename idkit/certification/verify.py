@@ -196,7 +196,7 @@ def _identified(x: Any, source: str | None) -> dict[str, tuple[float, float]] | 
     return out
 
 
-_PATH_KEYS = ("model", "params", "file", "scenario", "design_file", "path")
+_PATH_KEYS = ("model", "params", "file", "scenario", "path")
 
 
 def user_files(cert: Mapping[str, Any]) -> list[str]:
@@ -230,6 +230,8 @@ def user_files(cert: Mapping[str, Any]) -> list[str]:
             stack.extend((x, f"{where}[{i}]") for i, x in enumerate(v))
         elif isinstance(v, str) and v:
             key = where.rsplit(".", 1)[-1]
+            if key == "design_file":  # the certifying design file's name, for messages only (never read)
+                continue
             code = where == "design_data.plant.model" and v not in MODELS
             if code or (key in _PATH_KEYS and (looks_like_path(v) or v.endswith((".py", ".json", ".csv", ".toml")))) \
                     or v.strip().endswith(".py") or ".py:" in v:
