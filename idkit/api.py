@@ -370,20 +370,27 @@ def _user_design(design: str | Path | None) -> Any:
     return load_design(str(design))
 
 
-def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Path | None = None) -> list[str]:
+def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Path | None = None,
+           params: str | Path | None = None) -> list[str]:
     """Re-check a certificate from its contents alone; returns the problems found (empty: it verifies).
 
-    ``design``: the user's design file the embedded design must equal (``idkit verify --design``).
+    ``design``: the user's design file the embedded design must equal (``idkit verify --design``);
+    ``params``: with it, the identification result the certificate was made with (``--params``).
     """
     from idkit.certification.certify import verify_certificate
     from idkit.jsonio import read_json
 
+    kw: dict[str, Any] = {"user_design": _user_design(design)}
+    if design is not None:
+        from idkit.cli.certify import load_identified
+
+        kw["identified"] = load_identified(params) if params is not None else None
     if isinstance(cert, Certificate):
-        return cert.verify(design)
+        return verify_certificate(cert.data, **kw)
     if isinstance(cert, Mapping):
-        return verify_certificate(cert, user_design=_user_design(design))
+        return verify_certificate(cert, **kw)
     data = read_json(str(cert), what="certificate")  # duplicate keys, NaN, ... refused
-    return verify_certificate(data, user_design=_user_design(design), source=str(cert))
+    return verify_certificate(data, source=str(cert), **kw)
 
 
 def apply_result(run: Any, report: IdentificationReport) -> Any:
