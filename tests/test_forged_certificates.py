@@ -378,8 +378,8 @@ def test_user_plant_file_is_not_run_without_design(motor, tmp_path, capsys):
 # F2: faces decided on the certified box itself
 def test_faces_bind_at_the_certified_box(sf_ok):
     from idkit.certification.certify import FACE_LEAVES, face_box, verify_box
-    from idkit.certification.conditions import check_box
     from idkit.certification.certify import box_leaves
+    from idkit.certification.conditions import FLOAT, check_box
 
     mod, design = load_design(SF)
     prob = mod.certification(design)
@@ -398,7 +398,16 @@ def test_faces_bind_at_the_certified_box(sf_ok):
             if f["refuted"]:  # a point of the moved box violates the named condition
                 wb = {g: tuple(Fraction(v) for v in f["witness"]["box"][g]) for g in gains}
                 assert wb == moved
-                assert check_box(c, prob.point, box_leaves(moved, gains, f["witness"]["piece"])).holds is False
+                piece = box_leaves(moved, gains, f["witness"]["piece"])
+                assert check_box(c, prob.point, piece).holds is False
+                # independently: a corner or sample of the piece where the plain float margin is negative
+                rng = np.random.default_rng(0)
+                pts = [{g: float(piece[g][int(b)]) for g, b in zip(gains, format(i, f"0{len(gains)}b"))}
+                       for i in range(1 << len(gains))]
+                pts += [{g: float(piece[g][0] + (piece[g][1] - piece[g][0]) * Fraction(rng.random()))
+                         for g in gains} for _ in range(64)]
+                vals = [float(c.margin({**{k: float(v) for k, v in prob.point.items()}, **p}, FLOAT)) for p in pts]
+                assert (min(vals) <= 0 if c.strict else min(vals) < 0), (f, min(vals))  # strict: > 0 needed
             else:
                 assert not verify_box([c], prob.point, moved, gains, max_depth=12 * 4, max_leaves=FACE_LEAVES)["verified"]
         else:  # nothing fails with that face moved: the record says what holds it
@@ -575,6 +584,13 @@ def test_identified_range_added_to_a_bare_certificate(sf_ok):
     c["identified"] = {"M": [0.5, 2.0]}  # the SF conditions do not read M
     with pytest.raises(DataError, match="identified.M"):
         verify_certificate(_rehash(c))
+
+
+def test_params_without_design_is_bad_input(tmp_path, sf_ok, capsys):
+    (tmp_path / "c.json").write_text(json.dumps(sf_ok))
+    (tmp_path / "r.json").write_text('{"parameters": {"M": {"value": 1.0}}}')
+    assert idkit_main(["verify", str(tmp_path / "c.json"), "--params", str(tmp_path / "r.json")]) == 2
+    assert "--params needs --design" in capsys.readouterr().err
 
 
 # F6: duplicate JSON keys
