@@ -273,7 +273,8 @@ def test_x3d_dot_is_the_derivative_of_x3d() -> None:
     from idkit.simulation.runner import simulate_run
 
     d = _design(DESIGNS[1])
-    d = replace(d, simulation=replace(d.simulation, t_final=0.5, record_every=1, controllers=("ibs",)))
+    d = replace(d, simulation=replace(d.simulation, t_final=0.5, transient=0.25, record_every=1,
+                                                     controllers=("ibs",)))
     res = simulate_run(S.runs(d)[0])
     t, x3d, x3d_dot = res.time, res.signals["x3d"], res.signals["x3d_dot"]
     num = np.gradient(x3d, t)
