@@ -19,7 +19,9 @@ into the content of ``cert.json``:
   provably monotone at their worst end, so most boxes need one piece).  The
   pieces are stored as binary paths so a verifier can rebuild them exactly and
   check that they tile the box (prefix-free code with Kraft sum exactly 1);
-  ``faces`` says what bounds each face (a condition, the search limit, the
+  ``faces`` says what bounds each face, decided on the certified box itself
+  (:func:`box_faces`: that face moved outwards, the others as certified: a
+  condition with its witness, the pull-back margin, the search limit, the
   scenario's box limit);
 * ``verdict``: ``certified`` (every condition proved, every Riccati equation
   has an exactly verified positive-definite stabilising solution, every

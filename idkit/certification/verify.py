@@ -7,23 +7,28 @@ stored results.  It
 
 1. bounds the work before any arithmetic (:func:`check_structure`): nesting
    depth, integer and string sizes, finite numbers, and every rational it
-   parses (digit counts and decimal exponents) - anything absurd is a
-   :class:`~idkit.errors.DataError` (exit 2);
-2. rebuilds the design (``parse_design``) and the problem through the
-   scenario's own ``certification(design, identified)``;
-3. checks that the condition ids and Riccati equations are exactly the
+   parses (digit counts and decimal exponents), at most 4096 pieces - anything
+   absurd is a :class:`~idkit.errors.DataError` (exit 2);
+2. runs no code a certificate names: a design naming user files
+   (:func:`user_files`) is verified only against the user's own design file,
+   compared before anything is built, and rebuilt from it;
+3. rebuilds the design (``parse_design``) and the problem through the
+   scenario's own ``certification(design, identified)``; identified ranges
+   without effect are refused;
+4. checks that the condition ids and Riccati equations are exactly the
    scenario's, re-evaluates every condition at the design point (ball
-   arithmetic, exact inputs) and compares the stored verdicts;
-4. re-derives ``A, M, Q`` of every Riccati equation from the design, recomputes
+   arithmetic, exact inputs) and compares every stored field (floats to
+   :data:`RTOL_CLAIM`);
+5. re-derives ``A, M, Q`` of every Riccati equation from the design, recomputes
    the exact certificate of the stored rational ``P`` against them, the exact
-   imaginary-axis proof and the exact ``A - B K^T`` test, and compares each
-   with the stored one;
-5. re-proves every condition on every stored piece of the gain box by
+   imaginary-axis proof and the exact ``A - B K^T`` test, solves the equation
+   (and its LMI) again and compares every stored field;
+6. re-proves every condition on every stored piece of the gain box by
    interval arithmetic (:func:`idkit.certification.conditions.check_box`),
    after checking that the pieces tile the stored box exactly and that it
-   contains the design point; stored ``min_lower`` bounds are not read;
-   the rigorous witnesses of the box's faces are re-checked;
-6. recomputes the verdict from the recomputed claims.
+   contains the design point, compares the pieces' stored bounds and the box's
+   texts, and re-checks every face record on the certified box;
+7. recomputes the findings and the verdict from the re-checked claims.
 
 The SHA-256 in ``integrity`` only detects careless edits (anyone can
 recompute it); it is reported, but the verification never rests on it.
