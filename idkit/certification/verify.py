@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import re
 from fractions import Fraction
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 from idkit.errors import DataError, DesignError
 
