@@ -298,7 +298,7 @@ class Certificate:
         return verify_certificate(self.data, user_design=_user_design(design))
 
 
-def design_sets(design: str, overrides: Sequence[str], params: Any) -> list[str]:
+def design_sets(design: str, overrides: Sequence[str], params: Any, allow_rejected: bool = False) -> list[str]:
     """Overrides plus ``PARAMS_KEY=path`` when the design's scenario reads an identification result itself.
 
     Parameters
@@ -309,6 +309,9 @@ def design_sets(design: str, overrides: Sequence[str], params: Any) -> list[str]
         ``table.key=value`` items.
     params : path or None
         The identification result (``--params``).
+    allow_rejected : bool
+        ``--allow-rejected``: also set the scenario's ``ALLOW_REJECTED_KEY`` (generic:
+        ``plant.allow_rejected``), so that a rejected result is used and recorded.
     """
     import json
 
@@ -321,14 +324,19 @@ def design_sets(design: str, overrides: Sequence[str], params: Any) -> list[str]
     data = apply_overrides(read_toml(design), sets, file=str(design))
     name = data.get("scenario")
     if isinstance(name, str):
-        key = getattr(load_scenario(name, file=str(design)), "PARAMS_KEY", None)
+        mod = load_scenario(name, file=str(design))
+        key = getattr(mod, "PARAMS_KEY", None)
         if key:
             sets.append(f"{key}={json.dumps(str(Path(params).resolve()))}")
+        allow_key = getattr(mod, "ALLOW_REJECTED_KEY", None)
+        if allow_rejected and allow_key:
+            sets.append(f"{allow_key}=true")
     return sets
 
 
 def certify(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),
-            box: bool = True, lmi: bool = True, out: str | Path | None = None) -> Certificate:
+            box: bool = True, lmi: bool = True, out: str | Path | None = None,
+            allow_rejected: bool = False) -> Certificate:
     """Certify a design file (``idkit certify``).
 
     Parameters
@@ -346,12 +354,17 @@ def certify(design: str | Path, *, params: str | Path | None = None, overrides: 
         Also solve the LMI forms.
     out : path, optional
         Write ``cert.json`` there.
+    allow_rejected : bool
+        Use a result that identification rejected (refused otherwise, :class:`DataError`).
     """
     from idkit.certification.certify import certify as _certify
     from idkit.cli.certify import load_identified, problem_from_design
+    from idkit.results import check_result_file
 
     design = str(design)
-    sets = design_sets(design, overrides, params)
+    if params is not None:
+        check_result_file(params, allow_rejected)
+    sets = design_sets(design, overrides, params, allow_rejected)
     identified = load_identified(params) if params is not None else None
     _, problem = problem_from_design(design, sets, identified)
     cert = _certify(problem, box=box, lmi=lmi)
@@ -500,7 +513,7 @@ class Simulations(list):
 
 
 def simulate(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),
-             corners: bool = False, compile: bool | None = None) -> Simulations:
+             corners: bool = False, compile: bool | None = None, allow_rejected: bool = False) -> Simulations:
     """Simulate a design's closed loops (``idkit simulate``).
 
     Parameters
@@ -515,6 +528,8 @@ def simulate(design: str | Path, *, params: str | Path | None = None, overrides:
         Also run the first controller with the plant at every corner of the result's 95 % intervals.
     compile : bool or None
         Compile the closed loop with the C compiler (None: when one is present).
+    allow_rejected : bool
+        Use a result that identification rejected (refused otherwise, :class:`DataError`).
 
     Returns
     -------
@@ -526,13 +541,14 @@ def simulate(design: str | Path, *, params: str | Path | None = None, overrides:
     from idkit.simulation.runner import simulate_run
 
     design = str(design)
-    sets = design_sets(design, overrides, params)
+    sets = design_sets(design, overrides, params, allow_rejected)
     mod, d = load_design(design, sets)
-    runs = identified_runs(mod, list(mod.runs(d)), params, corners=corners)
+    runs = identified_runs(mod, list(mod.runs(d)), params, corners=corners, allow_rejected=allow_rejected)
     return Simulations((r, simulate_run(r, compile=compile)) for r in runs)
 
 
-def identified_runs(mod: Any, runs: list[Any], params: str | Path | None, *, corners: bool = False) -> list[Any]:
+def identified_runs(mod: Any, runs: list[Any], params: str | Path | None, *, corners: bool = False,
+                    allow_rejected: bool = False) -> list[Any]:
     """A scenario's runs with the plant at an identification's values, plus the interval corners if asked.
 
     Scenarios that read the result themselves (``PARAMS_KEY``, e.g. ``generic``, whose controller is
@@ -549,17 +565,20 @@ def identified_runs(mod: Any, runs: list[Any], params: str | Path | None, *, cor
         The identification result (None: ``runs`` unchanged).
     corners : bool
         Append runs of the first controller at every corner of the 95 % intervals.
+    allow_rejected : bool
+        Use a result that identification rejected (``--allow-rejected``).
 
     Raises
     ------
     DataError
-        A result for another model, or corners asked without a result.
+        A result for another model, a rejected one (unless allowed), or corners asked without a result.
     """
     if params is None:
         if corners:
             raise DataError("the parameter corners need an identification result (--params result.json)")
         return runs
     rep = load_result(params)
+    rep.check_accepted(allow_rejected)
     if getattr(mod, "PARAMS_KEY", None):
         rep.check_model(runs[0].plant)
     else:

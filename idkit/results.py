@@ -20,7 +20,7 @@ from typing import Any, Mapping, Sequence
 
 from idkit.errors import DataError
 
-__all__ = ["ParameterEstimate", "IdentificationReport", "load_result", "report_from_json"]
+__all__ = ["ParameterEstimate", "IdentificationReport", "load_result", "report_from_json", "check_result_file"]
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,43 @@ class IdentificationReport:
     x0: list[float] = field(default_factory=list)
     info: dict[str, Any] = field(default_factory=dict)
     path: str | None = None
+    verdict: dict[str, Any] = field(default_factory=dict)
+
+    # -- acceptance ---------------------------------------------------------------------------------
+    @property
+    def rejection(self) -> str | None:
+        """Why ``idkit identify`` rejected (or did not converge on) this result; None when accepted.
+
+        Read from ``verdict.accepted`` / ``verdict.reasons`` and ``solver.status`` / ``solver.success``
+        (a hand-written result without either is taken as accepted).
+        """
+        reasons = [str(r) for r in (self.verdict.get("reasons") or self.solver.get("reasons") or [])]
+        status = self.solver.get("status")
+        bad = (self.verdict.get("accepted") is False or self.solver.get("success") is False
+               or (isinstance(status, str) and status != "converged"))
+        if not bad:
+            return None
+        head = "rejected by idkit identify (verdict.accepted = false)" if self.verdict.get("accepted") is False \
+            else f"not converged (solver status {status!r})"
+        return head + (": " + "; ".join(reasons) if reasons else "")
+
+    def check_accepted(self, allow_rejected: bool = False) -> None:
+        """Refuse a result that identification rejected or that did not converge.
+
+        Parameters
+        ----------
+        allow_rejected : bool
+            Let it through anyway (``--allow-rejected``); the caller records that.
+
+        Raises
+        ------
+        DataError
+            The result is rejected, naming the file and the verdict's reasons.
+        """
+        why = self.rejection
+        if why is not None and not allow_rejected:
+            raise DataError(f"{why}; refusing to use it (pass --allow-rejected to use it anyway)",
+                            file=self.path, column="verdict")
 
     # -- numbers for the rest of idkit --------------------------------------------------------------
     @property
@@ -131,7 +168,9 @@ class IdentificationReport:
         Raises
         ------
         DataError
-            The model names differ, or the result names a parameter the model does not declare.
+            The model names differ, the result names a parameter the model does not declare, or
+            it lacks one of the model's parameters (a parameter held fixed is listed with
+            ``"fixed": true``; a missing one would silently take its nominal value).
         """
         if self.model != model.name:
             raise DataError(f"this result is for model {self.model!r}, not {model.name!r}", file=self.path,
@@ -140,6 +179,10 @@ class IdentificationReport:
             if n not in model.parameters:
                 raise DataError(f"parameter {n!r} is not a parameter of model {model.name}", file=self.path,
                                 column=n)
+        missing = [n for n in model.parameters.names if n not in self.parameters]
+        if missing:
+            raise DataError(f"the result lacks parameter(s) {', '.join(missing)} of model {model.name} "
+                            f"(neither identified nor listed as fixed)", file=self.path, column="parameters")
 
     def with_units(self, model: Any) -> "IdentificationReport":
         """A copy whose estimates carry the units declared in ``model``."""
@@ -147,7 +190,7 @@ class IdentificationReport:
                                    model.parameters[n].unit if n in model.parameters else p.unit)
               for n, p in self.parameters.items()}
         return IdentificationReport(self.model, ps, self.fit, self.solver, self.identifiability, self.x0, self.info,
-                                    self.path)
+                                    self.path, self.verdict)
 
     # -- presentation --------------------------------------------------------------------------------
     def summary(self) -> str:
@@ -265,7 +308,8 @@ def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> Identif
         out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(e.get("std")), civ, bool(e.get("fixed", False)))
     return IdentificationReport(model, out, dict(doc.get("fit") or {}), dict(doc.get("solver") or {}),
                                 dict(doc.get("identifiability") or {}), list(doc.get("x0") or []),
-                                dict(doc.get("info") or {}), path)
+                                dict(doc.get("info") or {}), path,
+                                dict(doc.get("verdict") or {}) if isinstance(doc.get("verdict"), Mapping) else {})
 
 
 def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
@@ -275,15 +319,25 @@ def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
     ----------
     path : str or Path
         The result file.
-    model : Model, optional
+    model : Model, str or Path, optional
         When given, the result is checked against it (:meth:`IdentificationReport.check_model`)
-        and its units are attached.
+        and its units are attached; a string or path is resolved as ``--model`` is (a built-in
+        name, an entry point, or a plant file ``path/to/plant.py[:factory]``).
 
     Raises
     ------
     DataError
         Missing file, invalid JSON, not a result, or a result for another model.
+    TypeError
+        ``model`` is neither a Model nor a name/path.
     """
+    if isinstance(model, (str, Path)):
+        from idkit.models import resolve_model
+
+        model = resolve_model(str(model))
+    elif model is not None and not (hasattr(model, "name") and hasattr(model, "parameters")):
+        raise TypeError(f"load_result: model must be an idkit Model, a model name or a plant file path, "
+                        f"not {type(model).__name__}")
     p = str(path)
     try:
         doc = json.loads(Path(p).read_text(encoding="utf-8"))
@@ -296,3 +350,41 @@ def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
         rep.check_model(model)
         rep = rep.with_units(model)
     return rep
+
+
+def check_result_file(path: str | Path, allow_rejected: bool = False) -> str | None:
+    """Refuse a ``result.json`` that identification rejected (``--params``), unless allowed.
+
+    A file without a ``model`` name (hand-written intervals) is only checked for its
+    ``verdict`` / ``solver`` fields when present; other problems are left to the reader that
+    follows.
+
+    Parameters
+    ----------
+    path : str or Path
+        The result file.
+    allow_rejected : bool
+        ``--allow-rejected``: return the reason instead of raising.
+
+    Returns
+    -------
+    str or None
+        Why the result was rejected (only when ``allow_rejected``), or None when it is accepted.
+
+    Raises
+    ------
+    DataError
+        The result is rejected or did not converge (and ``allow_rejected`` is false).
+    """
+    p = str(path)
+    try:
+        doc = json.loads(Path(p).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None  # the reader that follows reports it
+    if not isinstance(doc, Mapping):
+        return None
+    verdict = doc.get("verdict") if isinstance(doc.get("verdict"), Mapping) else {}
+    solver = doc.get("solver") if isinstance(doc.get("solver"), Mapping) else {}
+    rep = IdentificationReport(str(doc.get("model")), {}, solver=dict(solver), verdict=dict(verdict), path=p)
+    rep.check_accepted(allow_rejected)
+    return rep.rejection

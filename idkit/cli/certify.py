@@ -162,6 +162,8 @@ def certify_main(argv: list[str]) -> int:
     ap.add_argument("--plots", default=None, help="directory for 2-D slice plots (PNG)")
     ap.add_argument("--no-box", action="store_true", help="skip the gain-box search")
     ap.add_argument("--no-lmi", action="store_true", help="skip the LMI form")
+    ap.add_argument("--allow-rejected", action="store_true",
+                    help="use a --params result that identify rejected (recorded in the certificate)")
     args = ap.parse_args(argv)
     check_output_file(args.out if args.out is not None else str(Path(args.design).with_suffix(".cert.json")))
     if args.plots is not None and (not args.plots.strip() or (Path(args.plots).exists()
@@ -170,16 +172,23 @@ def certify_main(argv: list[str]) -> int:
 
         raise OutputError("is empty or an existing file (a folder of plots is written here)", path=args.plots,
                           option="--plots")
+    rejected = None
+    if args.params:  # a result identify rejected is refused (exit 2) unless --allow-rejected
+        from idkit.results import check_result_file
+
+        rejected = check_result_file(args.params, args.allow_rejected)
     identified = load_identified(args.params) if args.params else None
     from idkit.api import design_sets
 
-    sets = design_sets(args.design, args.sets, args.params)
+    sets = design_sets(args.design, args.sets, args.params, args.allow_rejected)
     if args.params:  # refuse a result for another model
         _check_result_model(args.design, sets, args.params)
     _, problem = problem_from_design(args.design, sets, identified)
     out = args.out or str(Path(args.design).with_suffix(".cert.json"))
     cert = certify(problem, box=not args.no_box, lmi=not args.no_lmi, plot_dir=args.plots)
     write_json_atomic(out, cert)
+    if rejected is not None:
+        print(f"WARNING: --allow-rejected: {args.params} {rejected}")
     print(_summary(cert, out))
     return 0 if cert["verdict"] == "certified" else 1
 
@@ -200,6 +209,8 @@ def verify_main(argv: list[str]) -> int:
                          "names a plant or scenario file: that code is then loaded as your design file names it)")
     ap.add_argument("--params", default=None, metavar="RESULT.JSON",
                     help="with --design: the identification result the certificate was made with (certify --params)")
+    ap.add_argument("--allow-rejected", action="store_true",
+                    help="with --params: the certificate was made with certify --allow-rejected")
     args = ap.parse_args(argv)
     if args.params and not args.design:
         raise DesignError("idkit verify: --params needs --design (they are compared together with the certificate)")
@@ -208,7 +219,13 @@ def verify_main(argv: list[str]) -> int:
     if args.design:
         from idkit.scenario import load_design
 
-        user = load_design(args.design)  # the user's own file: its code is the user's
+        from idkit.api import design_sets
+
+        if not args.params and isinstance(cert, dict) and cert.get("identified"):
+            raise DesignError("idkit verify: the certificate was made with identified parameters: give the same "
+                              "result with --params RESULT.JSON", key="--params")
+        # the user's own file (its code is the user's), with --params as certify applied it
+        user = load_design(args.design, design_sets(args.design, [], args.params, args.allow_rejected))
     identified = load_identified(args.params) if args.params else None
     notes: list[str] = []
     try:

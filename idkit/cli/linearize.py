@@ -126,6 +126,8 @@ def linearize_main(argv: Sequence[str]) -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
                     help="a parameter value (wins over --params)")
     ap.add_argument("--at", action="append", default=[], metavar="NAME=VALUE", help="a state or input value")
+    ap.add_argument("--allow-rejected", action="store_true",
+                    help="use a --params result that identify rejected (recorded in the output)")
     ap.add_argument("--trim", action="store_true", help="solve f(x, u) = 0 for the states and inputs not given")
     ap.add_argument("--out", default=None, help="JSON file (default: stdout)")
     a = ap.parse_args(list(argv))
@@ -140,13 +142,20 @@ def linearize_main(argv: Sequence[str]) -> int:
     except TypeError as exc:
         raise DesignError(f"bad build option for {a.model}: {exc}", key="--option") from None
     values = model.parameters.as_dict()
+    rejected = None
     if a.params:
-        values.update(load_result(a.params, model).values)
+        rep = load_result(a.params, model)
+        rep.check_accepted(a.allow_rejected)  # a result identify rejected: exit 2 unless --allow-rejected
+        rejected = rep.rejection
+        values.update(rep.values)
     for k, v in sets.items():
         if k not in model.parameters:
             raise DesignError(f"{k!r} is not a parameter of {model.name}", key="--set")
         values[k] = v
     doc = linearization_document(model, values, at, trim=a.trim)
+    if rejected is not None:
+        doc["identification_rejected"] = f"{a.params} {rejected} (used because of --allow-rejected)"
+        print(f"WARNING: --allow-rejected: {a.params} {rejected}", file=sys.stderr)
     if a.out:
         try:
             write_json_atomic(a.out, to_jsonable(doc), indent=2)

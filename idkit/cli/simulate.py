@@ -262,6 +262,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--params", metavar="RESULT.JSON", help="take the plant's parameters from an identification")
     ap.add_argument("--param-corners", action="store_true",
                     help="with --params: also run at every corner of the identified 95 %% intervals")
+    ap.add_argument("--allow-rejected", action="store_true",
+                    help="use a --params result that identify rejected (recorded in metrics.json)")
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     ap.add_argument("--fixed-step", action="store_true",
@@ -280,13 +282,19 @@ def main(argv: list[str]) -> int:
     check_output_dir(args.out, force=args.force)  # before any work
     from idkit.api import design_sets, identified_runs
 
-    mod, design = load_design(args.design, design_sets(args.design, args.set, args.params))
+    rejected = None
+    if args.params:  # a result identify rejected is refused (exit 2) unless --allow-rejected
+        from idkit.results import check_result_file
+
+        rejected = check_result_file(args.params, args.allow_rejected)
+    mod, design = load_design(args.design, design_sets(args.design, args.set, args.params, args.allow_rejected))
     cert = None
     if args.gains:  # compare the certificate with this design before anything is built
         from idkit.cli.certify import load_identified
 
         cert = check_gains_certificate(args.gains, mod, design, load_identified(args.params) if args.params else None)
-    runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners)
+    runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners,
+                           allow_rejected=args.allow_rejected)
     box_info = None
     if args.gains:
         corner_runs, box_info = box_corner_runs(runs[0], args.gains, design, cert=cert)
@@ -326,6 +334,9 @@ def main(argv: list[str]) -> int:
         metrics = {"design": os.path.abspath(args.design), "scenario": mod.NAME, "overrides": args.set,
                    "runs": {run.label: res.metrics for run, res in results},
                    "all_pass": not failed, "failed_runs": failed}
+        if rejected is not None:
+            metrics["identification_rejected"] = f"{args.params} {rejected} (used because of --allow-rejected)"
+            print(f"WARNING: --allow-rejected: {args.params} {rejected}")
         if box_info is not None:
             metrics["gain_box"] = box_info
         write_json_atomic(tmp / "metrics.json", metrics, indent=2)

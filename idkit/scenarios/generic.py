@@ -69,6 +69,7 @@ __all__ = ["NAME", "PARAMS_KEY", "Plant", "OperatingPoint", "ControllerSpec", "R
 
 NAME = "generic"
 PARAMS_KEY = "plant.params"
+ALLOW_REJECTED_KEY = "plant.allow_rejected"
 _MAX_CORNER_PARAMS = 8
 
 
@@ -80,6 +81,7 @@ class Plant:
     options: dict[str, Any] = field(default_factory=dict)
     params: str = ""
     values: dict[str, float] = field(default_factory=dict)
+    allow_rejected: bool = False  # use a result identify rejected (``--allow-rejected``); recorded in the certificate
 
 
 @dataclass(frozen=True)
@@ -307,6 +309,7 @@ def _setup(design: Design) -> Setup:
     report = None
     if pl.params:
         report = load_result(pl.params, model)
+        report.check_accepted(pl.allow_rejected)
         values.update(report.values)
     for k, v in pl.values.items():
         if k not in model.parameters:
@@ -314,7 +317,10 @@ def _setup(design: Design) -> Setup:
         values[k] = float(v)
     p = model.parameters.vector(values)
     op = design.operating_point
-    x_op, u_op, _ = trim(model, p, op.states, op.inputs, op.guess)
+    try:
+        x_op, u_op, _ = trim(model, p, op.states, op.inputs, op.guess)
+    except SolverError as exc:  # no equilibrium there: the design's operating point is wrong (bad input)
+        raise DesignError(str(exc), key="operating_point") from None
     cs = design.controller
     if not cs.signal:
         raise DesignError("missing value: the tracked state or output", key="controller.signal")
@@ -359,6 +365,7 @@ def _setup(design: Design) -> Setup:
         if cs.kind == "lqr":
             Q = _diag(cs.q, nx + nz, "controller.q")
             R = _diag(cs.r, nu, "controller.r")
+            _check_stabilisable(dA, dB, design.design_file)
             K, _ = lqr(dA, dB, Q, R)
         else:
             if len(cs.gain) != nu * (nx + nz):
@@ -464,6 +471,87 @@ def _lyapunov(label: str, Acl: np.ndarray, text: str) -> RiccatiProblem:
                           closed_loop_B=np.zeros((n, 1)), closed_loop_K=np.zeros((n, 1)))
 
 
+_MAX_EXACT_ORDER = 7   # exact Routh-Hurwitz / PBH rank in rationals up to this order
+
+
+class _ExactOps:
+    """Rational arithmetic for :func:`idkit.controllers.library.charpoly_coefficients`."""
+
+    @staticmethod
+    def const(x: Any) -> Any:
+        return x
+
+
+def exact_hurwitz(A: np.ndarray) -> bool | None:
+    """Whether the float matrix ``A`` (taken exactly, as rationals) is Hurwitz, by Routh-Hurwitz.
+
+    Returns None above order ``_MAX_EXACT_ORDER`` (not decided here).
+    """
+    from fractions import Fraction
+
+    from idkit.controllers.library import charpoly_coefficients, hurwitz_determinants
+
+    n = A.shape[0]
+    if n == 0:
+        return True
+    if n > _MAX_EXACT_ORDER or not np.all(np.isfinite(A)):
+        return None
+    M = [[Fraction(float(v)) for v in row] for row in A]
+    c = charpoly_coefficients(M, _ExactOps())
+    return all(d > 0 for d in hurwitz_determinants(c))
+
+
+def _rank_exact(M: list) -> int:
+    """Rank of a matrix of Fractions (Gaussian elimination, exact)."""
+    M = [list(r) for r in M]
+    rank, cols = 0, len(M[0]) if M else 0
+    for j in range(cols):
+        piv = next((i for i in range(rank, len(M)) if M[i][j] != 0), None)
+        if piv is None:
+            continue
+        M[rank], M[piv] = M[piv], M[rank]
+        for i in range(len(M)):
+            if i != rank and M[i][j] != 0:
+                f = M[i][j] / M[rank][j]
+                M[i] = [a - f * b for a, b in zip(M[i], M[rank])]
+        rank += 1
+    return rank
+
+
+def _check_stabilisable(A: np.ndarray, B: np.ndarray, file: str, *, tol: float = 1e-9) -> None:
+    """PBH test of ``(A, B)`` before the LQR design: every mode with ``Re(s) >= 0`` must be controllable.
+
+    A mode is flagged when the smallest singular value of ``[sI - A, B]`` is below ``tol`` times the
+    norm of ``[A, B]``.  For a real eigenvalue the test is repeated exactly: with ``s`` the float
+    eigenvalue taken as a rational, an exact rank of ``[sI - A, B]`` below ``n`` proves that ``s`` is
+    an eigenvalue and that its mode is uncontrollable (a refutation, :class:`SolverError`, exit 1);
+    a numerical flag alone cannot build the design (:class:`DesignError`, exit 2).
+    """
+    from fractions import Fraction
+
+    n = A.shape[0]
+    scale = max(float(np.linalg.norm(np.hstack([A, B]), 2)), 1.0)
+    for lam in np.linalg.eigvals(A):
+        if lam.real < -tol * scale:
+            continue
+        M = np.hstack([lam * np.eye(n) - A, B.astype(complex)])
+        smin = float(np.linalg.svd(M, compute_uv=False)[-1])
+        if smin > tol * scale:
+            continue
+        where = f"s = {lam.real:.6g}" if abs(lam.imag) <= tol * scale else f"s = {lam.real:.6g}{lam.imag:+.6g}j"
+        msg = (f"(A, B) is not stabilisable: mode at {where} is uncontrollable (PBH test of the "
+               f"linearisation: smallest singular value of [sI - A, B] "
+               f"{smin:.3g})")
+        if abs(lam.imag) <= tol * scale and n <= _MAX_EXACT_ORDER:
+            s_q = Fraction(float(lam.real))
+            Mq = [[(s_q if i == j else 0) - Fraction(float(A[i, j])) for j in range(n)]
+                  + [Fraction(float(b)) for b in B[i]] for i in range(n)]
+            if _rank_exact(Mq) < n:
+                raise SolverError(f"file {file}, key 'controller': {msg}; proved by an exact rational rank: "
+                                  f"no LQR gain can stabilise this loop" if file else msg + " (proved exactly)")
+        raise DesignError(msg + "; the LQR design cannot be built", key="controller")
+
+
 @records_origin(NAME)
 def certification(design: Design, identified: Mapping[str, tuple[float, float]] | None = None
                   ) -> CertificationProblem:
@@ -512,11 +600,30 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
         findings.insert(0, "SCOPE: " + "; ".join(scope) + ". The certificate covers that approximation only; "
                         "simulate the loop.")
     else:
-        findings.append("Local exponential stability of the equilibrium of the nonlinear closed loop follows "
-                        "(Lyapunov's indirect method); nothing is claimed about the region of attraction or about "
-                        "saturated operation.")
+        hurwitz = exact_hurwitz(Acl)
+        if hurwitz is True:
+            findings.append("The linearised closed loop is Hurwitz (exact Routh-Hurwitz on the float-rounded A_cl): "
+                            "local exponential stability of the equilibrium of the nonlinear closed loop follows "
+                            "(Lyapunov's indirect method); nothing is claimed about the region of attraction or "
+                            "about saturated operation.")
+        elif hurwitz is False:
+            findings.append("The linearised closed loop is NOT Hurwitz (exact Routh-Hurwitz on the float-rounded "
+                            "A_cl): no stability of the equilibrium is claimed.")
+        else:
+            findings.append(f"Closed loop of order {Acl.shape[0]}: stability rests on the Lyapunov certificate "
+                            f"below only; local exponential stability follows (Lyapunov's indirect method) only if "
+                            f"that certificate holds.")
+    if s.report is not None and s.report.rejection is not None:
+        findings.insert(0, f"IDENTIFICATION REJECTED: the plant's values come from {s.report.path}, which "
+                           f"{s.report.rejection}; used only because plant.allow_rejected = true "
+                           f"(--allow-rejected). The certificate is about those values, not a validated plant.")
+        extra_rej = s.report.rejection
+    else:
+        extra_rej = None
     extra: dict[str, Any] = {"x_op": s.x_op.tolist(), "u_op": s.u_op.tolist(), "y_op": s.y_op,
                              "A_cl": Acl.tolist(), "plant_values": dict(s.values), "scope_limits": scope}
+    if extra_rej is not None:
+        extra["identification_rejected"] = extra_rej
     if design.controller.kind == "lqr" and s.K is not None and s.design_A is not None:
         Rinv = np.linalg.inv(s.R)
         ric.append(RiccatiProblem("lqr", s.design_A, -s.design_B @ Rinv @ s.design_B.T, s.Q,
