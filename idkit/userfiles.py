@@ -123,6 +123,8 @@ def load_module(path: str | Path, *, base: str | Path | None = None, what: str =
     """
     p = resolve_path(str(path), base)
     f = str(p)
+    if p.is_dir():
+        raise UserFileError(f"is a directory, not a {what} (give the .py file)", file=f)
     if not p.is_file():
         raise UserFileError(f"{what} not found", file=f)
     if p.suffix != ".py":
@@ -144,7 +146,7 @@ def load_module(path: str | Path, *, base: str | Path | None = None, what: str =
     sys.modules[name] = module
     try:
         spec.loader.exec_module(module)
-    except Exception as exc:  # noqa: BLE001 - a user file may raise anything; report it on one line
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a user file may raise anything (KeyboardInterrupt passes)
         sys.modules.pop(name, None)
         raise UserFileError(f"error while running the {what}: {_describe(exc)}", file=f,
                             line=_user_line(exc.__traceback__, f)) from None
@@ -198,7 +200,7 @@ def call_factory(factory: Callable[..., Any], options: Mapping[str, Any], *, fil
                                 file=file, line=line)
     try:
         return factory(**dict(options))
-    except Exception as exc:  # noqa: BLE001 - report the user's exception with its line
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - the user's exception with its line (not Ctrl-C)
         raise UserFileError(f"{name}() raised {_describe(exc)}", file=file,
                             line=_user_line(exc.__traceback__, file) or line) from None
 
@@ -250,8 +252,10 @@ def check_model(model: Any, *, file: str, line: int | None, name: str) -> Any:
     lines = _parameter_lines(file)
     for p in model.parameters:
         if not (math.isfinite(p.lower) and math.isfinite(p.upper)):
-            raise UserFileError(f"parameter {p.name!r} has no bounds: give lower= and upper= (identification and "
-                                f"the interval corners need them)", file=file, line=lines.get(p.name, line))
+            which = "no bounds" if not (math.isfinite(p.lower) or math.isfinite(p.upper)) else \
+                ("no upper bound" if math.isfinite(p.lower) else "no lower bound")
+            raise UserFileError(f"parameter {p.name!r} has {which}: give finite lower= and upper= (identification "
+                                f"and the interval corners need them)", file=file, line=lines.get(p.name, line))
     return model
 
 

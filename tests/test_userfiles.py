@@ -343,7 +343,10 @@ def _result(tmp_path: Path) -> Path:
     doc = {"model": "dc_motor", "parameters": {
         "R": {"value": 2.0, "std": None, "ci95": None, "fixed": True},
         "K": {"value": 0.12, "std": 0.001, "ci95": [0.118, 0.122], "fixed": False},
-        "J": {"value": 0.002, "std": 1e-5, "ci95": [0.00198, 0.00202], "fixed": False}},
+        "J": {"value": 0.002, "std": 1e-5, "ci95": [0.00198, 0.00202], "fixed": False},
+        # a real result lists every parameter of the model (the fixed ones with "fixed": true)
+        **{n: {"value": v, "std": None, "ci95": None, "fixed": True} for n, v in
+           (("L", 0.01), ("b", 1e-4), ("Tc", 0.01))}},
         "fit": {"rmse": {"speed": 0.05}, "nrmse_percent": {"speed": 0.1}},
         "solver": {"status": "converged", "success": True, "iterations": 7}}
     p = tmp_path / "result.json"
@@ -359,7 +362,7 @@ def test_load_result_summary_pandas_corners(tmp_path):
     text = rep.summary()
     assert "N m/A" in text and "[0.118, 0.122]" in text and "fixed" in text and "RMSE 0.05" in text
     df = rep.to_pandas()
-    assert list(df.index) == ["R", "K", "J"] and df.loc["K", "ci95_high"] == 0.122 and df.loc["J", "unit"] == "kg m^2"
+    assert list(df.index)[:3] == ["R", "K", "J"] and df.loc["K", "ci95_high"] == 0.122 and df.loc["J", "unit"] == "kg m^2"
     corners = rep.corners()
     assert len(corners) == 4 and {(c["K"], c["J"]) for c in corners} == {(0.118, 0.00198), (0.118, 0.00202),
                                                                         (0.122, 0.00198), (0.122, 0.00202)}

@@ -37,7 +37,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from idkit.identification.logs import parse_mapping, read_log
-from idkit.errors import DataError
+from idkit.errors import DataError, DesignError
 from idkit.identification.estimator import METHODS, Dataset, identify, make_dataset, fit_initial_state
 from idkit.identification.baseline import format_baseline, online_baseline
 from idkit.identification.inputs import HOLDS
@@ -261,6 +261,11 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
     params = doc.get("parameters") if isinstance(doc, dict) else None
     if not isinstance(params, dict):
         raise DataError("no 'parameters' table", file=path)
+    # a result for another model, or one lacking parameters of this model, is refused (as certify does):
+    # a missing parameter would silently take its nominal value
+    from idkit.results import report_from_json
+
+    report_from_json(doc, path).check_model(model)
     vals: dict[str, float] = {}
     for n, entry in params.items():
         if n not in model.parameters:
@@ -296,6 +301,9 @@ def predict_main(argv: Sequence[str]) -> int:
     ap.add_argument("--no-fit-x0", action="store_true")
     ap.add_argument("--out", default="pred.json")
     a = ap.parse_args(list(argv))
+    if Path(a.out).suffix.lower() != ".json":
+        raise DesignError(f"--out {a.out!r}: predict writes JSON (and a .png next to it): give a .json file",
+                          key="--out")
     check_output_file(a.out)  # before any work
     check_output_file(str(Path(a.out).with_suffix(".png")))
     # model options: from the command line, else those recorded in result.json
@@ -339,6 +347,7 @@ def predict_main(argv: Sequence[str]) -> int:
     out["plot"] = png
     _plot(png, data, model, Y)
     write_atomic(a.out, lambda fh: json.dump(to_jsonable(out), fh, indent=2, allow_nan=False))
+    print(f"predict: input hold {data.hold}" + (f" ({data.hold_reason})" if data.hold_reason else ""))
     for n, v in out["rmse"].items():
         print(f"predict {n}: rmse {v:.4g}, nrmse {out['nrmse_percent'][n]:.3g} %")
     print(f"wrote {a.out} and {png}")
