@@ -384,16 +384,23 @@ def _user_design(design: str | Path | None) -> Any:
 
 
 def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Path | None = None,
-           params: str | Path | None = None) -> list[str]:
+           params: str | Path | None = None, allow_rejected: bool = False) -> list[str]:
     """Re-check a certificate from its contents alone; returns the problems found (empty: it verifies).
 
     ``design``: the user's design file the embedded design must equal (``idkit verify --design``);
-    ``params``: with it, the identification result the certificate was made with (``--params``).
+    ``params``: with it, the identification result the certificate was made with (``--params``;
+    applied to the design as ``certify`` did); ``allow_rejected``: it was made with ``--allow-rejected``.
     """
     from idkit.certification.certify import verify_certificate
     from idkit.jsonio import read_json
 
-    kw: dict[str, Any] = {"user_design": _user_design(design)}
+    user = None
+    if design is not None:
+        from idkit.scenario import load_design
+
+        sets = design_sets(str(design), [], params, allow_rejected) if params is not None else []
+        user = load_design(str(design), sets)
+    kw: dict[str, Any] = {"user_design": user}
     if design is not None:
         from idkit.cli.certify import load_identified
 

@@ -65,7 +65,7 @@ BAD_FILES = {
     "notmodel.py": ("\n\ndef build():\n    return 3\n", 3, "returned int, not an idkit Model"),
     "nobounds.py": ("from idkit import ModelBuilder\n\ndef build():\n    b = ModelBuilder('nb')\n    x = b.state('x')\n"
                     "    a = b.parameter('a', 1.0, lower=0.0)\n    b.ode('x', -a * x)\n    return b.build()\n", 6,
-                    "parameter 'a' has no bounds"),
+                    "parameter 'a' has no upper bound"),
     "raises.py": ("def build():\n    y = 2\n    return y / 0\n", 3, "build() raised ZeroDivisionError"),
     "import_error.py": ("import numpy\nimport not_a_module_anywhere\n", 2, "ModuleNotFoundError"),
     "builder_error.py": ("from idkit import ModelBuilder\n\ndef build():\n    b = ModelBuilder('e')\n    b.state('x')\n"
