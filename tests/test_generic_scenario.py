@@ -303,3 +303,74 @@ def test_directory_and_half_bounds_are_named(tmp_path, capsys):
     rc, _, err = _run(capsys, "describe", str(tmp_path / "half.py"))
     line = 1 + PLANT.split('b.parameter("bv"')[0].count("\n")
     assert rc == 2 and f"half.py:{line}:" in err and "'bv' has no upper bound" in err
+
+
+# -- 10: a staircase input reconstructed as foh: the rejection says try --hold zoh ----------------------------
+FIRST_ORDER = '''
+from idkit import ModelBuilder
+
+
+def build():
+    b = ModelBuilder("lag")
+    x = b.state("x")
+    u = b.input("u")
+    a = b.parameter("a", 3.0, lower=0.1, upper=50.0)
+    k = b.parameter("k", 2.0, lower=0.1, upper=50.0)
+    b.ode("x", -a * x + k * u)
+    b.output("y", x)
+    return b.build()
+'''
+
+
+def test_staircase_rejection_suggests_zoh(tmp_path, capsys):
+    from idkit.cli.identify import looks_piecewise_constant
+
+    # exact discretisation of x' = -a x + k u under a zero-order hold (independent of idkit's integrator)
+    a, k, dt = 5.0, 2.0, 0.05
+    rng = np.random.default_rng(0)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=40), 5)
+    x = np.zeros(u.size)
+    for i in range(u.size - 1):
+        x[i + 1] = np.exp(-a * dt) * x[i] + k / a * (1 - np.exp(-a * dt)) * u[i]
+    y = x + 1e-4 * rng.standard_normal(u.size)
+    t = dt * np.arange(u.size)
+    (tmp_path / "lag.py").write_text(FIRST_ORDER)
+    (tmp_path / "log.csv").write_text("t,u,y\n" + "".join(f"{a_:.10g},{b_:.10g},{c_:.10g}\n"
+                                                         for a_, b_, c_ in zip(t, u, y)))
+    assert looks_piecewise_constant(u) and not looks_piecewise_constant(np.sin(t))
+    base = ["identify", "--model", str(tmp_path / "lag.py"), "--data", str(tmp_path / "log.csv"), "--no-fit-x0",
+            "--x0", "x=0"]
+    rc, out, err = _run(capsys, *base, "--out", str(tmp_path / "r_auto.json"))
+    assert rc == 5 and "looks piecewise constant" in err and "--hold zoh" in err, err
+    rc, out, err = _run(capsys, *base, "--hold", "zoh", "--out", str(tmp_path / "r_zoh.json"))
+    assert rc == 0, err
+    vals = {n: e["value"] for n, e in json.loads((tmp_path / "r_zoh.json").read_text())["parameters"].items()}
+    assert abs(vals["a"] - a) < 0.05 * a and abs(vals["k"] - k) < 0.05 * k
+    rc, out, err = _run(capsys, "predict", "--model", str(tmp_path / "lag.py"), "--params", str(tmp_path / "r_zoh.json"),
+                        "--data", str(tmp_path / "log.csv"), "--out", str(tmp_path / "pred.json"))
+    assert rc == 0 and "predict: input hold foh" in out, err  # says which hold it used (chosen from the data)
+
+
+# -- 11: linearize --trim with consistent extra values; describe exit code ----------------------------------
+def test_linearize_trim_accepts_consistent_extra_values(rig, capsys):
+    plant = str(rig / "plant.py")
+    rc, out, err = _run(capsys, "linearize", "--model", plant, "--at", "theta=0.3", "--at", "omega=0", "--trim")
+    assert rc == 0, err
+    doc = json.loads(out)
+    # analytic equilibrium of J w' = tau - bv w - mgl sin(theta) at rest: tau = mgl sin(theta), nominal mgl = 1
+    assert doc["u_op"][0] == pytest.approx(np.sin(0.3), abs=1e-10)
+    # and the Jacobian: d(omega')/d(theta) = -mgl cos(theta) / J
+    assert doc["A"][1][0] == pytest.approx(-np.cos(0.3) / 0.05, rel=1e-9)
+    rc, out, err = _run(capsys, "linearize", "--model", plant, "--at", "theta=0.3", "--at", "omega=1", "--trim")
+    assert rc == 2 and "key '--at'" in err and "not consistent" in err
+    rc, out, err = _run(capsys, "linearize", "--model", plant, "--at", "tau=0", "--trim")  # one given: theta, omega free
+    assert rc == 0 and json.loads(out)["xdot_op"] == pytest.approx([0.0, 0.0], abs=1e-9)
+
+
+def test_describe_exits_1_on_an_error_finding(tmp_path, capsys):
+    (tmp_path / "nom.py").write_text(PLANT.replace('b.parameter("bv", 0.02, lower=0.0, upper=0.5)',
+                                                   'b.parameter("bv", 0.9, lower=0.0, upper=0.5)'))
+    rc, out, err = _run(capsys, "describe", str(tmp_path / "nom.py"))
+    assert rc == 1 and "[error] bv" in out
+    (tmp_path / "ok.py").write_text(PLANT)
+    assert _run(capsys, "describe", str(tmp_path / "ok.py"))[0] == 0

@@ -37,7 +37,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from idkit.identification.logs import parse_mapping, read_log
-from idkit.errors import DataError, DesignError
+from idkit.errors import DataError, DesignError, FitRejectedError
 from idkit.identification.estimator import METHODS, Dataset, identify, make_dataset, fit_initial_state
 from idkit.identification.baseline import format_baseline, online_baseline
 from idkit.identification.inputs import HOLDS
@@ -222,8 +222,35 @@ def identify_main(argv: Sequence[str]) -> int:
         print(format_baseline(base, res))
     print(f"wrote {a.out}" + (f" and {len(doc['plots'])} plots in {a.plots}" if a.plots is not None else ""))
     # a rejected fit is written (for diagnosis, verdict.accepted false) and exits with FitRejectedError's code
-    res.raise_if_rejected()
+    try:
+        res.raise_if_rejected()
+    except FitRejectedError as exc:
+        stairs = [p for p, d in zip(a.data, datasets) if a.hold is None and d.hold != "zoh"
+                  and looks_piecewise_constant(d.inputs)]
+        if not stairs:
+            raise
+        raise FitRejectedError(f"{exc}; the input of {stairs[0]} looks piecewise constant (a staircase) but was "
+                               f"reconstructed with hold {datasets[a.data.index(stairs[0])].hold}: if it comes "
+                               f"from a DAC or a sample-and-hold, try --hold zoh", reasons=exc.reasons) from None
     return 0
+
+
+def looks_piecewise_constant(u: np.ndarray, *, min_repeat: float = 0.5) -> bool:
+    """Whether a sampled input looks like a staircase: most consecutive samples are exactly equal.
+
+    Parameters
+    ----------
+    u : ndarray, shape (N,) or (N, nu)
+        The input samples.
+    min_repeat : float
+        Fraction of exactly repeated consecutive samples (per input) needed, with at least one jump.
+    """
+    U = np.asarray(u, float).reshape(len(u), -1)
+    if U.shape[0] < 3 or U.shape[1] == 0:
+        return False
+    d = np.diff(U, axis=0)
+    same = np.mean(d == 0, axis=0)
+    return bool(np.all(same >= min_repeat) and np.any(d != 0))
 
 
 def _print_result(doc: dict[str, Any]) -> None:

@@ -96,8 +96,15 @@ def linearization_document(model: Any, values: dict[str, float], at: dict[str, f
             raise DesignError(f"{k}: expected a finite number, got {v!r}", key="--at")
     p = model.parameters.vector(values)
     if trim:
-        x, u, _ = trim_point(model, p, {k: float(v) for k, v in at.items() if k in model.state_names},
-                             {k: float(v) for k, v in at.items() if k in model.input_names})
+        from idkit.errors import SolverError
+
+        try:
+            x, u, _ = trim_point(model, p, {k: float(v) for k, v in at.items() if k in model.state_names},
+                                 {k: float(v) for k, v in at.items() if k in model.input_names})
+        except SolverError as exc:  # the --at values admit no equilibrium: bad input
+            raise DesignError(str(exc), key="--at") from None
+        except DesignError as exc:
+            raise DesignError(str(exc).split(": ", 1)[-1], key="--at") from None
     else:
         x = np.array([float(at.get(n, s.initial)) for n, s in zip(model.state_names, model.states)])
         u = np.array([float(at.get(n, 0.0)) for n in model.input_names])

@@ -70,8 +70,9 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
          ) -> tuple[np.ndarray, np.ndarray, float]:
     """Operating point ``f(x_op, u_op) = 0`` with some states and inputs given.
 
-    Newton's method with backtracking on the unknown states and inputs; the
-    number of unknowns must equal the number of states.
+    Newton's method with backtracking on the unknown states and inputs; there must be
+    at most as many unknowns as states.  With fewer (more values given than needed) the
+    given values must be consistent: Gauss-Newton then has to reach ``f = 0`` all the same.
 
     Parameters
     ----------
@@ -96,7 +97,7 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
     Raises
     ------
     DesignError
-        Unknown names, or a count of unknowns different from the number of states.
+        Unknown names, or more unknowns than states.
     SolverError
         Newton does not reach the tolerance (no equilibrium found).
     """
@@ -110,7 +111,7 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
     names = m.state_names + m.input_names
     given = {**states, **inputs}
     unknown = [n for n in names if n not in given]
-    if len(unknown) != m.nx:
+    if len(unknown) > m.nx:
         raise DesignError(f"give {len(names) - m.nx} of the states and inputs so that f(x, u) = 0 fixes the rest "
                           f"(given {len(given)}: {sorted(given) or 'none'})", key="operating_point")
     g = dict(guess or {})
@@ -152,6 +153,10 @@ def trim(plant: Model, params: Sequence[float], states: Mapping[str, float], inp
     fv = np.array(F(z)[0], float).ravel()
     res = float(np.max(np.abs(fv))) if fv.size else 0.0
     if not (np.all(np.isfinite(z)) and res <= tolerance(z)):
+        if len(unknown) < m.nx:
+            raise SolverError(f"no operating point with the given values ({', '.join(sorted(given))}): "
+                              f"||f(x, u)|| = {res:.3g} at best (more values given than needed, and they are not "
+                              f"consistent with an equilibrium)")
         raise SolverError(f"no operating point found: ||f(x, u)|| = {res:.3g} after Newton (unknowns "
                           f"{', '.join(unknown)}); give a better operating_point.guess or other fixed values")
     vals = {**given, **dict(zip(unknown, z))}
