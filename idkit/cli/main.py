@@ -35,9 +35,9 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
 
 
 def _usage() -> str:
-    lines = ["usage: idkit COMMAND [options]", "", "commands:"]
+    lines = ["usage: idkit [--version] COMMAND [options]", "", "commands:"]
     lines += [f"  {name:<10} {helptext}" for name, (_, _, helptext) in COMMANDS.items()]
-    lines.append("\n'idkit COMMAND --help' shows a command's options.")
+    lines.append("\n'idkit COMMAND --help' shows a command's options and an example; 'idkit --version' the version.")
     return "\n".join(lines)
 
 
@@ -67,6 +67,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help"):
         print(_usage())
         return 0 if args else 2
+    if args[0] in ("-V", "--version"):
+        from idkit import __version__
+
+        print(f"idkit {__version__}")
+        return 0
     cmd, rest = args[0], args[1:]
     if cmd not in COMMANDS:
         print(f"idkit: error: unknown command {cmd!r}\n{_usage()}", file=sys.stderr)
