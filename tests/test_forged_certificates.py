@@ -562,8 +562,9 @@ def test_identified_ranges_said_compared_refused(tmp_path, capsys):
     p.write_text(json.dumps(cert))
     assert idkit_main(["verify", str(p)]) == 0
     assert "identified ranges embedded in the certificate" in capsys.readouterr().out
-    assert idkit_main(["verify", str(p), "--design", EHS]) == 1
-    assert "used identified ranges ['D1', 'V10'] but none were given" in capsys.readouterr().out
+    # --design without the --params the certificate was made with: a missing input (exit 2, issue 10 review)
+    assert idkit_main(["verify", str(p), "--design", EHS]) == 2
+    assert "give the same result with --params" in capsys.readouterr().err
     res = tmp_path / "result.json"
     res.write_text(json.dumps({"parameters": {k: {"value": (lo + hi) / 2, "ci95": [lo, hi]}
                                               for k, (lo, hi) in ranges.items() if k != "not_a_parameter"}}))
