@@ -261,9 +261,13 @@ class IdentificationReport:
 
 
 def _finite_or_none(x: Any) -> float | None:
-    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
         return None
-    return float(x)
+    try:
+        v = float(x)
+    except OverflowError:  # an integer too large for a float
+        return None
+    return v if math.isfinite(v) else None
 
 
 def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> IdentificationReport:

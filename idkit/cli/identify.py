@@ -290,9 +290,14 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
         raise DataError("no 'parameters' table", file=path)
     # a result for another model, or one lacking parameters of this model, is refused (as certify does):
     # a missing parameter would silently take its nominal value
-    from idkit.results import report_from_json
-
-    report_from_json(doc, path).check_model(model)
+    if doc.get("model") != model.name:
+        raise DataError(f"this result is for model {doc.get('model')!r}, not {model.name!r}" if
+                        isinstance(doc.get("model"), str) else "no 'model' name (not an idkit identify result)",
+                        file=path, column="model")
+    missing = [n for n in model.parameters.names if n not in params]
+    if missing:
+        raise DataError(f"the result lacks parameter(s) {', '.join(missing)} of model {model.name} (neither "
+                        f"identified nor listed as fixed)", file=path, column="parameters")
     vals: dict[str, float] = {}
     for n, entry in params.items():
         if n not in model.parameters:
