@@ -70,7 +70,9 @@ def _values(design: Design) -> tuple:
     model = get_model(design.plant)
     values = model.parameters.as_dict()
     if design.params:
-        values.update(load_result(design.params, model).values)
+        report = load_result(design.params, model)
+        report.check_accepted()  # a result identify rejected is not a plant to design on
+        values.update(report.values)
     values.update(design.fixed)
     return model, values
 
