@@ -1,7 +1,7 @@
 """``idkit certify`` and ``idkit verify``.
 
 ``idkit certify DESIGN.toml [--set table.key=value ...] [--params result.json] [--out cert.json] [--plots DIR]``
-exits 0 when certified, 1 when refuted or inconclusive, 2 on bad input.
+prints the verdict (the certificate is written only with ``--out``) and exits 0 when certified, 1 when refuted or inconclusive, 2 on bad input.
 
 ``idkit verify cert.json [--design FILE]`` exits 0 when the certificate re-verifies from its
 contents alone, 1 when it does not, and 2 when the file cannot be read or is
@@ -117,7 +117,7 @@ def _check_result_model(design: str, sets: list[str], params: str) -> None:
         load_result(params).check_model(runs[0].plant)
 
 
-def _summary(cert: Mapping[str, Any], out: str) -> str:
+def _summary(cert: Mapping[str, Any], out: str | None) -> str:
     lines = [f"design {cert['design']}: {cert['verdict'].upper()}"]
     for c in cert["conditions"]:
         mark = {True: "ok  ", False: "FAIL", None: "??  "}[c["holds"]]
@@ -139,7 +139,7 @@ def _summary(cert: Mapping[str, Any], out: str) -> str:
         lines.append(f"  gain box: none ({gs['reason']})")
     for f in cert["findings"][:12]:
         lines.append(f"  - {f}")
-    lines.append(f"  certificate written to {out}")
+    lines.append(f"  certificate written to {out}" if out else "  certificate not written (give --out FILE.cert.json)")
     return "\n".join(lines)
 
 
@@ -154,18 +154,28 @@ def certify_main(argv: list[str]) -> int:
     """
     from idkit.certification.certify import certify
 
-    ap = _Parser(prog="idkit certify", description="check a design's gain conditions and certify gains")
-    ap.add_argument("design")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="table.key=value")
-    ap.add_argument("--params", default=None, help="identification result.json (uses the 95%% intervals)")
-    ap.add_argument("--out", default=None, help="certificate path (default: <design>.cert.json)")
-    ap.add_argument("--plots", default=None, help="directory for 2-D slice plots (PNG)")
-    ap.add_argument("--no-box", action="store_true", help="skip the gain-box search")
-    ap.add_argument("--no-lmi", action="store_true", help="skip the LMI form")
+    ap = _Parser(prog="idkit certify", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Check a design's gain conditions and certify gains.  Prints the verdict; the\n"
+                             "certificate is written only with --out.  Exit code 0 certified, 1 refuted or\n"
+                             "inconclusive, 2 bad input.",
+                 epilog="example:\n  idkit certify design/sun2018_blf.toml --out sun2018_blf.cert.json --plots slices\n"
+                        "  idkit certify design/ehs_ibs.toml --params result.json --out ehs.cert.json")
+    ap.add_argument("design", help="design file (TOML)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                    help="override a design value; repeatable (default: the file's values)")
+    ap.add_argument("--params", default=None, metavar="RESULT.JSON",
+                    help="identification result.json, its 95%% intervals (default: the design's values)")
+    ap.add_argument("--out", default=None, metavar="FILE.cert.json",
+                    help="write the certificate here (default: not written, the verdict is printed)")
+    ap.add_argument("--plots", default=None, metavar="DIR", help="directory for 2-D slice plots, PNG (default: none)")
+    ap.add_argument("--no-box", action="store_true", help="skip the gain-box search (default: searched)")
+    ap.add_argument("--no-lmi", action="store_true", help="skip the LMI form (default: checked)")
     ap.add_argument("--allow-rejected", action="store_true",
-                    help="use a --params result that identify rejected (recorded in the certificate)")
+                    help="use a --params result that identify rejected, recorded in the certificate "
+                         "(default: refused)")
     args = ap.parse_args(argv)
-    check_output_file(args.out if args.out is not None else str(Path(args.design).with_suffix(".cert.json")))
+    if args.out is not None:
+        check_output_file(args.out)
     if args.plots is not None and (not args.plots.strip() or (Path(args.plots).exists()
                                                                and not Path(args.plots).is_dir())):
         from idkit.errors import OutputError
@@ -184,9 +194,10 @@ def certify_main(argv: list[str]) -> int:
     if args.params:  # refuse a result for another model
         _check_result_model(args.design, sets, args.params)
     _, problem = problem_from_design(args.design, sets, identified)
-    out = args.out or str(Path(args.design).with_suffix(".cert.json"))
+    out = args.out
     cert = certify(problem, box=not args.no_box, lmi=not args.no_lmi, plot_dir=args.plots)
-    write_json_atomic(out, cert)
+    if out is not None:
+        write_json_atomic(out, cert)
     if rejected is not None:
         print(f"WARNING: --allow-rejected: {args.params} {rejected}")
     print(_summary(cert, out))
@@ -202,15 +213,20 @@ def verify_main(argv: list[str]) -> int:
     """
     from idkit.certification.verify import verify_certificate
 
-    ap = _Parser(prog="idkit verify", description="re-derive a certificate from its embedded design")
-    ap.add_argument("cert")
+    ap = _Parser(prog="idkit verify", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Re-derive a certificate from its embedded design and re-prove every claim.\n"
+                             "Exit code 0 re-verified, 1 not, 2 unreadable or not a certificate.",
+                 epilog="example:\n  idkit verify sun2018_blf.cert.json --design design/sun2018_blf.toml")
+    ap.add_argument("cert", help="certificate file (JSON, from certify --out)")
     ap.add_argument("--design", default=None, metavar="FILE",
                     help="also check that the embedded design equals this design file (needed when the design "
-                         "names a plant or scenario file: that code is then loaded as your design file names it)")
+                         "names a plant or scenario file: that code is then loaded as your design file names it; "
+                         "default: the embedded design alone)")
     ap.add_argument("--params", default=None, metavar="RESULT.JSON",
-                    help="with --design: the identification result the certificate was made with (certify --params)")
+                    help="with --design: the identification result the certificate was made with, certify --params "
+                         "(default: none)")
     ap.add_argument("--allow-rejected", action="store_true",
-                    help="with --params: the certificate was made with certify --allow-rejected")
+                    help="with --params: the certificate was made with certify --allow-rejected (default: off)")
     args = ap.parse_args(argv)
     if args.params and not args.design:
         raise DesignError("idkit verify: --params needs --design (they are compared together with the certificate)")

@@ -126,17 +126,26 @@ def linearize_main(argv: Sequence[str]) -> int:
     from idkit.models import get_model
     from idkit.results import load_result
 
-    ap = _Parser(prog="idkit linearize", description="linearise a model at an operating point")
-    ap.add_argument("--model", required=True, help="model name, plug-in name or plant file path/to/plant.py")
-    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
-    ap.add_argument("--params", default=None, help="identification result.json (values mapped by name)")
+    ap = _Parser(prog="idkit linearize", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Linearise a model at an operating point: A, B, C, D, the operating point and\n"
+                             "xdot there, as JSON (on stdout unless --out).",
+                 epilog="example:\n  idkit linearize --model ehs_pump --trim --at x1=0.01\n"
+                        "  idkit linearize --model piezo_boucwen --params result.json --out lin.json")
+    ap.add_argument("--model", required=True,
+                    help="model name, plug-in name or plant file path/to/plant.py (required)")
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                    help="model build option, see 'idkit models'; repeatable (default: the build defaults)")
+    ap.add_argument("--params", default=None, metavar="RESULT.JSON",
+                    help="identification result.json, values mapped by name (default: nominal values)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
-                    help="a parameter value (wins over --params)")
-    ap.add_argument("--at", action="append", default=[], metavar="NAME=VALUE", help="a state or input value")
+                    help="a parameter value, wins over --params (default: none)")
+    ap.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
+                    help="a state or input value (default: the declared initial state, inputs 0)")
     ap.add_argument("--allow-rejected", action="store_true",
-                    help="use a --params result that identify rejected (recorded in the output)")
-    ap.add_argument("--trim", action="store_true", help="solve f(x, u) = 0 for the states and inputs not given")
-    ap.add_argument("--out", default=None, help="JSON file (default: stdout)")
+                    help="use a --params result that identify rejected, recorded in the output (default: refused)")
+    ap.add_argument("--trim", action="store_true",
+                    help="solve f(x, u) = 0 for the states and inputs not given (default: off)")
+    ap.add_argument("--out", default=None, metavar="FILE.json", help="JSON file (default: stdout)")
     a = ap.parse_args(list(argv))
     if a.out is not None:
         from idkit.jsonio import check_output_file

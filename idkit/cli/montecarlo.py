@@ -56,27 +56,38 @@ def parse_bounds(items: list[str], option: str) -> dict[str, float]:
 
 def main(argv: list[str]) -> int:
     """Run the command; returns the exit code."""
-    ap = argparse.ArgumentParser(prog="idkit montecarlo", description=(__doc__ or "").splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="idkit montecarlo", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Run one closed loop of a design file over N sampled parameters and gains: DIR/summary.json\n"
+                    "(quantiles of every metric with units, pass rates) and DIR/samples.csv (one row per sample).",
+        epilog="example:\n  idkit montecarlo design/sun2018_blf.toml --samples 200 --seed 1 --out out/mc \\\n"
+               "      --vary plant.theta1=uniform:0.05:0.15 --gains sun2018_blf.cert.json")
     ap.add_argument("design", help="design file (TOML)")
-    ap.add_argument("--samples", type=int, required=True, help="number of samples")
-    ap.add_argument("--seed", type=int, required=True, help="seed of the sample draws")
+    ap.add_argument("--samples", type=int, required=True, metavar="N", help="number of samples (required)")
+    ap.add_argument("--seed", type=int, required=True, metavar="S", help="seed of the sample draws (required)")
     ap.add_argument("--vary", action="append", default=[], metavar="TABLE.KEY=uniform:LO:HI|normal:MU:SD",
-                    help="draw a design value per sample (a plant parameter or gain)")
-    ap.add_argument("--gains", metavar="CERT.JSON", help="draw the gains uniformly in a certificate's gain box")
-    ap.add_argument("--scheduler", metavar="ADDR", help="run the chunks on a Dask cluster (tcp://host:port)")
-    ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", help="override a design value")
+                    help="draw a design value per sample (a plant parameter or gain); repeatable (default: none)")
+    ap.add_argument("--gains", metavar="CERT.JSON",
+                    help="draw the gains uniformly in a certificate's gain box (default: the design's gains)")
+    ap.add_argument("--scheduler", metavar="ADDR",
+                    help="run the chunks on a Dask cluster, tcp://host:port (default: this machine)")
+    ap.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
+    ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                    help="override a design value; repeatable (default: the file's values)")
     ap.add_argument("--run", metavar="LABEL", help="the design's run to sample (default: the first)")
     ap.add_argument("--t-final", type=float, metavar="S", help="horizon of each sample [s] (default: the design's)")
     ap.add_argument("--bound", action="append", default=[], metavar="ERROR=VALUE",
-                    help="tracking bound on max |error| after the transient (pass rate in summary.json)")
+                    help="tracking bound on max |error| after the transient, pass rate in summary.json "
+                         "(default: none)")
     ap.add_argument("--rmse-bound", action="append", default=[], metavar="ERROR=VALUE",
-                    help="bound on the RMSE of a tracking error (pass rate in summary.json)")
+                    help="bound on the RMSE of a tracking error, pass rate in summary.json (default: none)")
     ap.add_argument("--chunk", type=int, metavar="N", help="samples per compiled call (default: about N / 10)")
-    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="threads per call (default: all cores)")
-    ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, metavar="N",
+                    help="threads per call (default: all cores)")
+    ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine (default: compiled C)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: shown)")
+    ap.add_argument("--force", action="store_true",
+                    help="replace an existing non-empty --out folder whole (default: refused)")
     ap.add_argument("--max-memory", default=None, metavar="SIZE",
                     help="memory budget of the request (4G, 500M; default: half the RAM); exit code 4 when over")
     args = ap.parse_args(argv)

@@ -29,18 +29,24 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: Sequence[str]) -> int:
     """Run the command; returns the exit code."""
-    ap = _Parser(prog="idkit run", description="run an identify -> certify -> simulate pipeline")
+    ap = _Parser(prog="idkit run", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Run an identify -> certify -> simulate (-> Monte Carlo) pipeline file; every stage\n"
+                             "writes into --out, and a report (Markdown and HTML) ties them together.",
+                 epilog="example:\n  idkit run design/pipeline_ehs.toml --out out/ehs --samples 100")
     ap.add_argument("pipeline", help="pipeline file (TOML)")
-    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="Dask scheduler address for the Monte Carlo ('local': start a LocalCluster)")
-    ap.add_argument("--samples", type=int, default=None, help="number of Monte Carlo samples (overrides the file)")
+                    help="Dask scheduler address for the Monte Carlo, 'local' starts a LocalCluster "
+                         "(default: this process)")
+    ap.add_argument("--samples", type=int, default=None, metavar="N",
+                    help="number of Monte Carlo samples (default: the file's)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                    help="override a pipeline value")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+                    help="override a pipeline value; repeatable (default: the file's values)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar (default: shown)")
+    ap.add_argument("--force", action="store_true",
+                    help="replace an existing non-empty --out folder whole (default: refused)")
     ap.add_argument("--max-memory", default=None, metavar="SIZE",
-                    help="refuse stages estimated above SIZE (4G, 500M; default half the RAM)")
+                    help="refuse stages estimated above SIZE, e.g. 4G, 500M (default: half the RAM)")
     args = ap.parse_args(list(argv))
 
     from idkit.jsonio import check_output_dir

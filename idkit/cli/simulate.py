@@ -254,23 +254,35 @@ def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max
 
 def main(argv: list[str]) -> int:
     """Run the command; returns the exit code."""
-    ap = argparse.ArgumentParser(prog="idkit simulate", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="idkit simulate", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate a design file's closed loops: DIR/metrics.json (one entry per run, units beside\n"
+                    "the metrics), DIR/trajectory*.csv and PNG plots.  Exit code 1 when a run is numerically\n"
+                    "unreliable or violates a constraint, 0 only when every run passes.",
+        epilog="example:\n  idkit simulate design/sun2018_blf.toml --out out/sun2018\n"
+               "  idkit simulate design/ehs_ibs.toml --out out/ehs --params result.json --param-corners")
     ap.add_argument("design", help="design file (TOML)")
-    ap.add_argument("--out", required=True, help="output directory")
-    ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE", help="override a design value")
-    ap.add_argument("--gains", metavar="CERT.JSON", help="also run at the corners of a certified gain box")
-    ap.add_argument("--params", metavar="RESULT.JSON", help="take the plant's parameters from an identification")
+    ap.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
+    ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                    help="override a design value; repeatable (default: the file's values)")
+    ap.add_argument("--gains", metavar="CERT.JSON",
+                    help="also run at the corners of a certified gain box (default: the design's gains only)")
+    ap.add_argument("--params", metavar="RESULT.JSON",
+                    help="take the plant's parameters from an identification (default: the design's values)")
     ap.add_argument("--param-corners", action="store_true",
-                    help="with --params: also run at every corner of the identified 95 %% intervals")
+                    help="with --params: also run at every corner of the identified 95 %% intervals (default: off)")
     ap.add_argument("--allow-rejected", action="store_true",
-                    help="use a --params result that identify rejected (recorded in metrics.json)")
-    ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine")
-    ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+                    help="use a --params result that identify rejected, recorded in metrics.json (default: refused)")
+    ap.add_argument("--no-compile", action="store_true",
+                    help="run in CasADi's virtual machine (default: compiled C)")
+    ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots (default: plots written)")
     ap.add_argument("--fixed-step", action="store_true",
-                    help="run at the design's dt only (no half-step refinement; reliability then unchecked)")
-    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+                    help="run at the design's dt only, no half-step refinement; reliability then unchecked "
+                         "(default: refined)")
+    ap.add_argument("--force", action="store_true",
+                    help="replace an existing non-empty --out folder whole (default: refused)")
     ap.add_argument("--max-memory", default=None, metavar="SIZE",
-                    help="refuse runs estimated above SIZE (4G, 500M; default half the RAM)")
+                    help="refuse runs estimated above SIZE, e.g. 4G, 500M (default: half the RAM); exit code 4")
     args = ap.parse_args(argv)
 
     from idkit.jsonio import check_output_dir
