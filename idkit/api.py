@@ -287,15 +287,15 @@ class Certificate:
         fig.tight_layout()
         return fig
 
-    def verify(self, design: str | Path | None = None) -> list[str]:
-        """Re-check from the contents alone (:func:`idkit.certification.certify.verify_certificate`).
+    def verify(self, design: str | Path | None = None, params: str | Path | None = None,
+               allow_rejected: bool = False) -> list[str]:
+        """Re-check from the contents alone (:func:`verify`).
 
         ``design``: the user's design file the embedded design must equal (needed when it names a
-        plant or scenario file: that code is loaded only as the user's own file names it).
+        plant or scenario file: that code is loaded only as the user's own file names it);
+        ``params`` / ``allow_rejected``: as given to :func:`certify`.
         """
-        from idkit.certification.certify import verify_certificate
-
-        return verify_certificate(self.data, user_design=_user_design(design))
+        return verify(self, design=design, params=params, allow_rejected=allow_rejected)
 
 
 def design_sets(design: str, overrides: Sequence[str], params: Any, allow_rejected: bool = False) -> list[str]:
@@ -373,14 +373,6 @@ def certify(design: str | Path, *, params: str | Path | None = None, overrides: 
 
         write_json_atomic(out, cert)
     return Certificate(cert, str(out) if out is not None else None)
-
-
-def _user_design(design: str | Path | None) -> Any:
-    if design is None:
-        return None
-    from idkit.scenario import load_design
-
-    return load_design(str(design))
 
 
 def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Path | None = None,

@@ -73,6 +73,9 @@ class IdentificationReport:
         Data file, hold, noise levels and the rest of the run's facts.
     path : str or None
         The file it was read from.
+    verdict : dict
+        ``accepted``, ``reasons`` and ``checks`` of identification's acceptance tests
+        (:attr:`rejection` says why a result is not to be used).
     """
 
     model: str
