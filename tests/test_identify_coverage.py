@@ -56,8 +56,8 @@ def test_piezo_coverage_study():
         res = identify(m, ds, fixed={"M": 1.0, "n": 2.0})
         fits.append((res, S.PIEZO_TRUE))
         print(f"piezo seed {seed}: {res.solver['status']} {res.solver['iterations']} it, "
-              f"{res.solver['starts_reached_best']}/{res.solver['starts_tried']} starts, {res.solver['wall_s']:.1f} s",
-              flush=True)
+              f"{res.solver['starts_reached_best']}/{res.solver['starts_tried']} starts, {res.solver['wall_s']:.1f} s"
+              + ("" if res.accepted else f"; {'; '.join(res.verdict['reasons'])}"), flush=True)
     st = _study(fits)
     print("piezo study:", st)
     assert st["wrong_accepted"] == 0
@@ -74,8 +74,8 @@ def test_ehs_coverage_study():
         res = identify(m, ds)
         fits.append((res, E["params"]))
         print(f"ehs seed {seed}: {res.solver['status']} {res.solver['iterations']} it, "
-              f"{res.solver['starts_reached_best']}/{res.solver['starts_tried']} starts, {res.solver['wall_s']:.1f} s",
-              flush=True)
+              f"{res.solver['starts_reached_best']}/{res.solver['starts_tried']} starts, {res.solver['wall_s']:.1f} s"
+              + ("" if res.accepted else f"; {'; '.join(res.verdict['reasons'])}"), flush=True)
     st = _study(fits)
     print("ehs study:", st)
     assert st["wrong_accepted"] == 0

@@ -565,7 +565,9 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
                     th, inf = _lm(sub, th, max_iter=min(max_iter, 30), t_start=t_start)
                     its += inf["iterations"]
                 first = None
-            th, inf = _lm(prob, th, max_iter=max_iter, t_start=t_start, first=first)
+            # a space-filling start gets 40 iterations on the whole log: the best start is polished below
+            th, inf = _lm(prob, th, max_iter=max_iter if not screen or np.array_equal(np.asarray(th0), theta)
+                          else min(max_iter, 40), t_start=t_start, first=first)
             its += inf["iterations"]
             cost = inf["cost"] if inf["status"] != "non-finite" else math.inf
             return th, {"cost": float(cost), "status": inf["status"], "iterations": its,
