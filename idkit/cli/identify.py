@@ -4,7 +4,8 @@
 [--fix name=value ...] [--free name ...] [--start name=value ...] [--x0 STATE=value ...]
 [--fix-x0 STATE ...] [--free-x0 STATE ...] [--no-fit-x0] [--hold zoh|foh|bandlimited]
 [--method lm|multiple-shooting] [--starts N] [--workers N] [--noise OUTPUT=sigma ...]
-[--plots DIR] [--option key=value ...] [--allow-unidentifiable] [--out result.json]``
+[--plots DIR] [--option key=value ...] [--allow-unidentifiable] [--out result.json]`` (the result is
+printed; ``result.json`` is written only with ``--out``)
 
 Several ``--data`` logs are fitted together (shared parameters, one initial
 state per log, columns may differ).  A fit that fails its acceptance checks
@@ -14,8 +15,8 @@ exits with code 5 ("fit rejected", :class:`~idkit.errors.FitRejectedError`).
 
 ``idkit predict --model NAME --params result.json --data LOG.csv
 [--out pred.json]`` simulates the identified model on another log (initial
-state fitted, parameters held), reports the RMSE per output and writes a
-plot ``<out>.png`` next to the output.
+state fitted, parameters held) and prints the RMSE per output; only with
+``--out`` does it write the JSON and a plot ``<out>.png`` next to it.
 
 ``--option key=value`` passes build options to the model factory (e.g.
 ``--option input=u`` for ``piezo_boucwen`` driven by the logged voltage);
@@ -148,34 +149,64 @@ def _model(name: str, options: dict[str, Any]):
 
 def identify_main(argv: Sequence[str]) -> int:
     """``idkit identify``: fit model parameters to a CSV log and write ``result.json``."""
-    ap = _Parser(prog="idkit identify", description="identify model parameters from a CSV log")
-    ap.add_argument("--model", required=True)
+    ap = _Parser(prog="idkit identify", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Identify model parameters from one or more CSV logs (grey-box, shared parameters,\n"
+                             "one initial state per log).  Prints the estimates with units, 95 % intervals and the\n"
+                             "fit; writes result.json only with --out.  Exit code 5 when the fit is rejected.",
+                 epilog="example:\n  idkit identify --model piezo_boucwen --option input=u --data piezo.csv "
+                        "--out result.json\n"
+                        "  idkit identify --model ehs_pump --data run1.csv --data run2.csv --fix d_f=0.3 "
+                        "--plots fit")
+    ap.add_argument("--model", required=True,
+                    help="model name (see 'idkit models'), plug-in name or plant file path/to/plant.py (required)")
     ap.add_argument("--data", required=True, action="append", metavar="LOG.csv",
-                    help="a log; repeat for several experiments (shared parameters, one initial state each)")
-    ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal")
-    ap.add_argument("--fix", action="append", default=[], metavar="name=value")
-    ap.add_argument("--free", action="append", default=[], metavar="name")
-    ap.add_argument("--start", action="append", default=[], metavar="name=value")
+                    help="a log; repeat for several experiments, shared parameters, one initial state each "
+                         "(required)")
+    ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal",
+                    help="read model signal from log column COLUMN; repeatable (default: columns named as the "
+                         "signals)")
+    ap.add_argument("--fix", action="append", default=[], metavar="name=value",
+                    help="hold a parameter at value; repeatable (default: the model's free parameters are fitted)")
+    ap.add_argument("--free", action="append", default=[], metavar="name",
+                    help="fit only these parameters, the others held at nominal (default: all free)")
+    ap.add_argument("--start", action="append", default=[], metavar="name=value",
+                    help="start value of a fitted parameter (default: its nominal value)")
     ap.add_argument("--x0", action="append", default=[], metavar="STATE=value",
-                    help="initial state value (start value when fitted, value when held), every log")
-    ap.add_argument("--fix-x0", action="append", default=[], metavar="STATE", help="hold this initial state")
+                    help="initial state value (start value when fitted, value when held), every log (default: "
+                         "from the log, else the model's initial state)")
+    ap.add_argument("--fix-x0", action="append", default=[], metavar="STATE",
+                    help="hold this initial state (default: every initial state fitted)")
     ap.add_argument("--free-x0", action="append", default=[], metavar="STATE",
-                    help="fit this initial state (with --no-fit-x0)")
-    ap.add_argument("--no-fit-x0", action="store_true", help="hold every initial state (from the log / --x0 / "
-                                                              "model default)")
-    ap.add_argument("--hold", choices=HOLDS, default=None)
-    ap.add_argument("--option", action="append", default=[], metavar="key=value")
-    ap.add_argument("--time-column", default="t")
-    ap.add_argument("--method", choices=METHODS, default="lm")
-    ap.add_argument("--starts", type=int, default=None, metavar="N", help="multi-start: most starts (1: single fit)")
-    ap.add_argument("--workers", type=int, default=None, metavar="N", help="processes for the starts")
+                    help="fit this initial state, with --no-fit-x0 (default: none)")
+    ap.add_argument("--no-fit-x0", action="store_true", help="hold every initial state, from the log / --x0 / "
+                                                              "model default (default: fitted)")
+    ap.add_argument("--hold", choices=HOLDS, default=None,
+                    help="input reconstruction between samples (default: automatic, printed: bandlimited when the log is "
+                         "uniformly sampled and the input energy above 0.75 Nyquist is below 1e-8 of the total, "
+                         "i.e. periodic and band-limited; else foh; a staircase from a DAC or sample-and-hold "
+                         "wants zoh)")
+    ap.add_argument("--option", action="append", default=[], metavar="key=value",
+                    help="model build option, e.g. input=u for piezo_boucwen; see 'idkit models' (default: the "
+                         "build defaults)")
+    ap.add_argument("--time-column", default="t", metavar="NAME", help="time column of the logs (default: t)")
+    ap.add_argument("--method", choices=METHODS, default="lm",
+                    help="estimator: Levenberg-Marquardt on the simulated outputs, or multiple shooting "
+                         "(default: lm)")
+    ap.add_argument("--starts", type=int, default=None, metavar="N",
+                    help="multi-start: most starts, 1 a single fit (default: 8)")
+    ap.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="processes for the starts (default: the available cores)")
     ap.add_argument("--noise", action="append", default=[], metavar="OUTPUT=sigma",
                     help="noise level of an output (default: estimated from the log)")
-    ap.add_argument("--plots", default=None, metavar="DIR", help="write measured-vs-simulated and residual plots")
-    ap.add_argument("--allow-unidentifiable", action="store_true")
-    ap.add_argument("--out", default="result.json")
+    ap.add_argument("--plots", default=None, metavar="DIR",
+                    help="write measured-vs-simulated and residual plots here (default: none)")
+    ap.add_argument("--allow-unidentifiable", action="store_true",
+                    help="fit even when some parameters are not identifiable from the logs (default: exit 3)")
+    ap.add_argument("--out", default=None, metavar="RESULT.json",
+                    help="write the result here (default: not written, the result is printed)")
     a = ap.parse_args(list(argv))
-    check_output_file(a.out)  # before any work
+    if a.out is not None:
+        check_output_file(a.out)  # before any work
     if a.plots is not None and Path(a.plots).exists() and not Path(a.plots).is_dir():
         raise DataError(f"--plots {a.plots}: exists and is not a folder")
     if a.starts is not None and a.starts < 1:
@@ -198,7 +229,7 @@ def identify_main(argv: Sequence[str]) -> int:
     datasets = []
     for path in a.data:
         log = read_log(path, time_column=a.time_column)
-        data = make_dataset(model, log, mapping, a.hold)
+        data = _dataset(a.model, model, log, mapping, a.hold)
         datasets.append(data)
         print(f"idkit identify: {model.name} on {path}: {log.n} samples, hold {data.hold} ({data.hold_reason})",
               file=sys.stderr)
@@ -207,6 +238,13 @@ def identify_main(argv: Sequence[str]) -> int:
                    starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
                    progress=_progress)
     doc = res.to_json()
+    from idkit.reporting.units import model_units
+
+    units = model_units(model)
+    for n, entry in doc["parameters"].items():  # a unit beside each parameter ("-" dimensionless)
+        if isinstance(entry, dict) and n in units:
+            entry.setdefault("unit", units[n])
+    doc["fit"].setdefault("units", {n: units[n] for n in doc["fit"]["rmse"] if n in units})
     doc["info"]["options"] = parse_options(a.option)
     doc["info"]["map"] = mapping
     base = online_baseline(model, datasets[0], res) if res.accepted else None
@@ -216,11 +254,13 @@ def identify_main(argv: Sequence[str]) -> int:
         from idkit.identification.fitplots import plot_fit
 
         doc["plots"] = [str(p) for p in plot_fit(model, datasets, res, a.plots)]
-    write_atomic(a.out, lambda fh: json.dump(to_jsonable(doc), fh, indent=2, allow_nan=False))
-    _print_result(doc)
+    if a.out is not None:
+        write_atomic(a.out, lambda fh: json.dump(to_jsonable(doc), fh, indent=2, allow_nan=False))
+    _print_result(doc, units)
     if base is not None:
         print(format_baseline(base, res))
-    print(f"wrote {a.out}" + (f" and {len(doc['plots'])} plots in {a.plots}" if a.plots is not None else ""))
+    print((f"wrote {a.out}" if a.out is not None else "result not written (give --out result.json)")
+          + (f"; {len(doc['plots'])} plots in {a.plots}" if a.plots is not None else ""))
     # a rejected fit is written (for diagnosis, verdict.accepted false) and exits with FitRejectedError's code
     try:
         res.raise_if_rejected()
@@ -253,26 +293,50 @@ def looks_piecewise_constant(u: np.ndarray, *, min_repeat: float = 0.5) -> bool:
     return bool(np.all(same >= min_repeat) and np.any(d != 0))
 
 
-def _print_result(doc: dict[str, Any]) -> None:
-    print(f"{'parameter':<10} {'value':>13} {'std':>11}   95 % interval")
+def _dataset(name: str, model: Any, log: Any, mapping: dict[str, str], hold: str | None) -> Dataset:
+    """:func:`make_dataset`, with a missing signal column answered by the build option that reads the log's column."""
+    import re
+
+    try:
+        return make_dataset(model, log, mapping, hold)
+    except DataError as exc:
+        msg = str(exc)
+        m = re.search(r"missing column for model signal '([^']+)' \(use --map COLUMN=[^)]*\)", msg)
+        if m is None:
+            raise
+        from idkit.cli.describe import option_hint
+
+        hint = option_hint(name, m.group(1), list(log.columns))
+        if hint is None:
+            raise
+        raise DataError(msg[:m.start()] + f"missing column for model signal '{m.group(1)}' (the log has column "
+                        f"'{hint.rsplit('=', 1)[1]}': add {hint})" + msg[m.end():]) from None
+
+
+def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> None:
+    u = units or {}
+    print(f"{'parameter':<10} {'value':>13} {'std':>11}  {'unit':<8} 95 % interval")
     for n, p in doc["parameters"].items():
+        un = u.get(n, "")
         if p["fixed"]:
-            print(f"{n:<10} {p['value']:>13.6g} {'(fixed)':>11}")
+            print(f"{n:<10} {p['value']:>13.6g} {'(fixed)':>11}  {un:<8}")
         else:
             ci = p["ci95"] or [math.nan, math.nan]
             std = p["std"] if p["std"] is not None else math.nan
-            print(f"{n:<10} {p['value']:>13.6g} {std:>11.3g}   [{ci[0]:.6g}, {ci[1]:.6g}]")
+            print(f"{n:<10} {p['value']:>13.6g} {std:>11.3g}  {un:<8} [{ci[0]:.6g}, {ci[1]:.6g}]")
     for n, v in doc["fit"]["rmse"].items():
-        print(f"fit {n}: rmse {v:.4g}, nrmse {doc['fit']['nrmse_percent'][n]:.3g} %")
+        un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
+        print(f"fit {n}: rmse {v:.4g}{un}, nrmse {doc['fit']['nrmse_percent'][n]:.3g} %")
     for k, row in enumerate(doc.get("initial_states", [])):
         tag = "" if len(doc["initial_states"]) == 1 else f" ({row['data']})"
         for n, e in row["states"].items():
             if e["fixed"]:
-                print(f"{n + '(0)':<10} {e['value']:>13.6g} {'(held)':>11}   {e['source']}{tag}")
+                print(f"{n + '(0)':<10} {e['value']:>13.6g} {'(held)':>11}  {u.get(n, ''):<8} {e['source']}{tag}")
             else:
                 ci = e["ci95"] or [math.nan, math.nan]
                 std = e["std"] if e["std"] is not None else math.nan
-                print(f"{n + '(0)':<10} {e['value']:>13.6g} {std:>11.3g}   [{ci[0]:.6g}, {ci[1]:.6g}]{tag}")
+                print(f"{n + '(0)':<10} {e['value']:>13.6g} {std:>11.3g}  {u.get(n, ''):<8} [{ci[0]:.6g}, {ci[1]:.6g}]"
+                      f"{tag}")
     s = doc["solver"]
     print(f"solver: {s['status']}, success {s['success']}, {s['iterations']} iterations, {s['wall_s']:.2f} s; "
           f"condition number {doc['identifiability']['condition_number']:.3g}; starts: "
@@ -322,22 +386,40 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
 
 def predict_main(argv: Sequence[str]) -> int:
     """``idkit predict``: simulate identified parameters on another log, RMSE per output, plot."""
-    ap = _Parser(prog="idkit predict", description="simulate identified parameters on another log")
-    ap.add_argument("--model", required=True)
-    ap.add_argument("--params", required=True)
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal")
-    ap.add_argument("--hold", choices=HOLDS, default=None)
-    ap.add_argument("--option", action="append", default=None, metavar="key=value")
-    ap.add_argument("--time-column", default="t")
-    ap.add_argument("--no-fit-x0", action="store_true")
-    ap.add_argument("--out", default="pred.json")
+    ap = _Parser(prog="idkit predict", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Simulate identified parameters on another log (initial state fitted, parameters\n"
+                             "held) and print the RMSE per output; with --out also write the JSON and a plot\n"
+                             "<out>.png beside it.",
+                 epilog="example:\n  idkit predict --model piezo_boucwen --params result.json --data validation.csv\n"
+                        "  idkit predict --model piezo_boucwen --params result.json --data validation.csv "
+                        "--out pred.json")
+    ap.add_argument("--model", required=True,
+                    help="model name (see 'idkit models'), plug-in name or plant file path/to/plant.py (required)")
+    ap.add_argument("--params", required=True, metavar="RESULT.json",
+                    help="identification result, from identify --out (required)")
+    ap.add_argument("--data", required=True, metavar="LOG.csv", help="the log to predict (required)")
+    ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal",
+                    help="read model signal from log column COLUMN; repeatable (default: columns named as the "
+                         "signals)")
+    ap.add_argument("--hold", choices=HOLDS, default=None,
+                    help="input reconstruction between samples (default: automatic, printed: bandlimited when the log is "
+                         "uniformly sampled and the input energy above 0.75 Nyquist is below 1e-8 of the total, "
+                         "i.e. periodic and band-limited; else foh; a staircase from a DAC or sample-and-hold "
+                         "wants zoh)")
+    ap.add_argument("--option", action="append", default=None, metavar="key=value",
+                    help="model build option (default: those recorded in the result file)")
+    ap.add_argument("--time-column", default="t", metavar="NAME", help="time column of the log (default: t)")
+    ap.add_argument("--no-fit-x0", action="store_true",
+                    help="start from the model's initial state (default: initial state fitted)")
+    ap.add_argument("--out", default=None, metavar="PRED.json",
+                    help="write the prediction here and a plot beside it, .png (default: printed only)")
     a = ap.parse_args(list(argv))
-    if Path(a.out).suffix.lower() != ".json":
-        raise DesignError(f"--out {a.out!r}: predict writes JSON (and a .png next to it): give a .json file",
-                          key="--out")
-    check_output_file(a.out)  # before any work
-    check_output_file(str(Path(a.out).with_suffix(".png")))
+    if a.out is not None:
+        if Path(a.out).suffix.lower() != ".json":
+            raise DesignError(f"--out {a.out!r}: predict writes JSON (and a .png next to it): give a .json file",
+                              key="--out")
+        check_output_file(a.out)  # before any work
+        check_output_file(str(Path(a.out).with_suffix(".png")))
     # model options: from the command line, else those recorded in result.json
     pre_opts = parse_options(a.option) if a.option is not None else None
     if pre_opts is None:
@@ -354,7 +436,7 @@ def predict_main(argv: Sequence[str]) -> int:
     vals, doc = _read_params(a.params, model)
     p = model.parameters.vector(vals)
     log = read_log(a.data, time_column=a.time_column)
-    data = make_dataset(model, log, parse_mapping(a.map), a.hold)
+    data = _dataset(a.model, model, log, parse_mapping(a.map), a.hold)
     from idkit.identification.openloop import OpenLoop, choose_substeps
 
     ns = choose_substeps(model, data.time, data.inputs, data.hold, p)
@@ -375,14 +457,20 @@ def predict_main(argv: Sequence[str]) -> int:
             out["rmse"][n] = float(np.sqrt(np.mean(e**2)))
             sd = float(np.std(data.outputs[n]))
             out["nrmse_percent"][n] = float(100 * out["rmse"][n] / sd) if sd > 0 else math.nan
-    png = str(Path(a.out).with_suffix(".png"))
-    out["plot"] = png
-    _plot(png, data, model, Y)
-    write_atomic(a.out, lambda fh: json.dump(to_jsonable(out), fh, indent=2, allow_nan=False))
+    from idkit.reporting.units import model_units
+
+    units = model_units(model)
+    out["units"] = {n: units[n] for n in out["rmse"] if n in units}  # unit of each output's rmse
+    if a.out is not None:
+        png = str(Path(a.out).with_suffix(".png"))
+        out["plot"] = png
+        _plot(png, data, model, Y)
+        write_atomic(a.out, lambda fh: json.dump(to_jsonable(out), fh, indent=2, allow_nan=False))
     print(f"predict: input hold {data.hold}" + (f" ({data.hold_reason})" if data.hold_reason else ""))
     for n, v in out["rmse"].items():
-        print(f"predict {n}: rmse {v:.4g}, nrmse {out['nrmse_percent'][n]:.3g} %")
-    print(f"wrote {a.out} and {png}")
+        un = f" {out['units'][n]}" if out["units"].get(n) not in (None, "", "-") else ""
+        print(f"predict {n}: rmse {v:.4g}{un}, nrmse {out['nrmse_percent'][n]:.3g} %")
+    print(f"wrote {a.out} and {out['plot']}" if a.out is not None else "prediction not written (give --out pred.json)")
     return 0
 
 
