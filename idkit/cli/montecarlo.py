@@ -54,6 +54,30 @@ def parse_bounds(items: list[str], option: str) -> dict[str, float]:
     return out
 
 
+def _add_units(doc: dict[str, Any], run: Any) -> None:
+    """Put a ``unit`` beside each metric of ``summary.json`` (quantiles, constraints, bounds), when it is known."""
+    from idkit.reporting.units import metric_units, run_units
+
+    mu = metric_units(run)
+    ru = run_units(run)  # plant-limit constraints are named after their signal
+    mu["constraints"] = {**{n: ru[n] for n in (doc.get("constraints") or {}) if n in ru}, **mu.get("constraints", {})}
+    group_units = {g: mu.get(g, {}) for g in ("tracking_rmse", "tracking_max_after_transient", "control_energy",
+                                              "state_max_abs")}
+    group_units["constraint_max"] = mu.get("constraints", {})
+    for group, entries in (doc.get("quantiles") or {}).items():
+        for name, entry in (entries or {}).items():
+            unit = group_units.get(group, {}).get(name)
+            if unit is not None and isinstance(entry, dict):
+                entry["unit"] = unit
+    for key, group in (("constraints", "constraint_max"), ("tracking_bounds", "tracking_max_after_transient"),
+                       ("rmse_bounds", "tracking_rmse")):
+        for name, entry in (doc.get(key) or {}).items():
+            unit = group_units[group].get(name)
+            if unit is not None and isinstance(entry, dict):
+                entry["unit"] = unit
+    doc["units"] = {"wall_s": "s", "compile_s": "s", "t_final": "s", "dt": "s"}
+
+
 def main(argv: list[str]) -> int:
     """Run the command; returns the exit code."""
     ap = argparse.ArgumentParser(
@@ -160,6 +184,7 @@ def main(argv: list[str]) -> int:
         "finite": summ["finite"], "constraints": summ["constraints"], "tracking_bounds": summ["tracking"],
         "rmse_bounds": summ["rmse"], "quantiles": summ["quantiles"],
     }
+    _add_units(doc, run)
     with staged_directory(args.out, ".idkit-mc-", force=args.force) as tmp:
         write_json_atomic(tmp / "summary.json", doc, indent=2)
         write_samples_csv(tmp / "samples.csv", samples, res.metrics)

@@ -343,6 +343,16 @@ def main(argv: list[str]) -> int:
         print(f"{run.label:>14}: {errs}; constraints violated: {viol or 'none'}; {m['wall_s']:.2f} s")
     out = Path(args.out)
     with staged_directory(out, ".idkit-sim-", force=args.force) as tmp:
+        from idkit.reporting.units import metric_units, run_units
+
+        for run, res in results:  # the units beside the metrics: group -> name -> unit (CSV columns stay plain)
+            mu = res.metrics.setdefault("units", metric_units(run, res.metrics))
+            ru = run_units(run)
+            for c in res.metrics.get("constraints", []):  # plant-limit constraints are named after their signal
+                unit = mu.setdefault("constraints", {}).get(c["name"]) or ru.get(c["name"])
+                if unit is not None:
+                    mu["constraints"][c["name"]] = unit
+                    c.setdefault("unit", unit)
         metrics = {"design": os.path.abspath(args.design), "scenario": mod.NAME, "overrides": args.set,
                    "runs": {run.label: res.metrics for run, res in results},
                    "all_pass": not failed, "failed_runs": failed}
