@@ -24,11 +24,11 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "simulate": ("idkit.cli.simulate", "main", "simulate a design file's closed loops"),
     "identify": ("idkit.cli.identify", "identify_main", "identify model parameters from a CSV log"),
     "predict": ("idkit.cli.identify", "predict_main", "simulate identified parameters on another log"),
-    "certify": ("idkit.cli.certify", "certify_main", "check a design's gain conditions and certify gains"),
+    "certify": ("idkit.cli.certify", "certify_main", "check a design's gain conditions and certify gains (writes only with --out)"),
     "verify": ("idkit.cli.certify", "verify_main", "re-check a certificate from its contents alone"),
     "run": ("idkit.cli.run", "main", "run an identify -> certify -> simulate pipeline"),
     "montecarlo": ("idkit.cli.montecarlo", "main", "run a design's closed loop over sampled parameters and gains"),
-    "models": ("idkit.cli.describe", "models_main", "list the declared plant models"),
+    "models": ("idkit.cli.describe", "models_main", "list the declared plant models and their build options"),
     "describe": ("idkit.cli.describe", "describe_main", "show a model's states, inputs, delays and parameters"),
     "linearize": ("idkit.cli.linearize", "linearize_main", "write a model's A, B, C, D at an operating point (JSON)"),
 }
@@ -64,14 +64,20 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``idkit`` console script."""
     args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] in ("-h", "--help"):
-        print(_usage())
-        return 0 if args else 2
-    if args[0] in ("-V", "--version"):
-        from idkit import __version__
+    if not args or args[0] in ("-h", "--help", "-V", "--version"):
+        try:
+            if args and args[0] in ("-V", "--version"):
+                from idkit import __version__
 
-        print(f"idkit {__version__}")
-        return 0
+                print(f"idkit {__version__}")
+            else:
+                print(_usage())
+            sys.stdout.flush()
+        except BrokenPipeError:  # piped into head & co.
+            import os
+
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0 if args else 2
     cmd, rest = args[0], args[1:]
     if cmd not in COMMANDS:
         print(f"idkit: error: unknown command {cmd!r}\n{_usage()}", file=sys.stderr)
