@@ -231,6 +231,12 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: An
     res = identify(model, data, free=list(cfg.free) or None, fixed=dict(cfg.fixed), start=dict(cfg.start),
                    fit_x0=cfg.fit_x0, x0=dict(cfg.x0) or None, fix_x0=tuple(cfg.fix_x0), free_x0=tuple(cfg.free_x0),
                    max_iter=cfg.max_iter, allow_unidentifiable=cfg.allow_unidentifiable)
+    if not res.accepted:  # a rejected fit never feeds certification or simulation (exit 5, nothing written)
+        from idkit.errors import FitRejectedError
+
+        reasons = list(res.verdict.get("reasons", ["no verdict"]))
+        raise FitRejectedError(f"{cfg.data}: identification rejected, the pipeline stops before certify: "
+                               + "; ".join(reasons), reasons)
     doc = res.to_json()
     doc.setdefault("info", {})["data"] = cfg.data
     bounds = {p.name: (float(p.lower), float(p.upper)) for p in model.parameters}

@@ -167,3 +167,15 @@ def test_every_stage_is_checked_before_the_first_runs(tmp_path, capsys):
     assert cli_main(["run", str(pipe), "--out", str(out2), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "V10" in err[0] and "identify.start" in err[0], err
+
+
+def test_rejected_fit_stops_the_pipeline(tmp_path, capsys):
+    """An identification that fails its acceptance checks (here: 1 LM iteration from a start far
+    from the log's parameters) must not feed certification: exit 5, the reason named, nothing written."""
+    out = tmp_path / "study"
+    rc = cli_main(["run", str(ROOT / "design/pipeline_ehs.toml"), "--out", str(out),
+                   "--set", "identify.max_iter=1", "--set", "identify.start={V10 = 4.8e-4, V20 = 3.2e-4}"])
+    err = capsys.readouterr().err
+    assert rc == 5, err
+    assert "rejected" in err and "before certify" in err
+    assert not out.exists()
