@@ -111,3 +111,71 @@ def test_missing_input_column_suggests_the_build_option(tmp_path, capsys: pytest
     err = capsys.readouterr().err
     assert "--option input=u" in err and "--map" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------ nothing written unless asked; units in JSON
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def _tree(path) -> set[str]:
+    return {str(p.relative_to(path)) for p in path.rglob("*")}
+
+
+def test_identify_and_predict_write_only_with_out(tmp_path, monkeypatch, capsys) -> None:
+    from idkit.models import get_model
+
+    work = tmp_path / "cwd"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    args = ["identify", "--model", "piezo_boucwen", "--option", "input=u", "--data",
+            str(ROOT / "data" / "piezo_multisine.csv"), "--fix", "M=1", "--starts", "1"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "not written" in out and _tree(work) == set()
+    # the printed table has a unit column with the declared units
+    model = get_model("piezo_boucwen", input="u")
+    rows = {ln.split()[0]: ln for ln in out.splitlines() if ln.split() and ln.split()[0] in model.parameters}
+    assert "unit" in out.splitlines()[0]
+    for p in model.parameters:
+        assert f" {p.unit} " in rows[p.name] + " ", rows[p.name]
+    res = tmp_path / "r.json"
+    assert main(args + ["--out", str(res)]) == 0
+    doc = __import__("json").loads(res.read_text())
+    assert {n: e["unit"] for n, e in doc["parameters"].items()} == {p.name: p.unit for p in model.parameters}
+    capsys.readouterr()
+    assert main(["predict", "--model", "piezo_boucwen", "--params", str(res), "--data",
+                 str(ROOT / "data" / "piezo_validation.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "rmse" in out and "not written" in out and _tree(work) == set()
+
+
+def test_certify_writes_only_with_out(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    before = _tree(ROOT / "design")
+    rc = main(["certify", str(ROOT / "design" / "sun2018_blf.toml"), "--no-box", "--no-lmi"])
+    assert rc in (0, 1)  # the verdict (002 is refuted), printed
+    assert "not written" in capsys.readouterr().out
+    assert _tree(ROOT / "design") == before and _tree(tmp_path) == set()
+    assert main(["certify", str(ROOT / "design" / "sun2018_blf.toml"), "--no-box", "--no-lmi", "--out",
+                 "c.cert.json"]) == rc
+    assert _tree(tmp_path) == {"c.cert.json"}
+
+
+def test_simulate_metrics_carry_the_declared_units(tmp_path, capsys) -> None:
+    import json
+
+    from idkit.models import get_model
+
+    main(["simulate", str(ROOT / "design" / "ehs_ibs.toml"), "--out", str(tmp_path / "s"), "--no-plots",
+          "--fixed-step"])
+    doc = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    plant = get_model("ehs_pump")
+    run = next(iter(doc["runs"].values()))
+    units = run["units"]
+    for s in plant.states:
+        assert units["state_max_abs"][s.name] == s.unit
+    assert units["control_energy"]["u"] == "V^2 s"  # integral of u^2 dt, u in V
+    assert units["tracking_rmse"]["e"] == "m"  # e reads the position x1 [m]
+    assert all(c["unit"] == "m" for c in run["constraints"])
+    header = (tmp_path / "s" / "trajectory.csv").read_text().splitlines()[0]
+    assert "[" not in header  # CSV columns stay plain names
