@@ -155,8 +155,8 @@ def identify_main(argv: Sequence[str]) -> int:
                              "fit; writes result.json only with --out.  Exit code 5 when the fit is rejected.",
                  epilog="example:\n  idkit identify --model piezo_boucwen --option input=u --data piezo.csv "
                         "--out result.json\n"
-                        "  idkit identify --model ehs_pump --data run1.csv --data run2.csv --fix d_f=0.3 "
-                        "--plots fit")
+                        "  idkit identify --model ehs_pump --data run1.csv --data run2.csv --plots fit "
+                        "--out result.json")
     ap.add_argument("--model", required=True,
                     help="model name (see 'idkit models'), plug-in name or plant file path/to/plant.py (required)")
     ap.add_argument("--data", required=True, action="append", metavar="LOG.csv",
@@ -166,9 +166,11 @@ def identify_main(argv: Sequence[str]) -> int:
                     help="read model signal from log column COLUMN; repeatable (default: columns named as the "
                          "signals)")
     ap.add_argument("--fix", action="append", default=[], metavar="name=value",
-                    help="hold a parameter at value; repeatable (default: the model's free parameters are fitted)")
+                    help="hold a parameter at value; repeatable (default: every parameter fitted, except the few a model "
+                         "holds by default, e.g. ehs_pump's manufacturer constants)")
     ap.add_argument("--free", action="append", default=[], metavar="name",
-                    help="fit only these parameters, the others held at nominal (default: all free)")
+                    help="fit only these parameters, the others held at nominal; repeatable (default: every parameter "
+                         "not in --fix nor held by the model's default)")
     ap.add_argument("--start", action="append", default=[], metavar="name=value",
                     help="start value of a fitted parameter (default: its nominal value)")
     ap.add_argument("--x0", action="append", default=[], metavar="STATE=value",
