@@ -376,3 +376,44 @@ def test_design_ranges_at_their_boundaries():
     for d, key in bad:
         with pytest.raises(DesignError, match=rf"key 'sim\.{key}'"):
             parse_design(d, S, file="f.toml", prefix="sim")
+
+
+# ---------------------------------------------------------------- SIGTERM during the multi-start pool
+@pytest.mark.parametrize("delay", [0.0, 0.7, 2.0])
+def test_sigterm_during_multistart_pool_exits_143_and_leaves_no_process(delay):
+    """SIGTERM at a few offsets after the multi-start's workers appear: exit 143 within 10 s, no process left.
+
+    The pool's wait is polled with a timeout and the signal is deferred, so it is never raised inside the
+    pool's Condition.wait (which once left the parent and both workers asleep for good, issue 12).
+    """
+    psutil = pytest.importorskip("psutil")
+    cmd = [str(ROOT / ".venv/bin/idkit"), "identify", "--model", "ehs_pump", "--data",
+           str(ROOT / "data/ehs_random.csv"), "--starts", "6", "--workers", "2"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = psutil.Process(p.pid)
+    kids: list = []
+    t0 = time.time()
+    while time.time() - t0 < 90 and p.poll() is None:
+        kids = proc.children(recursive=True)
+        if len(kids) >= 2:
+            break
+        time.sleep(0.02)
+    if p.poll() is not None or len(kids) < 2:
+        p.kill()
+        pytest.fail(f"the multi-start pool did not start: {p.communicate()[1][-500:]}")
+    time.sleep(delay)
+    kids = proc.children(recursive=True) or kids
+    t_kill = time.time()
+    p.send_signal(signal.SIGTERM)
+    try:
+        _, err = p.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        for k in [proc, *proc.children(recursive=True)]:
+            k.kill()
+        pytest.fail("idkit identify still running 10 s after SIGTERM")
+    assert p.returncode == 143, err
+    assert time.time() - t_kill < 10
+    assert "Traceback" not in err, err
+    time.sleep(0.3)
+    alive = [k.pid for k in kids if k.is_running() and k.status() != psutil.STATUS_ZOMBIE]
+    assert not alive, f"pool workers left running: {alive}"

@@ -32,6 +32,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from idkit.interrupts import deferred_interrupts, stop_processes
+
 __all__ = ["sobol_starts", "run_starts", "same_minimum", "default_workers"]
 
 # Local fits of the current multi-start, read by the forked workers (a fork inherits this
@@ -95,13 +97,24 @@ def sobol_starts(theta0: np.ndarray, lb: np.ndarray, ub: np.ndarray, count: int,
 def _worker_init() -> None:
     """Forked workers die on SIGTERM (the CLI's parent turns SIGTERM into an exception; a worker must not)."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent stops the workers
 
 
 def _forked_local(args: tuple[int, int, np.ndarray]) -> tuple[int, np.ndarray, dict[str, Any]]:
     token, k, th = args
     theta, summ = _FORKED[token](th)
     return k, theta, summ
+
+
+def _stop_pool(pool: Any, timeout: float = 5.0) -> None:
+    """End ``pool`` and its workers within about ``timeout`` seconds (SIGKILL for a worker that does not end)."""
+    import threading
+
+    procs = list(getattr(pool, "_pool", None) or [])
+    t = threading.Thread(target=pool.terminate, daemon=True)
+    t.start()
+    t.join(timeout)
+    stop_processes(procs, timeout=1.0)
 
 
 def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]], starts: Sequence[np.ndarray], *,
@@ -149,17 +162,28 @@ def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]],
         token = id(local)
         _FORKED[token] = local
         try:
-            ctx = mp.get_context("fork")
-            with ctx.Pool(processes=min(workers, len(starts)), initializer=_worker_init) as pool:
-                # results are taken in start order (the pool computes ahead): the early stop, and so the
-                # result, does not depend on which process finishes first
-                it = pool.imap(_forked_local, [(token, k, np.asarray(th, float)) for k, th in enumerate(starts)])
-                for k, theta, summ in it:
-                    results[k] = (theta, summ)
-                    if done():
-                        stopped = len(results) < len(starts)
-                        pool.terminate()
-                        break
+            # SIGINT/SIGTERM are deferred while the pool runs and delivered after it is stopped: raised inside
+            # the pool's Condition.wait they could leave its locks held and the clean-up hanging (issue 12)
+            with deferred_interrupts() as intr:
+                ctx = mp.get_context("fork")
+                pool = ctx.Pool(processes=min(workers, len(starts)), initializer=_worker_init)
+                try:
+                    # results are taken in start order (the pool computes ahead): the early stop, and so the
+                    # result, does not depend on which process finishes first
+                    it = pool.imap(_forked_local, [(token, k, np.asarray(th, float)) for k, th in enumerate(starts)])
+                    while not intr.pending:
+                        try:
+                            k, theta, summ = it.next(timeout=0.2)
+                        except mp.TimeoutError:
+                            continue
+                        except StopIteration:
+                            break
+                        results[k] = (theta, summ)
+                        if done():
+                            stopped = len(results) < len(starts)
+                            break
+                finally:
+                    _stop_pool(pool)
         finally:
             _FORKED.pop(token, None)
     costs = {k: s["cost"] for k, (_, s) in results.items()}

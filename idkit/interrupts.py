@@ -1,0 +1,91 @@
+"""Ctrl-C and SIGTERM deferred while the main thread waits on worker processes.
+
+The command-line interface turns SIGTERM into :class:`~idkit.errors.Terminated`
+(and Ctrl-C is :class:`KeyboardInterrupt`).  Raised at an arbitrary bytecode,
+such an exception can land inside ``threading.Condition.wait`` of a
+:mod:`multiprocessing` pool, between acquiring and releasing a lock: the pool's
+helper threads then wait forever (or the clean-up fails with ``release
+unlocked lock``).  :func:`deferred_interrupts` replaces both handlers, for the
+duration of a ``with`` block, by one that only records the signal; the block
+waits with short timeouts, stops its workers when :attr:`Deferred.pending` is
+set, and on leaving the block the previous handler is put back and run (so the
+same exception is raised, after the clean-up, outside any lock).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+from typing import Any, Iterator
+
+__all__ = ["Deferred", "deferred_interrupts", "stop_processes"]
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Deferred:
+    """Signals received while deferred (first one first)."""
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+
+    @property
+    def pending(self) -> bool:
+        """Whether SIGINT or SIGTERM arrived in the block."""
+        return bool(self.received)
+
+    def _record(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+
+
+def _deliver(signum: int, previous: Any) -> None:
+    """Run the handler that was replaced, as the signal would have (raises its exception)."""
+    if callable(previous):
+        previous(signum, None)
+    elif previous == signal.SIG_DFL:
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        os.kill(os.getpid(), signum)  # default action (the handler is restored already)
+
+
+@contextlib.contextmanager
+def deferred_interrupts() -> Iterator[Deferred]:
+    """Within the block SIGINT/SIGTERM only set :attr:`Deferred.pending`; on leaving, the first is delivered.
+
+    Outside the main thread (where handlers cannot be set) the block runs with
+    signals untouched and ``pending`` stays false.  A signal whose handler is
+    ``SIG_IGN`` stays ignored.
+    """
+    state = Deferred()
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for s in _SIGNALS:
+            if signal.getsignal(s) != signal.SIG_IGN:
+                previous[s] = signal.signal(s, state._record)
+    try:
+        yield state
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    if state.received:
+        s = state.received[0]
+        _deliver(s, previous.get(s, signal.SIG_DFL))
+
+
+def stop_processes(procs: list[Any], timeout: float = 3.0) -> None:
+    """SIGTERM each live :class:`multiprocessing.Process` of ``procs``, then SIGKILL what is left after ``timeout``."""
+    for p in procs:
+        try:
+            if p.is_alive():
+                p.terminate()
+        except (OSError, ValueError, AssertionError):
+            pass
+    for p in procs:
+        try:
+            p.join(timeout)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout)
+        except (OSError, ValueError, AssertionError):
+            pass
