@@ -543,21 +543,31 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
     parts: list[Any] = [None] * len(bounds)
     if processes > 1:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        from idkit.interrupts import deferred_interrupts
 
         import os
 
-        with ProcessPoolExecutor(max_workers=processes, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_exit_with_parent, initargs=(os.getpid(),)) as ex:
+        # SIGINT/SIGTERM deferred while waiting on the workers (never raised inside the executor's locks), then
+        # delivered once they are stopped (issue 12)
+        with deferred_interrupts() as intr, ProcessPoolExecutor(
+                max_workers=processes, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_exit_with_parent, initargs=(os.getpid(),)) as ex:
             try:
                 futs = {}
                 for i, (a, b) in enumerate(bounds):
                     ch = samples.chunk(a, b)
                     futs[ex.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads)] = i
-                for fut in as_completed(futs):
-                    i = futs[fut]
-                    parts[i] = fut.result()
-                    bar.update(bounds[i][1] - bounds[i][0])
+                waiting = set(futs)
+                while waiting and not intr.pending:
+                    finished, waiting = wait(waiting, timeout=0.2, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        i = futs[fut]
+                        parts[i] = fut.result()
+                        bar.update(bounds[i][1] - bounds[i][0])
+                if intr.pending:
+                    _stop_workers(ex)
             except BaseException:  # workers end with their parent (Ctrl-C, SIGTERM, a failed chunk)
                 _stop_workers(ex)
                 raise
