@@ -182,11 +182,10 @@ def test_montecarlo_command(tmp_path):
     from idkit.simulation.montecarlo import draw_varied, parse_vary
     from idkit.simulation.runner import simulate_run
 
-    cert = tmp_path / "cert.json"
-    cert.write_text(json.dumps({"gain_set": {"box": {"k2": [1.8, 2.2]}}}))
+    # (--gains needs a certificate that verifies for the design: tested in test_robustness.py on li2020)
     out = tmp_path / "mc"
     argv = ["montecarlo", SUN, "--samples", "12", "--seed", "5", "--vary", "plant.theta1=normal:0.1:0.02",
-            "--vary", "gains.k1=uniform:1.5:2.5", "--gains", str(cert), "--t-final", "1.0", "--bound", "e=0.2",
+            "--vary", "gains.k1=uniform:1.5:2.5", "--t-final", "1.0", "--bound", "e=0.2",
             "--rmse-bound", "e=0.15", "--chunk", "5", "--no-progress", "--out", str(out)]
     assert main(argv) == 0
     rows = list(csv.DictReader(open(out / "samples.csv")))
@@ -196,22 +195,20 @@ def test_montecarlo_command(tmp_path):
     # the draws: the seed's generator, keys in sorted order, then the box
     spec = RunSpec.from_file(SUN, t_final=1.0)
     smp, _ = draw_varied(12, 5, spec, [parse_vary("gains.k1=uniform:1.5:2.5"),
-                                       parse_vary("plant.theta1=normal:0.1:0.02")], {"k2": [1.8, 2.2]})
+                                       parse_vary("plant.theta1=normal:0.1:0.02")], {})
     rng = np.random.default_rng(5)
     k1 = rng.uniform(1.5, 2.5, 12)
     th1 = rng.normal(0.1, 0.02, 12)
-    k2 = rng.uniform(1.8, 2.2, 12)
     np.testing.assert_array_equal(smp.gains["k1"], k1)
     np.testing.assert_array_equal(smp.params["theta1"], th1)
     col = {k: np.array([float(r[k]) if r[k] != "" else np.nan for r in rows]) for k in rows[0]}
     np.testing.assert_allclose(col["gain:k1"], k1, rtol=1e-9)
     np.testing.assert_allclose(col["param:theta1"], th1, rtol=1e-9)
-    np.testing.assert_allclose(col["gain:k2"], k2, rtol=1e-9)
     # each sample's metrics against a single run at its values (virtual machine, no C)
     run = spec.build()
     for i in (0, 7):
         r = replace(run, params={**run.params, "theta1": float(th1[i])},
-                    gains={**run.gains, "k1": float(k1[i]), "k2": float(k2[i])})
+                    gains={**run.gains, "k1": float(k1[i])})
         m = simulate_run(r, compile=False).metrics
         assert col["rmse:e"][i] == pytest.approx(m["tracking_rmse"]["e"], rel=1e-8)
         assert col["max_after_transient:e"][i] == pytest.approx(m["tracking_max_after_transient"]["e"], rel=1e-8)

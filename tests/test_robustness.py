@@ -417,3 +417,37 @@ def test_sigterm_during_multistart_pool_exits_143_and_leaves_no_process(delay):
     time.sleep(0.3)
     alive = [k.pid for k in kids if k.is_running() and k.status() != psutil.STATUS_ZOMBIE]
     assert not alive, f"pool workers left running: {alive}"
+
+
+# ---------------------------------------------------------------- montecarlo --gains verifies the certificate
+@pytest.mark.parametrize("rehash", [False, True])
+def test_montecarlo_refuses_a_tampered_gain_box(tmp_path, capsys, rehash):
+    """A certificate whose Kv box was widened to [-100, 100] is refused (exit 2) before any sample runs,
+    by the check simulate --gains uses; the genuine certificate runs (only gains inside its box)."""
+    from idkit.certification.certify import canonical_hash, certify
+    from idkit.cli.main import main as idkit_main
+    from idkit.scenario import load_design
+
+    sf = str(ROOT / "design" / "li2020_piezo_sf.toml")
+    mod, design = load_design(sf, [])
+    cert = json.loads(json.dumps(certify(mod.certification(design), lmi=False)))
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(cert))
+    cert["gain_set"]["box"]["Kv"] = [-100.0, 100.0]
+    if rehash:  # a forger who also recomputes the content hash
+        cert["integrity"] = {"sha256": canonical_hash(cert), "scope": "canonical JSON of every other field"}
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(cert))
+    base = ["montecarlo", sf, "--seed", "1", "--samples", "3", "--no-progress", "--no-compile"]
+    assert idkit_main(base + ["--gains", str(bad), "--out", str(tmp_path / "mc_bad")]) == 2
+    err = capsys.readouterr().err
+    assert "bad.json" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "mc_bad").exists()
+    assert idkit_main(base + ["--gains", str(good), "--out", str(tmp_path / "mc_ok")]) == 0
+    import csv
+
+    with open(tmp_path / "mc_ok" / "samples.csv", newline="") as fh:
+        kv = np.array([float(r["gain:Kv"]) for r in csv.DictReader(fh)])
+    assert kv.size == 3
+    lo, hi = json.loads(good.read_text())["gain_set"]["box"]["Kv"]
+    assert np.all((kv >= lo) & (kv <= hi))

@@ -135,10 +135,21 @@ def main(argv: list[str]) -> int:
     rmse_bounds = parse_bounds(args.rmse_bound, "--rmse-bound")
     check_output_dir(args.out, force=args.force)  # before any work
     box: dict[str, Any] = {}
+    spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
     if args.gains:
+        from idkit.cli.simulate import check_gains_certificate
+        from idkit.design import parse_design
         from idkit.errors import DataError
+        from idkit.scenario import load_scenario
 
-        cert = read_json(args.gains, what="certificate")
+        # the same check as simulate --gains, before anything runs: the certificate must verify for this
+        # design and hold a verified gain box (a tampered box is refused, exit 2; issue 12)
+        scen = spec.design_data.get("scenario")
+        if not isinstance(scen, str):
+            raise DesignError("missing value", file=args.design, key="scenario")
+        mod = load_scenario(scen, file=args.design)
+        cert = check_gains_certificate(args.gains, mod, parse_design(dict(spec.design_data), mod.Design,
+                                                                     file=args.design))
         try:
             box = dict(cert["gain_set"]["box"] or {})
         except (KeyError, TypeError, ValueError) as exc:
@@ -152,7 +163,6 @@ def main(argv: list[str]) -> int:
         if not box:
             raise DataError("the certificate has no verified gain box to sample", file=args.gains,
                             column="gain_set.box")
-    spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
     run = spec.build()
     errors = set(run.errors)
     for opt, bd in (("--bound", bounds), ("--rmse-bound", rmse_bounds)):
