@@ -22,14 +22,14 @@ import shutil
 import tempfile
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 
 from idkit.errors import DataError, OutputError
 
 __all__ = ["to_jsonable", "write_json_atomic", "write_text_atomic", "staged_directory", "read_json", "check_output_file",
-           "check_output_dir", "file_mode", "MAX_JSON_BYTES"]
+           "check_not_an_input", "check_output_dir", "file_mode", "MAX_JSON_BYTES"]
 
 #: Largest JSON input read (result files, certificates).
 MAX_JSON_BYTES = 256 * 2**20
@@ -156,11 +156,61 @@ def _check_parent(p: Path, option: str) -> None:
         raise OutputError(f"folder {anc} is not writable", path=str(p), option=option)
 
 
-def check_output_file(path: str | Path | None, *, option: str = "--out") -> Path:
+def _real(p: str | Path) -> Path:
+    try:
+        return Path(os.path.realpath(p))
+    except (OSError, ValueError, RuntimeError):
+        return Path(p).absolute()
+
+
+def check_not_an_input(path: str | Path, inputs: Iterable[str | Path | None], *, directory: bool,
+                       option: str = "--out") -> None:
+    """Refuse an output ``path`` that is one of the command's ``inputs``, or (a folder) holds one of them.
+
+    Compared after resolving symbolic links (and, for an existing file, by
+    device and inode, so a hard link is caught too).  ``--force`` does not
+    lift this: an output never replaces or deletes the files it is made from.
+
+    Parameters
+    ----------
+    path : str or Path
+        The output file or folder.
+    inputs : iterable of str or Path or None
+        Every file the command reads (design, logs, params, gains, certificate); None entries are skipped.
+    directory : bool
+        Whether ``path`` is a folder (then an input anywhere below it is refused).
+    option : str
+        The option named in the message.
+
+    Raises
+    ------
+    OutputError
+        When ``path`` is or contains an input (exit 2).
+    """
+    out = _real(path)
+    for inp in inputs:
+        if inp is None or not str(inp).strip():
+            continue
+        src = _real(inp)
+        same = src == out
+        if not same:
+            with contextlib.suppress(OSError, ValueError):
+                same = os.path.isfile(inp) and os.path.exists(path) and os.path.samefile(inp, path)
+        if same:
+            raise OutputError(f"is the input {inp} (an output never replaces its input)", path=str(path),
+                              option=option)
+        if directory and out in src.parents:
+            raise OutputError(f"contains the input {inp} (an output folder never replaces one holding its "
+                              "inputs, even with --force)", path=str(path), option=option)
+
+
+def check_output_file(path: str | Path | None, *, option: str = "--out",
+                      inputs: Iterable[str | Path | None] = ()) -> Path:
     """Check, before any work, that a file can be written at ``path``.
 
     Refused: an empty path, an existing directory, a path below a file, a
-    parent that cannot be written (missing parents are created at write time).
+    parent that cannot be written (missing parents are created at write time),
+    one of the command's ``inputs`` (see :func:`check_not_an_input`).
 
     Raises
     ------
@@ -170,6 +220,7 @@ def check_output_file(path: str | Path | None, *, option: str = "--out") -> Path
     if path is None or not str(path).strip():
         raise OutputError("empty path", path="" if path is None else str(path), option=option)
     p = Path(path)
+    check_not_an_input(p, inputs, directory=False, option=option)
     if p.is_dir():
         raise OutputError("is an existing directory (a file is written here)", path=str(p), option=option)
     if p.exists() and not os.access(p, os.W_OK):
@@ -178,11 +229,14 @@ def check_output_file(path: str | Path | None, *, option: str = "--out") -> Path
     return p
 
 
-def check_output_dir(path: str | Path | None, *, force: bool = False, option: str = "--out") -> Path:
+def check_output_dir(path: str | Path | None, *, force: bool = False, option: str = "--out",
+                     inputs: Iterable[str | Path | None] = ()) -> Path:
     """Check, before any work, that an output folder can be (re)placed at ``path``.
 
     Refused: an empty path, an existing file, an existing non-empty folder
-    without ``force``, a parent that cannot be written.
+    without ``force``, a parent that cannot be written, a folder that is or
+    holds one of the command's ``inputs`` (even with ``force``; see
+    :func:`check_not_an_input`).
 
     Raises
     ------
@@ -193,6 +247,7 @@ def check_output_dir(path: str | Path | None, *, force: bool = False, option: st
         raise OutputError("empty path (name an output folder)", path="" if path is None else str(path),
                           option=option)
     p = Path(path)
+    check_not_an_input(p, inputs, directory=True, option=option)
     if p.exists() and not p.is_dir():
         raise OutputError("is an existing file (a folder is written here)", path=str(p), option=option)
     if p.is_dir() and any(p.iterdir()) and not force:
@@ -276,7 +331,8 @@ def _remove_stale(parent: Path, prefix: str, name: str) -> None:
 
 
 @contextlib.contextmanager
-def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = False) -> Iterator[Path]:
+def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = False,
+                     inputs: Iterable[str | Path | None] = ()) -> Iterator[Path]:
     """Build a command's output folder beside ``out``, then rename it into place.
 
     ``out`` ends up holding either what it held before (on any error, Ctrl-C
@@ -294,13 +350,16 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
         Prefix of the staging folder's name (``<prefix><name>.<pid>.<random>``).
     force : bool
         Replace an existing non-empty ``out``.
+    inputs : iterable of str or Path or None
+        The command's input files: ``out`` must neither be nor hold one (checked again before replacing).
 
     Raises
     ------
     OutputError
         When ``out`` cannot be used (see :func:`check_output_dir`).
     """
-    dest = check_output_dir(out, force=force)
+    inputs = list(inputs)
+    dest = check_output_dir(out, force=force, inputs=inputs)
     dest.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale(dest.parent, prefix, dest.name)
     tmp = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.{os.getpid()}.", dir=dest.parent))
@@ -312,7 +371,7 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
         for f in tmp.rglob("*"):
             os.chmod(f, dmode if f.is_dir() else mode)
         if dest.exists():
-            check_output_dir(dest, force=force)  # something may have appeared while the work ran
+            check_output_dir(dest, force=force, inputs=inputs)  # something may have appeared while the work ran
             old = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.{os.getpid()}.old.", dir=dest.parent))
             os.replace(dest, old / "previous")
         try:

@@ -296,7 +296,9 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     base = path.resolve().parent
     out = Path(out)
     timings: dict[str, float] = {}
-    check_output_dir(out, force=force)  # before any work
+    # before any work; the folder must neither be nor hold the pipeline, its design or its log (issue 12)
+    inputs = [path, _resolve(base, cfg.design.file), _resolve(base, cfg.identify.data)]
+    check_output_dir(out, force=force, inputs=inputs)
 
     # validate the design before the (long) identification
     from idkit.design import apply_overrides, parse_design, read_toml
@@ -409,7 +411,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
 
     # 4. report (everything goes to a temp folder first)
     t0 = time.perf_counter()
-    with staged_directory(out, ".idkit-run-", force=force) as tmp:
+    with staged_directory(out, ".idkit-run-", force=force, inputs=inputs) as tmp:
         write_json_atomic(tmp / "identification.json", ident)
         write_json_atomic(tmp / "certificate.json", cert)
         write_json_atomic(tmp / "nominal_metrics.json", nm)

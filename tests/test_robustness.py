@@ -451,3 +451,37 @@ def test_montecarlo_refuses_a_tampered_gain_box(tmp_path, capsys, rehash):
     assert kv.size == 3
     lo, hi = json.loads(good.read_text())["gain_set"]["box"]["Kv"]
     assert np.all((kv >= lo) & (kv <= hi))
+
+
+# ---------------------------------------------------------------- outputs never replace their inputs
+def test_outputs_never_overwrite_or_delete_their_inputs(tmp_path, capsys):
+    """identify --out LOG, certify --out DESIGN, simulate --out DIR-holding-the-design --force, a hard link
+    to the log: each refused with exit 2 and a one-line message, every input (and an unrelated file) kept."""
+    import shutil
+
+    from idkit.cli.main import main as idkit_main
+
+    log = tmp_path / "g.csv"
+    shutil.copy(ROOT / "data" / "dc_motor_id.csv", log)
+    d = tmp_path / "d"
+    d.mkdir()
+    design = d / "design.toml"
+    shutil.copy(ROOT / "design" / "sun2018_blf.toml", design)
+    (d / "notes.txt").write_text("unrelated")
+    os.link(log, tmp_path / "hard.csv")
+    before = {p: p.read_bytes() for p in (log, design, d / "notes.txt")}
+    plant = str(ROOT / "examples" / "dc_motor" / "dc_motor.py")
+    cases = [
+        ["identify", "--model", plant, "--data", str(log), "--out", str(log)],
+        ["identify", "--model", plant, "--data", str(log), "--out", str(tmp_path / "hard.csv")],
+        ["certify", str(design), "--out", str(design)],
+        ["simulate", str(design), "--out", str(d), "--force"],
+        ["simulate", str(design), "--out", str(tmp_path), "--force"],
+        ["montecarlo", str(design), "--seed", "1", "--samples", "2", "--out", str(d), "--force"],
+    ]
+    for argv in cases:
+        assert idkit_main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "input" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (argv, err)
+        assert {p: p.read_bytes() for p in before} == before, argv
+        assert sorted(x.name for x in d.iterdir()) == ["design.toml", "notes.txt"], argv

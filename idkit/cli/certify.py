@@ -175,7 +175,7 @@ def certify_main(argv: list[str]) -> int:
                          "(default: refused)")
     args = ap.parse_args(argv)
     if args.out is not None:
-        check_output_file(args.out)
+        check_output_file(args.out, inputs=[args.design, args.params])
     if args.plots is not None and (not args.plots.strip() or (Path(args.plots).exists()
                                                                and not Path(args.plots).is_dir())):
         from idkit.errors import OutputError

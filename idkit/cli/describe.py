@@ -158,7 +158,8 @@ def describe_main(argv: list[str]) -> int:
     if args.tsv is not None:  # before any work
         from idkit.jsonio import check_output_file
 
-        check_output_file(args.tsv, option="--tsv")
+        check_output_file(args.tsv, option="--tsv",
+                          inputs=[args.model.split(":")[0] if ".py" in args.model else None])
     from idkit.models import get_model
 
     try:

@@ -208,7 +208,8 @@ def identify_main(argv: Sequence[str]) -> int:
                     help="write the result here (default: not written, the result is printed)")
     a = ap.parse_args(list(argv))
     if a.out is not None:
-        check_output_file(a.out)  # before any work
+        check_output_file(a.out, inputs=[*a.data, a.model if a.model.endswith(".py") else None])  # before any
+        # work; never over a log or the plant file (issue 12)
     if a.plots is not None and Path(a.plots).exists() and not Path(a.plots).is_dir():
         raise DataError(f"--plots {a.plots}: exists and is not a folder")
     if a.starts is not None and a.starts < 1:
@@ -420,8 +421,9 @@ def predict_main(argv: Sequence[str]) -> int:
         if Path(a.out).suffix.lower() != ".json":
             raise DesignError(f"--out {a.out!r}: predict writes JSON (and a .png next to it): give a .json file",
                               key="--out")
-        check_output_file(a.out)  # before any work
-        check_output_file(str(Path(a.out).with_suffix(".png")))
+        ins = [a.data, a.params, a.model if a.model.endswith(".py") else None]  # never over an input (issue 12)
+        check_output_file(a.out, inputs=ins)  # before any work
+        check_output_file(str(Path(a.out).with_suffix(".png")), inputs=ins)
     # model options: from the command line, else those recorded in result.json
     pre_opts = parse_options(a.option) if a.option is not None else None
     if pre_opts is None:

@@ -150,7 +150,7 @@ def linearize_main(argv: Sequence[str]) -> int:
     if a.out is not None:
         from idkit.jsonio import check_output_file
 
-        check_output_file(a.out)  # before any work
+        check_output_file(a.out, inputs=[a.params, a.model.split(":")[0] if ".py" in a.model else None])  # first
     at = _numbers(a.at, "--at")
     sets = _numbers(a.sets, "--set")
     try:

@@ -133,7 +133,7 @@ def main(argv: list[str]) -> int:
     vary = [parse_vary(v) for v in args.vary]
     bounds = parse_bounds(args.bound, "--bound")
     rmse_bounds = parse_bounds(args.rmse_bound, "--rmse-bound")
-    check_output_dir(args.out, force=args.force)  # before any work
+    check_output_dir(args.out, force=args.force, inputs=[args.design, args.gains])  # before any work
     box: dict[str, Any] = {}
     spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
     if args.gains:
@@ -195,7 +195,7 @@ def main(argv: list[str]) -> int:
         "rmse_bounds": summ["rmse"], "quantiles": summ["quantiles"],
     }
     _add_units(doc, run)
-    with staged_directory(args.out, ".idkit-mc-", force=args.force) as tmp:
+    with staged_directory(args.out, ".idkit-mc-", force=args.force, inputs=[args.design, args.gains]) as tmp:
         write_json_atomic(tmp / "summary.json", doc, indent=2)
         write_samples_csv(tmp / "samples.csv", samples, res.metrics)
     line = f"{samples.n} samples of {run.label} in {wall:.2f} s ({res.backend}); finite {summ['finite']:.1%}"

@@ -54,7 +54,7 @@ def main(argv: Sequence[str]) -> int:
     from idkit.simulation.budget import parse_size
 
     budget = parse_size(args.max_memory) if args.max_memory is not None else None
-    check_output_dir(args.out, force=args.force)
+    check_output_dir(args.out, force=args.force, inputs=[args.pipeline])
     res = run_pipeline(args.pipeline, args.out, scheduler=args.scheduler, samples=args.samples,
                        overrides=args.sets, progress=not args.no_progress, force=args.force, max_memory=budget)
     print(f"report: {res.report}")

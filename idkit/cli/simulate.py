@@ -291,7 +291,7 @@ def main(argv: list[str]) -> int:
     from idkit.simulation.runner import simulate_run
 
     budget = parse_size(args.max_memory) if args.max_memory is not None else None
-    check_output_dir(args.out, force=args.force)  # before any work
+    check_output_dir(args.out, force=args.force, inputs=[args.design, args.params, args.gains])  # before any work
     from idkit.api import design_sets, identified_runs
 
     rejected = None
@@ -342,7 +342,7 @@ def main(argv: list[str]) -> int:
             failed.append(run.label)
         print(f"{run.label:>14}: {errs}; constraints violated: {viol or 'none'}; {m['wall_s']:.2f} s")
     out = Path(args.out)
-    with staged_directory(out, ".idkit-sim-", force=args.force) as tmp:
+    with staged_directory(out, ".idkit-sim-", force=args.force, inputs=[args.design, args.params, args.gains]) as tmp:
         from idkit.reporting.units import metric_units, run_units
 
         for run, res in results:  # the units beside the metrics: group -> name -> unit (CSV columns stay plain)
