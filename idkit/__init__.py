@@ -28,6 +28,10 @@ _LAZY: dict[str, tuple[str, str]] = {
     "load_result": ("idkit.results", "load_result"),
 }
 
+_SUBPACKAGES = frozenset({"models", "controllers", "scenarios", "identification", "certification",
+                          "simulation", "reporting", "cli", "model", "scenario", "design", "errors", "api",
+                          "results", "blocks", "parameters", "controller", "references", "pipeline"})
+
 
 def __getattr__(name: str) -> Any:
     """Import a public name on first use (PEP 562)."""
@@ -36,6 +40,8 @@ def __getattr__(name: str) -> Any:
         value = getattr(importlib.import_module(module), attr)
         globals()[name] = value
         return value
+    if name in _SUBPACKAGES:  # idkit.models.get_model(...) after a bare ``import idkit``
+        return importlib.import_module(f"idkit.{name}")
     raise AttributeError(f"module 'idkit' has no attribute {name!r}")
 
 

@@ -166,6 +166,11 @@ class Model:
     constraints: Mapping[str, tuple[ca.SX, str]] = field(default_factory=dict)
 
     # -- sizes and names -------------------------------------------------
+    def __repr__(self) -> str:
+        names = lambda sigs: ", ".join(s.name for s in sigs)  # noqa: E731
+        return (f"Model({self.name!r}: states [{names(self.states)}], inputs [{names(self.inputs)}], "
+                f"outputs [{names(self.outputs)}], {len(self.parameters)} parameters, {len(self.delays)} delays)")
+
     @property
     def nx(self) -> int:
         """Number of states."""

@@ -25,7 +25,7 @@ import importlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import casadi as ca
 
@@ -34,7 +34,7 @@ from idkit.errors import DesignError
 from idkit.model import Model
 from idkit.references import ReferenceSpec
 
-__all__ = ["Constraint", "Run", "SCENARIOS", "ENTRY_POINT_GROUP", "load_scenario", "load_design",
+__all__ = ["Constraint", "Run", "LoadedDesign", "SCENARIOS", "ENTRY_POINT_GROUP", "load_scenario", "load_design",
            "resolve_design_paths", "design_from_data"]
 
 
@@ -232,8 +232,40 @@ def design_from_data(data: dict[str, Any], file: str | None = None) -> tuple[Mod
     return mod, parse_design(body, mod.Design, file=file)
 
 
-def load_design(path: str, overrides: list[str] | tuple[str, ...] = ()) -> tuple[ModuleType, object]:
-    """Read, override and validate a design file; returns ``(scenario module, design)``.
+class LoadedDesign(NamedTuple):
+    """A validated design file: ``(scenario, design)``, unpackable as a pair.
+
+    Attributes
+    ----------
+    scenario : module
+        The scenario module (built-in, a user file, or an installed plug-in).
+    design : object
+        The validated design (the scenario's frozen ``Design`` dataclass).
+    """
+
+    scenario: ModuleType
+    design: object
+
+    def runs(self) -> list[Run]:
+        """The design's closed-loop runs (for :func:`idkit.simulation.runner.simulate_run`)."""
+        return list(self.scenario.runs(self.design))
+
+    def problem(self, identified: Any = None) -> Any:
+        """The certification problem (for :func:`idkit.certification.certify.certify`)."""
+        if not hasattr(self.scenario, "certification"):
+            raise DesignError(f"scenario {getattr(self.scenario, 'NAME', '?')!r} declares no conditions to certify",
+                              key="scenario")
+        return self.scenario.certification(self.design, identified)
+
+    def __repr__(self) -> str:
+        return f"LoadedDesign(scenario={getattr(self.scenario, 'NAME', self.scenario.__name__)!r}, design={type(self.design).__name__})"
+
+
+def load_design(path: str, overrides: list[str] | tuple[str, ...] = ()) -> LoadedDesign:
+    """Read, override and validate a design file; returns ``LoadedDesign(scenario, design)``.
+
+    ``load_design(path).runs()`` gives the runs to simulate and ``.problem()`` the
+    certification problem; the result also unpacks as ``mod, design = load_design(path)``.
 
     Parameters
     ----------
@@ -251,4 +283,5 @@ def load_design(path: str, overrides: list[str] | tuple[str, ...] = ()) -> tuple
     from idkit.design import apply_overrides, read_toml
 
     data = apply_overrides(read_toml(path), list(overrides), file=str(path))
-    return design_from_data(data, str(path))
+    mod, design = design_from_data(data, str(path))
+    return LoadedDesign(mod, design)
