@@ -144,6 +144,8 @@ def load_module(path: str | Path, *, base: str | Path | None = None, what: str =
         raise UserFileError(f"cannot load this {what}", file=f)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
+    # a plant or scenario file is code, not data: say so each time one runs (issue 12)
+    print(f"idkit: loading user code from {f}", file=sys.stderr)
     try:
         spec.loader.exec_module(module)
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - a user file may raise anything (KeyboardInterrupt passes)

@@ -485,3 +485,17 @@ def test_outputs_never_overwrite_or_delete_their_inputs(tmp_path, capsys):
         assert "input" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (argv, err)
         assert {p: p.read_bytes() for p in before} == before, argv
         assert sorted(x.name for x in d.iterdir()) == ["design.toml", "notes.txt"], argv
+
+
+def test_a_design_naming_a_python_file_says_it_runs_it(tmp_path):
+    """A design with scenario = "evil.py" runs that file (it is code, as documented) and the command says so
+    on stderr."""
+    evil = tmp_path / "evil.py"
+    evil.write_text(f"open({str(tmp_path / 'ran')!r}, 'w').write('x')\n")
+    design = tmp_path / "d.toml"
+    design.write_text('scenario = "evil.py"\n')
+    p = subprocess.run([PY, "-m", "idkit", "simulate", str(design), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert (tmp_path / "ran").exists()  # documented: a design naming a .py scenario runs it
+    assert f"idkit: loading user code from {evil}" in p.stderr, p.stderr
+    assert p.returncode == 2 and "Traceback" not in p.stderr  # it is not a scenario: a one-line error

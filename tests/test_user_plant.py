@@ -216,7 +216,8 @@ def test_result_for_another_model_is_refused(workdir, identified):
     p1 = idkit("simulate", "motor_lqr.toml", "--params", str(path), "--out", "sim_other", "--no-plots", cwd=workdir)
     p2 = idkit("certify", "motor_lqr.toml", "--params", str(path), "--out", "x.json", cwd=workdir)
     for p in (p1, p2):
-        err = p.stderr.strip().splitlines()
+        assert "idkit: loading user code from " in p.stderr  # the plant file is code: said each time it runs
+        err = [ln for ln in p.stderr.strip().splitlines() if not ln.startswith("idkit: loading user code from ")]
         assert p.returncode == 2 and len(err) == 1, p.stderr
         assert "is for model 'piezo_boucwen', not 'dc_motor'" in err[0] and str(path) in err[0]
     assert not (workdir / "sim_other").exists() and not (workdir / "x.json").exists()

@@ -20,6 +20,14 @@ from idkit.models import get_model
 ROOT = Path(__file__).resolve().parents[1]
 MOTOR = ROOT / "examples" / "dc_motor" / "dc_motor.py"
 
+
+_NOTE = "idkit: loading user code from "
+
+
+def _error_lines(err: str) -> list[str]:
+    """stderr without the note printed each time a plant or scenario file runs (issue 12)."""
+    return [ln for ln in err.strip().splitlines() if not ln.startswith(_NOTE)]
+
 FIRST_ORDER = '''
 from idkit import ModelBuilder
 
@@ -79,7 +87,7 @@ def test_mistakes_in_a_plant_file_are_one_line_with_file_and_line(tmp_path, caps
     f = tmp_path / name
     f.write_text(text)
     assert main(["describe", str(f)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1, err
     assert f"{f.resolve()}:{line}:" in err[0] and msg in err[0], err[0]
 
@@ -89,7 +97,7 @@ def test_unknown_option_and_missing_file(tmp_path, capsys):
     assert main(["describe", str(f), "--option", "bogus=1"]) == 2
     assert main(["describe", str(tmp_path / "nope.py")]) == 2
     assert main(["describe", "no_such_model"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _error_lines(capsys.readouterr().err)
     assert len(err) == 3
     assert f"{f.resolve()}:4:" in err[0] and "takes no option 'bogus'" in err[0] and "gain" in err[0]
     assert "plant file not found" in err[1]
@@ -453,7 +461,7 @@ def test_generic_design_mistakes_name_file_and_key(tmp_path, capsys, edit, key, 
     _write(tmp_path / "plant.py", FIRST_ORDER)
     d = _write(tmp_path / "d.toml", GENERIC.replace(*edit))
     assert main(["certify", str(d), "--out", str(tmp_path / "c.json")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = _error_lines(capsys.readouterr().err)
     assert len(err) == 1 and str(d) in err[0] and f"key '{key}'" in err[0] and msg in err[0], err
     assert not (tmp_path / "c.json").exists()
 
