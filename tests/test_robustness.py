@@ -499,3 +499,32 @@ def test_a_design_naming_a_python_file_says_it_runs_it(tmp_path):
     assert (tmp_path / "ran").exists()  # documented: a design naming a .py scenario runs it
     assert f"idkit: loading user code from {evil}" in p.stderr, p.stderr
     assert p.returncode == 2 and "Traceback" not in p.stderr  # it is not a scenario: a one-line error
+
+
+# ---------------------------------------------------------------- huge delays, a step that does not divide
+@pytest.mark.parametrize("sets, key, words", [
+    (["plant.tau1=1e9"], "plant.tau1", "history points"),                      # was OverflowError (int32)
+    (["simulation.dt=0.0007", "simulation.t_final=0.3"], "simulation.dt", "not a multiple"),
+])
+def test_delay_and_step_errors_name_file_and_key(tmp_path, capsys, sets, key, words):
+    from idkit.cli.main import main as idkit_main
+
+    sun = str(ROOT / "design" / "sun2018_blf.toml")
+    argv = ["simulate", sun, "--out", str(tmp_path / "o")] + [x for s in sets for x in ("--set", s)]
+    assert idkit_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [ln for ln in err if not ln.startswith("idkit: note:")]
+    assert len(err) == 1 and f"key '{key}'" in err[0] and words in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_delay_counts_in_the_memory_estimate():
+    """A 1e6 s delay at dt = 1 ms keeps 1e9 pre-history points (values and rates, 8 bytes each): the estimate
+    counts them, so the budget refuses the run (exit 4) instead of allocating."""
+    from idkit.simulation.budget import estimate_run
+    from idkit.simulation.montecarlo import RunSpec
+
+    sun = str(ROOT / "design" / "sun2018_blf.toml")
+    small = estimate_run(RunSpec.from_file(sun).build())
+    big = estimate_run(RunSpec.from_file(sun, ["plant.tau1=1e6"]).build())
+    assert big.history - small.history == pytest.approx(2 * 8 * (1e6 - 1.0) / 1e-3, rel=1e-6)

@@ -307,6 +307,10 @@ def main(argv: list[str]) -> int:
         cert = check_gains_certificate(args.gains, mod, design, load_identified(args.params) if args.params else None)
     runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners,
                            allow_rejected=args.allow_rejected)
+    from idkit.simulation.runner import check_run
+
+    for r in runs:  # horizon, step, transient and delays, naming this design file (issue 12)
+        check_run(r, file=args.design)
     box_info = None
     if args.gains:
         corner_runs, box_info = box_corner_runs(runs[0], args.gains, design, cert=cert)

@@ -123,6 +123,15 @@ def _run(design: Design) -> Run:
 
 def runs(design: Design) -> list[Run]:
     """The paper's closed loop (the paper compares with no other controller)."""
+    from idkit.errors import DesignError
+
+    from idkit.design import MAX_STEPS
+
+    for k in ("tau1", "tau2"):  # the history keeps tau / dt points before t = 0: sized before it runs (issue 12)
+        tau = getattr(design.plant, k)
+        if tau / design.simulation.dt > MAX_STEPS:
+            raise DesignError(f"delay {tau:g} s needs {tau / design.simulation.dt:.3g} history points at "
+                              f"simulation.dt = {design.simulation.dt:g} s, at most {MAX_STEPS:.0e}", key=f"plant.{k}")
     return [_run(design)]
 
 

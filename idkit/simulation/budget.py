@@ -23,6 +23,7 @@ The budget is ``--max-memory`` (``"4G"``, ``"500M"``, bytes) or, by default,
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -143,7 +144,12 @@ def estimate_run(run: Any, *, samples: int = 1, chunk: int | None = None, record
     rows = steps // every + 1
     traj = _BYTES_PER_RECORDED_CELL * rows * n_rec if record else 0
     at_once = max(1, min(int(samples), int(chunk) if chunk else int(samples)))
-    history = 2 * 8 * (steps + 2) * n_delay * at_once
+    # each delay's grid history and rates: its pre-history (tau_max / dt points before t = 0) and the steps
+    pre = 0
+    for d in [*plant.delays, *getattr(ctrl, "delays", ())]:
+        tmax = float(getattr(d, "tau_max", 0.0))
+        pre += int(min(tmax / run.dt, 1e15)) + 1 if run.dt > 0 and math.isfinite(tmax) else 0
+    history = 2 * 8 * ((steps + 2) * n_delay + pre) * at_once
     n_met = 2 * len(run.errors) + len(plant.inputs) + len(plant.states) + len(ctrl.states) + len(run.constraints)
     metrics = 8 * int(samples) * (n_met + len(plant.parameters) + len(ctrl.gains) + 4) * 3
     return Estimate(steps=steps, trajectory=traj, history=history, metrics=metrics)

@@ -160,6 +160,9 @@ class RunSpec:
                 raise DesignError(f"horizon {self.t_final} is not a positive multiple of dt = {run.dt}",
                                   file=self.file)
             run = replace(run, t_final=float(self.t_final), transient=min(run.transient, 0.5 * self.t_final))
+        from idkit.simulation.runner import check_run
+
+        check_run(run, file=self.file)  # horizon, step, transient and delays, naming the design file (issue 12)
         return run
 
 

@@ -32,7 +32,8 @@ from idkit.errors import DesignError, ModelError
 from idkit.simulation.integrator import StepLayout, build_step
 from idkit.scenario import Run
 
-__all__ = ["SimulationResult", "simulate_run", "simulate_samples", "parameter_vector", "initial_state", "write_csv"]
+__all__ = ["SimulationResult", "simulate_run", "check_run", "simulate_samples", "parameter_vector", "initial_state",
+           "write_csv"]
 
 _CARRY_BUDGET = 300_000  # carry entries x block steps per mapaccum (keeps CasADi's build time small; VM path)
 INVARIANT_TOL = 1e-6  # absolute slack on a model invariant before the integration is called unreliable
@@ -431,24 +432,66 @@ def _metrics(run: Run, cl: ClosedLoopSystem, layout: StepLayout, carry: np.ndarr
     }
 
 
-def _checked_steps(run: Run) -> int:
-    """Number of steps of ``run``, after checking its horizon, step, transient and record stride."""
+def _delay_key(run: Run, name: str) -> str | None:
+    """The design key of the plant parameter a delay is named after (``x1_tau1`` -> ``plant.tau1``), if any."""
+    pars = [getattr(p, "name", p) for p in (getattr(run.plant, "parameters", None) or ())]
+    match = [str(p) for p in pars if isinstance(p, str) and name.endswith("_" + p)]
+    return f"plant.{max(match, key=len)}" if match else None
+
+
+def check_run(run: Run, file: str | None = None) -> int:
+    """Check a run's horizon, step, transient, record stride and delays; return its number of steps.
+
+    Parameters
+    ----------
+    run : Run
+        The closed-loop run.
+    file : str, optional
+        The design file, named in the errors.
+
+    Raises
+    ------
+    DesignError
+        A horizon that is not a positive multiple of ``dt`` (key ``simulation.dt``), a
+        ``record_every`` that is not a positive integer, a transient leaving no step, or a delay
+        whose pre-history would need more than ``MAX_STEPS`` points (key of the delay's parameter
+        when known).
+    """
     if not (math.isfinite(run.dt) and math.isfinite(run.t_final) and run.dt > 0 and run.t_final > 0):
-        raise DesignError(f"run {run.label}: dt and t_final must be positive")
+        raise DesignError(f"run {run.label}: dt and t_final must be positive", file=file, key="simulation.dt")
     n_steps = int(round(run.t_final / run.dt))
     if n_steps < 1 or abs(n_steps * run.dt - run.t_final) > 1e-9 * max(1.0, run.t_final):
-        raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}")
+        raise DesignError(f"run {run.label}: t_final = {run.t_final} is not a multiple of dt = {run.dt}",
+                          file=file, key="simulation.dt")
     every = run.record_every
     if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise DesignError(f"run {run.label}: record_every must be a positive integer, got {every!r}")
+        raise DesignError(f"run {run.label}: record_every must be a positive integer, got {every!r}", file=file,
+                          key="simulation.record_every")
     tr = run.transient
     if not (math.isfinite(tr) and tr >= 0):
-        raise DesignError(f"run {run.label}: transient must be a non-negative number, got {tr!r}")
+        raise DesignError(f"run {run.label}: transient must be a non-negative number, got {tr!r}", file=file,
+                          key="simulation.transient")
     if (n_steps - 1) * run.dt < tr - 1e-12:
         # no grid point 0 .. t_final - dt lies after the transient: the maximum after it is undefined
         raise DesignError(f"run {run.label}: transient = {tr:g} s leaves no step after it before "
-                          f"t_final = {run.t_final:g} s (dt = {run.dt:g} s); use transient < t_final")
+                          f"t_final = {run.t_final:g} s (dt = {run.dt:g} s); use transient < t_final", file=file,
+                          key="simulation.transient")
+    # a delay's history holds tau_max / dt points before t = 0, as many as the steps at most MAX_STEPS (the
+    # memory budget, which counts them, refuses smaller excesses): refused before anything is sized (issue 12)
+    from idkit.design import MAX_STEPS
+
+    for d in [*getattr(run.plant, "delays", ()), *getattr(run.controller, "delays", ())]:
+        tmax = float(getattr(d, "tau_max", 0.0))
+        if not (math.isfinite(tmax) and tmax / run.dt <= MAX_STEPS):
+            raise DesignError(f"run {run.label}: delay {d.name} reaches {tmax:g} s: {tmax / run.dt:.3g} history "
+                              f"points at dt = {run.dt:g} s, at most {MAX_STEPS:.0e}", file=file,
+                              key=_delay_key(run, d.name))
     return n_steps
+
+
+def _checked_steps(run: Run) -> int:
+    """Number of steps of ``run``, after :func:`check_run`."""
+    return check_run(run)
 
 
 def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
