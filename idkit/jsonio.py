@@ -147,13 +147,40 @@ def _nearest_existing(p: Path) -> Path:
     return q
 
 
+def _check_names(p: Path, option: str) -> None:
+    """Each component of ``p`` fits the file system's name limit with room for the staging names."""
+    for part in p.parts:  # the staging names add about 40 characters to the last one
+        if len(part.encode("utf-8", "surrogateescape")) + 40 > 255:
+            raise OutputError(f"name {part[:20]}... is too long ({len(part)} characters; at most 215)",
+                              path=str(p)[:60] + "...", option=option)
+
+
 def _check_parent(p: Path, option: str) -> None:
-    """The folder that will hold ``p`` exists (or can be made) and is writable."""
-    anc = _nearest_existing(p.parent if str(p.parent) else Path("."))
+    """The folder that will hold ``p`` exists (or can be made) and is writable.
+
+    Besides the permission bits, a staging entry as long as the ones the
+    writers make beside ``p`` is created and removed in the nearest existing
+    folder, so a file system that refuses new entries (``/proc``, read-only),
+    a name too long for it, or a symbolic-link loop on the way is refused
+    before any work.
+    """
+    parent = p.parent if str(p.parent) else Path(".")
+    q = p.absolute()
+    while q != q.parent:  # a dangling link or a loop (e.g. loopA -> loopB -> loopA) on the way
+        if q.is_symlink() and not q.exists():
+            raise OutputError(f"{q} is a dangling symbolic link or a symbolic-link loop", path=str(p), option=option)
+        q = q.parent
+    anc = _nearest_existing(parent)
     if not anc.is_dir():
         raise OutputError(f"{anc} is a file, not a folder", path=str(p), option=option)
     if not os.access(anc, os.W_OK | os.X_OK):
         raise OutputError(f"folder {anc} is not writable", path=str(p), option=option)
+    try:
+        probe = tempfile.mkdtemp(prefix=f".idkit-probe-{p.name}.{os.getpid()}.", dir=anc)
+        os.rmdir(probe)
+    except OSError as exc:
+        raise OutputError(f"cannot create files in {anc} ({exc.strerror or exc})", path=str(p)[:200],
+                          option=option) from None
 
 
 def _real(p: str | Path) -> Path:
@@ -220,6 +247,7 @@ def check_output_file(path: str | Path | None, *, option: str = "--out",
     if path is None or not str(path).strip():
         raise OutputError("empty path", path="" if path is None else str(path), option=option)
     p = Path(path)
+    _check_names(p, option)
     check_not_an_input(p, inputs, directory=False, option=option)
     if p.is_dir():
         raise OutputError("is an existing directory (a file is written here)", path=str(p), option=option)
@@ -247,6 +275,7 @@ def check_output_dir(path: str | Path | None, *, force: bool = False, option: st
         raise OutputError("empty path (name an output folder)", path="" if path is None else str(path),
                           option=option)
     p = Path(path)
+    _check_names(p, option)
     check_not_an_input(p, inputs, directory=True, option=option)
     if p.exists() and not p.is_dir():
         raise OutputError("is an existing file (a folder is written here)", path=str(p), option=option)

@@ -528,3 +528,27 @@ def test_a_delay_counts_in_the_memory_estimate():
     small = estimate_run(RunSpec.from_file(sun).build())
     big = estimate_run(RunSpec.from_file(sun, ["plant.tau1=1e6"]).build())
     assert big.history - small.history == pytest.approx(2 * 8 * (1e6 - 1.0) / 1e-3, rel=1e-6)
+
+
+# ---------------------------------------------------------------- output paths refused before any work
+def test_unusable_output_paths_are_one_line_errors(tmp_path, capsys, monkeypatch):
+    """/proc (no new entries even for root), a 300-character name, a symlink loop: exit 2, one line, no
+    traceback, for a folder (simulate), a JSON file (certify) and a TSV (describe)."""
+    from idkit.cli.main import main as idkit_main
+
+    monkeypatch.chdir(tmp_path)
+    os.symlink("loopB", "loopA")
+    os.symlink("loopA", "loopB")
+    sun = str(ROOT / "design" / "sun2018_blf.toml")
+    long = "a" * 300
+    cases = []
+    for where, words in (("/proc/idkit_o", ("cannot create", "not writable")), (long, ("too long",)),
+                         ("loopA/sub", ("loop",))):
+        cases += [(["simulate", sun, "--out", where], words),
+                  (["certify", sun, "--out", where + ".json"], words),
+                  (["describe", "ehs_pump", "--tsv", where + ".tsv"], words)]
+    for argv, words in cases:
+        assert idkit_main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and any(w in err[0] for w in words), (argv, err)
+    assert sorted(os.listdir(tmp_path)) == ["loopA", "loopB"]  # no probe or staging entry left
