@@ -552,3 +552,52 @@ def test_unusable_output_paths_are_one_line_errors(tmp_path, capsys, monkeypatch
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and any(w in err[0] for w in words), (argv, err)
     assert sorted(os.listdir(tmp_path)) == ["loopA", "loopB"]  # no probe or staging entry left
+
+
+@pytest.mark.parametrize("damage", ["lib-is-a-folder", "checksum-is-a-folder", "garbage-with-its-checksum"])
+def test_cache_entries_that_are_folders_or_garbage_with_a_matching_checksum(cache, damage):
+    """A folder planted in place of a cached .so or its .sha256, or garbage whose checksum was recomputed:
+    no IsADirectoryError / 'invalid ELF header' traceback; a one-line warning, and the right numbers."""
+    import hashlib
+
+    ref = _eval(_small_fn())
+    first, _ = _probe(cache)
+    (lib,) = list(cache.glob("*.so"))
+    side = cache / (lib.name + ".sha256")
+    if damage == "lib-is-a-folder":
+        lib.unlink()
+        lib.mkdir()
+        (lib / "x").write_text("not empty")
+    elif damage == "checksum-is-a-folder":
+        side.unlink()
+        side.mkdir()
+        (side / "x").write_text("not empty")
+    else:
+        junk = os.urandom(lib.stat().st_size)
+        lib.write_bytes(junk)
+        side.write_text(f"{hashlib.sha256(junk).hexdigest()}  {lib.name}\n")
+    again, err = _probe(cache)
+    np.testing.assert_allclose(again["value"], ref, rtol=1e-14)
+    assert "Traceback" not in err and "warning" in err and len(err.strip().splitlines()) == 1, err
+    if damage == "garbage-with-its-checksum":  # removed: the next run compiles it again and loads it
+        assert not again["info"]["compiled"]
+        third, err = _probe(cache)
+        assert third["info"]["compiled"] and not third["info"]["cache_hit"], err
+        np.testing.assert_allclose(third["value"], ref, rtol=1e-14)
+
+
+@pytest.mark.parametrize("where", ["a-file", "below-a-file", "/proc/idkit_cache"])
+def test_unusable_cache_location_warns_and_runs_in_the_virtual_machine(tmp_path, monkeypatch, capfd, where):
+    from idkit.simulation.compile import _warn, compiled, compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    (tmp_path / "f").write_text("a file")
+    path = {"a-file": tmp_path / "f", "below-a-file": tmp_path / "f" / "sub"}.get(where, where)
+    monkeypatch.setenv("IDKIT_CACHE", str(path))
+    _warn.cache_clear()
+    fn = _small_fn()
+    f, info = compiled(fn)
+    assert not info["compiled"] and f is fn
+    err = capfd.readouterr().err
+    assert "cache folder" in err and "virtual machine" in err and len(err.strip().splitlines()) == 1, err

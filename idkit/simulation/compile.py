@@ -31,7 +31,8 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-__all__ = ["compiler_available", "cache_dir", "compiled", "ParallelMap", "parallel_map", "cached_library_from_sources"]
+__all__ = ["compiler_available", "cache_dir", "compiled", "ParallelMap", "parallel_map", "cached_library_from_sources",
+           "discard_cached"]
 
 
 def compiler_available() -> str | None:
@@ -64,6 +65,8 @@ def _unsafe(path: Path, what: str) -> str | None:
         return f"{what} cannot be read ({exc.strerror})"
     if stat.S_ISLNK(st.st_mode):
         return f"{what} is a symbolic link"
+    if what in ("library", "its checksum file") and not stat.S_ISREG(st.st_mode):
+        return f"{what} is not a regular file"
     if hasattr(os, "getuid") and st.st_uid != os.getuid():
         return f"{what} is owned by uid {st.st_uid}, not by the current user"
     if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
@@ -73,7 +76,17 @@ def _unsafe(path: Path, what: str) -> str | None:
 
 def _usable_cache() -> Path | None:
     """The cache folder when it is safe to load from, else None (with a warning)."""
-    d = cache_dir()
+    try:
+        d = cache_dir()
+    except (OSError, ValueError) as exc:  # $IDKIT_CACHE at a file, below a file, in /proc, unwritable
+        root = os.environ.get("IDKIT_CACHE") or "~/.cache/idkit"
+        why = getattr(exc, "strerror", None) or str(exc)
+        _warn(f"cache folder {root} cannot be used ({why}); not using the compile cache "
+              "(running in CasADi's virtual machine)")
+        return None
+    if not d.is_dir():
+        _warn(f"cache folder {d} is not a folder; not using the compile cache (running in CasADi's virtual machine)")
+        return None
     problem = _unsafe(d, f"cache folder {d}")
     if problem:
         _warn(f"{problem}; not using the compile cache (running in CasADi's virtual machine)")
@@ -124,14 +137,63 @@ def _load_cached(lib: Path) -> bool:
             problem = "does not match its recorded checksum (truncated or overwritten)"
     if problem is None:
         return True
-    if problem != "has no checksum":
+    if not _remove_entries(lib, side):  # e.g. a non-empty folder planted in its place: the callers see it is
+        # still there (_blocked) and run in the virtual machine
+        _warn(f"cached library {lib.name}: {problem} and cannot be removed; running in CasADi's virtual machine")
+    elif problem != "has no checksum":
         _warn(f"cached library {lib.name}: {problem}; compiling it again")
-    for f in (lib, side):
+    return False
+
+
+def _blocked(lib: Path) -> bool:
+    """Whether an entry that could not be removed still sits at ``lib`` or its checksum."""
+    return os.path.lexists(lib) or os.path.lexists(_sidecar(lib))
+
+
+def _remove_entries(*paths: Path) -> bool:
+    """Remove cache entries (a file, or an empty folder planted in its place); whether all are gone."""
+    for f in paths:
         try:
-            os.unlink(f)
+            if f.is_dir() and not f.is_symlink():
+                os.rmdir(f)
+            else:
+                os.unlink(f)
         except FileNotFoundError:
             pass
-    return False
+        except OSError:
+            pass
+    return not any(os.path.lexists(f) for f in paths)
+
+
+def discard_cached(lib: str | Path, why: str) -> None:
+    """A cached library that passed its checks but does not load: warn once and remove it (and its checksum).
+
+    Parameters
+    ----------
+    lib : str or Path
+        The cached ``.so``.
+    why : str
+        The loader's message (shortened to one line).
+    """
+    lib = Path(lib)
+    _warn(f"cannot load cached library {lib.name} ({' '.join(str(why).split())[:120]}); removed, running in "
+          "CasADi's virtual machine (compiled again next run)")
+    _remove_entries(lib, _sidecar(lib))
+
+
+def _store_or_none(built: Path, lib: Path) -> bool:
+    """Store a built library in the cache; False (with a warning) when the cache refuses it."""
+    if not _remove_entries(lib, _sidecar(lib)):
+        _warn(f"cached library {lib.name}: an entry that is not a file is in its place; "
+              "running in CasADi's virtual machine")
+        return False
+    try:
+        _store_cached(built, lib)
+    except OSError as exc:
+        _warn(f"cannot store {lib.name} in the compile cache ({exc.strerror or exc}); "
+              "running in CasADi's virtual machine")
+        return False
+    return True
 
 
 def _store_cached(built: Path, lib: Path) -> None:
@@ -182,12 +244,15 @@ def _cached_library(fn: ca.Function, tag: str, flags: tuple[str, ...], *, header
         lib = folder / f"{name}{tag}_{key}.so"
         if _load_cached(lib):
             return lib, True
+        if _blocked(lib):
+            return None, False
         out = Path(tmp, "lib.so")
         proc = subprocess.run([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"], cwd=tmp,
                               capture_output=True, text=True, env=_compiler_env(tmp))
         if proc.returncode != 0:
             return None, False
-        _store_cached(out, lib)
+        if not _store_or_none(out, lib):
+            return None, False
     return lib, False
 
 
@@ -205,8 +270,8 @@ def compiled(fn: ca.Function, *, flags: tuple[str, ...] = ("-O2",)) -> tuple[ca.
         return fn, {"compiled": False, "compile_s": time.perf_counter() - t0, "cache_hit": False}
     try:
         ext = ca.external(fn.name(), str(lib))
-    except RuntimeError as exc:  # a library that passed its checks but does not load
-        _warn(f"cannot load {lib.name} ({' '.join(str(exc).split())[:120]}); running in CasADi's virtual machine")
+    except (RuntimeError, OSError) as exc:  # a library that passed its checks but does not load
+        discard_cached(lib, str(exc))
         return fn, {"compiled": False, "compile_s": time.perf_counter() - t0, "cache_hit": False}
     return ext, {"compiled": True, "compile_s": time.perf_counter() - t0, "cache_hit": hit}
 
@@ -317,7 +382,11 @@ def parallel_map(fn: ca.Function, threads: int = 2, *, flags: tuple[str, ...] = 
                              extra_flags=("-fopenmp",))
     if lib is None:
         return None
-    return ParallelMap(fn, str(lib), threads)
+    try:
+        return ParallelMap(fn, str(lib), threads)
+    except (OSError, AttributeError) as exc:  # checks passed but it does not load (e.g. invalid ELF header)
+        discard_cached(lib, str(exc))
+        return None
 
 
 def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "Callable[[Path], list[str]]",
@@ -358,6 +427,8 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
     lib = folder / f"{stem}_{key}.so"
     if _load_cached(lib):
         return lib, True
+    if _blocked(lib):
+        return None, False
     with tempfile.TemporaryDirectory() as tmp:
         sources = write_sources(Path(tmp))
         out = Path(tmp, "lib.so")
@@ -368,5 +439,6 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
                 break
         else:
             return None, False
-        _store_cached(out, lib)
+        if not _store_or_none(out, lib):
+            return None, False
     return lib, False

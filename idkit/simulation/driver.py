@@ -374,7 +374,11 @@ def _library(step: ca.Function, tau: ca.Function) -> tuple[_Library | None, dict
     info = {"compiled": lib_path is not None, "compile_s": time.perf_counter() - t0, "cache_hit": hit}
     if lib_path is None:
         return None, info
-    return _Library(lib_path), info
+    try:
+        return _Library(lib_path), info
+    except (OSError, AttributeError) as exc:  # passed its checks but does not load (invalid ELF header, issue 12)
+        _compile.discard_cached(lib_path, str(exc))
+        return None, {**info, "compiled": False}
 
 
 _SETUPS: "OrderedDict[str, DriverSetup]" = OrderedDict()
