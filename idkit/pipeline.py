@@ -44,6 +44,7 @@ from typing import Any, Callable, Literal, Mapping
 from idkit.errors import DataError, DesignError
 from idkit.design import bounded, count, seed
 from idkit.jsonio import check_output_dir, staged_directory, write_json_atomic
+from idkit.reporting.units import metric_units, model_units
 
 __all__ = ["Identify", "DesignRef", "Simulate", "MonteCarlo", "Report", "Pipeline", "PipelineResult",
            "load_pipeline", "run_pipeline", "intervals_from_result"]
@@ -239,6 +240,10 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: An
                                + "; ".join(reasons), reasons)
     doc = res.to_json()
     doc.setdefault("info", {})["data"] = cfg.data
+    units = model_units(model)
+    for n, entry in doc["parameters"].items():  # a unit beside each parameter, as idkit identify writes it
+        if isinstance(entry, dict) and n in units:
+            entry.setdefault("unit", units[n])
     bounds = {p.name: (float(p.lower), float(p.upper)) for p in model.parameters}
     doc["bounds"] = {k: list(v) for k, v in bounds.items() if k in res.free}
     return doc
@@ -414,7 +419,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     with staged_directory(out, ".idkit-run-", force=force, inputs=inputs) as tmp:
         write_json_atomic(tmp / "identification.json", ident)
         write_json_atomic(tmp / "certificate.json", cert)
-        write_json_atomic(tmp / "nominal_metrics.json", nm)
+        write_json_atomic(tmp / "nominal_metrics.json", {**nm, "units": metric_units(run, nm)})
         write_json_atomic(tmp / "montecarlo.json", mc_doc)
         nominal.to_csv(tmp / "nominal_trajectory.csv")
         m = mc.metrics

@@ -33,3 +33,15 @@ def test_model_repr_is_short_and_names_the_declaration():
     assert len(text) < 200 and "SX" not in text
     for s in m.states:
         assert s.name in text
+
+
+def test_api_identify_result_json_has_units(tmp_path):
+    out = tmp_path / "r.json"
+    m = idkit.models.get_model("piezo_boucwen", input="u")
+    idkit.identify(m, str(ROOT / "data/piezo_multisine.csv"), fixed={"M": 1.0}, out=str(out))
+    import json
+
+    doc = json.loads(out.read_text())
+    declared = {p.name: p.unit for p in m.parameters}
+    for name, entry in doc["parameters"].items():
+        assert entry["unit"] == (declared[name] or "-") or entry["unit"] == declared[name]

@@ -56,6 +56,9 @@ def test_pipeline_end_to_end(tmp_path, capsys):
     ident = json.loads((out / "identification.json").read_text())
     cert = json.loads((out / "certificate.json").read_text())
     mc = json.loads((out / "montecarlo.json").read_text())
+    # units beside the numbers, from the model's declarations
+    assert ident["parameters"]["V10"]["unit"] == "m^3" and ident["parameters"]["beta_e"]["unit"] == "Pa"
+    assert json.loads((out / "nominal_metrics.json").read_text())["units"]
     # the certification used the identified intervals, not Table 3
     assert cert["extra"]["box"]["V10"] == pytest.approx(ident["parameters"]["V10"]["ci95"])
     # the certificate re-verifies from its contents
