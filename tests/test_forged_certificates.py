@@ -640,3 +640,21 @@ def test_more_pieces_than_certify_writes_is_bad_input(sf_ok):
                                for i in range(1 << k)]
     with pytest.raises(DataError, match="at most 4096"):  # refused before any piece is re-proved
         verify_certificate(_rehash(c))
+
+
+@pytest.mark.parametrize("edit, word", [
+    (lambda c: c["conditions"][0].__setitem__("holds", "yes"), "holds must be true or false"),
+    (lambda c: c["conditions"][0].__setitem__("value", "x"), "value must be a number"),
+    (lambda c: c["conditions"][0].__setitem__("strict", 1), "strict must be true or false"),
+    (lambda c: c.__setitem__("integrity", "abc"), "integrity"),
+])
+def test_wrong_json_types_exit_2_not_1(sf_ok, tmp_path, capsys, edit, word):
+    """Wrong types in a condition or the integrity field are bad input (exit 2), checked before anything
+    is re-derived (issue 12); before, verify reported them as a refutation (exit 1)."""
+    c = copy.deepcopy(sf_ok)
+    edit(c)
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps(c))
+    assert idkit_main(["verify", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and word in err[0] and "c.json" in err[0], err

@@ -124,6 +124,41 @@ def check_structure(cert: Any, source: str | None = None) -> None:
             raise _bad(f"unexpected value of type {type(v).__name__} at {where[:80]}", source)
 
 
+_NUMBER_FIELDS = ("value", "margin", "lower", "upper")
+_BOOL_FIELDS = ("holds", "strict")
+_TEXT_FIELDS = ("id", "expression", "method", "source")
+
+
+def _check_field_types(cert: Mapping[str, Any], source: str | None) -> None:
+    """Wrong JSON types in the fields every certificate has are bad input (exit 2), not a refutation (issue 12).
+
+    ``integrity`` must be a table with a text ``sha256``; each entry of ``conditions`` a
+    table whose ``holds``/``strict`` are true or false, ``value``/``margin``/``lower``/``upper``
+    numbers (or null) and ``id``/``expression``/``method``/``source`` text.
+    """
+    integ = cert.get("integrity")
+    if integ is not None and not (isinstance(integ, dict) and isinstance(integ.get("sha256"), str)):
+        raise _bad(f"field 'integrity' must be a table with a text 'sha256', got {integ!r}"[:140], source)
+    conds = cert.get("conditions")
+    if conds is None:
+        return
+    if not isinstance(conds, list):
+        raise _bad(f"field 'conditions' must be list, got {type(conds).__name__}", source)
+    for i, c in enumerate(conds):
+        if not isinstance(c, dict):
+            raise _bad(f"conditions[{i}] is not a table", source)
+        for k in _BOOL_FIELDS:
+            if k in c and not isinstance(c[k], bool):
+                raise _bad(f"conditions[{i}].{k} must be true or false, got {c[k]!r}"[:140], source)
+        for k in _NUMBER_FIELDS:
+            v = c.get(k)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise _bad(f"conditions[{i}].{k} must be a number, got {v!r}"[:140], source)
+        for k in _TEXT_FIELDS:
+            if k in c and c[k] is not None and not isinstance(c[k], str):
+                raise _bad(f"conditions[{i}].{k} must be text, got {c[k]!r}"[:140], source)
+
+
 def parse_rational(x: Any, where: str, source: str | None = None) -> Fraction:
     """An exact rational from certificate text (``"p/q"``, a decimal) or a JSON number, with bounded size.
 
@@ -785,6 +820,7 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     version = cert.get("version")
     if not isinstance(version, int) or isinstance(version, bool):
         raise _bad(f"field 'version' must be an integer, got {version!r}"[:120], source)
+    _check_field_types(cert, source)
     if version != CERT_VERSION or cert.get("design_data") is None:
         return [f"certificate version {version!r} does not embed its design (needs version {CERT_VERSION}): it cannot "
                 f"be re-derived; certify the design again"]
