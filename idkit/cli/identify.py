@@ -327,14 +327,21 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
             ci = p["ci95"] or [math.nan, math.nan]
             std = p["std"] if p["std"] is not None else math.nan
             print(f"{n:<10} {p['value']:>13.6g} {std:>11.3g}  {un:<8} [{ci[0]:.6g}, {ci[1]:.6g}]")
-    for n, v in doc["fit"]["rmse"].items():
-        un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
-        print(f"fit {n}: rmse {v:.4g}{un}, nrmse {doc['fit']['nrmse_percent'][n]:.3g} %")
+    per_log = doc["fit"].get("per_log") or [{"data": None, "rmse": doc["fit"]["rmse"],
+                                             "nrmse_percent": doc["fit"]["nrmse_percent"]}]
+    for f in per_log:  # one line per log and output
+        tag = "" if len(per_log) == 1 else f" ({f['data']})"
+        for n, v in f["rmse"].items():
+            un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
+            print(f"fit {n}{tag}: rmse {v:.4g}{un}, nrmse {f['nrmse_percent'][n]:.3g} %")
     for k, row in enumerate(doc.get("initial_states", [])):
         tag = "" if len(doc["initial_states"]) == 1 else f" ({row['data']})"
         for n, e in row["states"].items():
             if e["fixed"]:
                 print(f"{n + '(0)':<10} {e['value']:>13.6g} {'(held)':>11}  {u.get(n, ''):<8} {e['source']}{tag}")
+            elif e.get("at_bound"):
+                print(f"{n + '(0)':<10} {e['value']:>13.6g} {'-':>11}  {u.get(n, ''):<8} on its bound "
+                      f"[{e['bounds'][0]:.4g}, {e['bounds'][1]:.4g}] (no interval){tag}")
             else:
                 ci = e["ci95"] or [math.nan, math.nan]
                 std = e["std"] if e["std"] is not None else math.nan
@@ -346,6 +353,11 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
           f"{s.get('starts_reached_best', 1)} of {s.get('starts_tried', 1)} reached the best minimum")
     for r in s.get("reasons", []):
         print(f"rejected: {r}")
+    v = doc.get("verdict") or {}
+    for w in v.get("warnings", []):
+        print(f"warning: {w}")
+    for nt in v.get("notes", []):
+        print(f"note: {nt}")
 
 
 def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:

@@ -64,7 +64,8 @@ from idkit.identification.multistart import default_workers, run_starts, sobol_s
 from idkit.identification.openloop import choose_substeps
 from idkit.identification.problem import ExperimentProblem, StackedProblem
 from idkit.identification.residuals import correlation_matrix, information_criteria, output_analysis
-from idkit.identification.verdict import constraint_margins, decide, lack_of_fit, lack_of_fit_tolerance
+from idkit.identification.verdict import (constraint_margins, decide, lack_of_fit, lack_of_fit_tolerance,
+                                          whiteness_warnings)
 from idkit.model import Model
 
 __all__ = ["Dataset", "IdentificationResult", "make_dataset", "estimate_noise", "identify",
@@ -352,7 +353,8 @@ def identifiability(J: np.ndarray, names: Sequence[str], n_params: int) -> dict[
             "directions": dirs, "kinds": kinds}
 
 
-def _unidentifiable_message(model: Model, ident: dict[str, Any], measured: Sequence[str]) -> str:
+def _unidentifiable_message(model: Model, ident: dict[str, Any], measured: Sequence[str], *,
+                            at: str = "the start point") -> str:
     parts = []
     for grp, d, kind in zip(ident["unidentifiable"], ident["directions"], ident["kinds"]):
         combo = " ".join(f"{c:+.2f}*{n}" for n, c in d.items())
@@ -361,7 +363,7 @@ def _unidentifiable_message(model: Model, ident: dict[str, Any], measured: Seque
         parts.append(f"{', '.join(grp)} ({kind}: moving along [{combo}] in scaled units leaves the outputs "
                      f"{'unchanged' if kind == 'structural' else 'within the noise'}; fix one, e.g. --fix {first}={nom:g})")
     return (f"free parameters of {model.name} cannot be identified from the measured outputs "
-            f"{', '.join(measured)}: " + "; ".join(parts)
+            f"{', '.join(measured)} (checked at {at}): " + "; ".join(parts)
             + ", or measure another output; --allow-unidentifiable overrides")
 
 
@@ -527,15 +529,22 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     prob = _stack(model, datasets, free, fixed, subs, inits, weights, [None] * len(datasets), compile)
     prob.set_x0_bounds(p_start)
     theta = prob.theta0(start)
+    _check_held_x0(model, inits, datasets, p_start)
     r, J = prob.eval(theta, True)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
-        raise SolverError("simulation at the start point is not finite (check start values, initial states, "
-                          "hold, substeps)")
+        raise DataError(_nonfinite_start_message(model, free, p_start, inits))
     nf = len(free)
     ident = identifiability(J, free, nf)
-    if ident["unidentifiable"] and not allow_unidentifiable:
-        raise UnidentifiableError(_unidentifiable_message(model, ident, sorted({n for m in measured for n in m})),
-                                  ident["unidentifiable"])
+    all_measured = sorted({n for m in measured for n in m})
+    # structural findings refuse before the fit; a practical-only finding at the start point may be an
+    # artefact of a bad start (sensitivities there are not those at the minimum): fit, then decide at the estimate
+    ident_s = _only_kind(ident, "structural")
+    practical_at_start = bool(ident["unidentifiable"]) and not ident_s["unidentifiable"]
+    if ident_s["unidentifiable"] and not allow_unidentifiable:
+        raise UnidentifiableError(_unidentifiable_message(model, ident_s, all_measured), ident_s["unidentifiable"])
+    if practical_at_start and progress is not None and not allow_unidentifiable:
+        progress("identify: practical identifiability problem at the start point ("
+                 + "; ".join(", ".join(g) for g in ident["unidentifiable"]) + "): fitting, checking again at the estimate")
     t_check = _time.perf_counter()
     # horizon continuation stages (built once, shared by every start)
     stages: list[StackedProblem] = []
@@ -627,8 +636,49 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         theta, info = _lm(prob, np.clip(theta, prob.lb, prob.ub), max_iter=max_iter, progress=progress,
                           t_start=t_start)
         iters += info["iterations"]
+    if practical_at_start:
+        ident_est = identifiability(info["J"], free, nf) if np.all(np.isfinite(info["J"])) else ident
+        ident_est["checked_at"] = "estimate"
+        ident_est["start_point"] = {k: ident[k] for k in ("unidentifiable", "directions", "kinds")}
+        if ident_est["unidentifiable"] and not allow_unidentifiable:
+            raise UnidentifiableError(_unidentifiable_message(model, ident_est, all_measured, at="the estimate"),
+                                      ident_est["unidentifiable"])
+        ident = ident_est
+    else:
+        ident["checked_at"] = "start point"
     return _result(model, datasets, prob, theta, info, free, ident, measured, sig0, sig, subs, inits, ms, iters,
                    t_start, t_check, fit_x0, allow_unidentifiable, noise)
+
+
+def _only_kind(ident: dict[str, Any], kind: str) -> dict[str, Any]:
+    """``ident`` restricted to the flagged combinations of one kind ("structural" or "practical")."""
+    keep = [i for i, k in enumerate(ident["kinds"]) if k == kind]
+    out = dict(ident)
+    for key in ("unidentifiable", "directions", "kinds"):
+        out[key] = [ident[key][i] for i in keep]
+    return out
+
+
+def _check_held_x0(model: Model, inits: Sequence[InitialState], datasets: Sequence[Dataset], p: np.ndarray) -> None:
+    """Refuse a user-given initial state that is held outside its declared bounds (at the start parameters)."""
+    lo, hi = initial_bounds(model, p)
+    for ini, d in zip(inits, datasets):
+        for i, s in enumerate(model.state_names):
+            if ini.free[i] or ini.source[i] != "user":
+                continue
+            if not (lo[i] <= ini.value[i] <= hi[i]):
+                raise DataError(f"--x0 {s}={ini.value[i]:g} is held but outside the declared bounds of {s}(0), "
+                                f"[{lo[i]:.4g}, {hi[i]:.4g}] at the start parameters (model {model.name}); give a "
+                                f"value inside or let it be fitted", file=d.path)
+
+
+def _nonfinite_start_message(model: Model, free: Sequence[str], p: np.ndarray, inits: Sequence[InitialState]) -> str:
+    """One line naming the start values where the simulation is not finite."""
+    table = model.parameters
+    vals = ", ".join(f"{n}={p[table.index(n)]:.6g}" for n in free) or "(no free parameters)"
+    x0 = ", ".join(f"{s}(0)={v:.6g}" for s, v in zip(model.state_names, inits[0].value))
+    return (f"the simulation of model {model.name} is not finite at the start point ({vals}; {x0}): give start "
+            f"values where the model is finite (--start NAME=VALUE), or check the initial states, hold and substeps")
 
 
 def _at_noise_level(prob: StackedProblem, r: np.ndarray, sig0: Sequence[np.ndarray]) -> bool:
@@ -699,6 +749,7 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     # initial states with intervals, and the declared bounds at the estimate
     x0_lo, x0_hi = initial_bounds(model, p_hat)
     x0_rows, x0_viol = [], []
+    notes: list[str] = []
     for k, (q, o, x0k, ini) in enumerate(zip(prob.parts, prob.offsets, x0s, inits)):
         states: dict[str, Any] = {}
         j = o
@@ -717,6 +768,17 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
                 if not (x0_lo[i] - tol <= x0k[i] <= x0_hi[i] + tol):
                     x0_viol.append(s if len(prob.parts) == 1 else f"{s} of {datasets[k].path}")
                 j += 1
+            else:
+                # a held value (from the log or the model default; a user's held value was checked at the start)
+                tol = 1e-6 * max(1.0, abs(x0k[i]))
+                where_k = "" if len(prob.parts) == 1 else f" of {datasets[k].path}"
+                if not (x0_lo[i] - tol <= x0k[i] <= x0_hi[i] + tol):
+                    x0_viol.append(f"{s}{where_k} (held at {x0k[i]:.6g} from {ini.source[i]}; bounds "
+                                   f"[{x0_lo[i]:.4g}, {x0_hi[i]:.4g}])")
+                if ini.source[i].startswith("log:"):
+                    notes.append(f"{s}(0){where_k} is held at the first sample of {ini.source[i][4:]} "
+                                 f"({x0k[i]:.6g}): that sample's measurement noise is not in the intervals "
+                                 f"(fit it, or hold it at a smoothed value with --x0 {s}=VALUE)")
             states[s] = e
         x0_rows.append({"data": datasets[k].path, "states": states})
     # fit quality and residual analysis, per log
@@ -745,6 +807,8 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     verdict = decide(status=info["status"], finite=finite, lack=lack, constraints=cons, x0_violations=x0_viol,
                      at_bound=at_bound, undetermined=undet)
     verdict["multistart"] = {k: ms[k] for k in ("reached_best", "tried", "stopped_early", "runs", "best")}
+    verdict["warnings"] = whiteness_warnings(analyses, len(datasets))
+    verdict["notes"] = notes
     wall = _time.perf_counter() - t_start
     solver = {"status": "converged" if verdict["accepted"] else "rejected", "success": bool(verdict["accepted"]),
               "local_status": info["status"], "iterations": int(iters), "wall_s": float(wall),
@@ -756,6 +820,9 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     ident_json = {k: ident[k] for k in ("singular_values", "condition_number", "unidentifiable")}
     ident_json["directions"] = ident["directions"]
     ident_json["kinds"] = ident["kinds"]
+    for key in ("checked_at", "start_point"):
+        if key in ident:
+            ident_json[key] = ident[key]
     info_json = {"data": datasets[0].path, "data_files": [d.path for d in datasets], "hold": datasets[0].hold,
                  "hold_reason": datasets[0].hold_reason, "holds": [d.hold for d in datasets],
                  "substeps": int(subs[0]), "substeps_per_log": [int(s) for s in subs],

@@ -13,6 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from idkit.identification.openloop import OpenLoop
+from idkit.jsonio import file_mode
 from idkit.model import Model
 
 __all__ = ["plot_fit"]
@@ -20,6 +21,7 @@ __all__ = ["plot_fit"]
 
 def _save(fig: Any, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.fchmod(fd, file_mode())  # 0644 with the usual umask, like the JSON (mkstemp makes 0600)
     os.close(fd)
     try:
         fig.savefig(tmp, format="png", dpi=90)

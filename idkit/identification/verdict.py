@@ -19,6 +19,15 @@
   estimated parameters;
 * **determined**: no free parameter held at a bound or undetermined (no
   interval).
+
+Warnings (printed, stored in ``verdict.warnings``, exit code unchanged): residuals
+far from white (Ljung-Box ``p < WHITENESS_WARN_P`` on any output), i.e. unmodelled
+dynamics or an unmodelled disturbance; the Gauss-Newton intervals assume white
+residuals and then understate the uncertainty.  Under a correct model the test's
+p-value is uniform, so ``p < 1e-6`` is a false alarm once in a million fits; it
+is a warning and not a rejection because the lack-of-fit test already bounds the
+residual size and a small coloured disturbance can leave the estimates usable.
+Notes (``verdict.notes``): e.g. an initial state held at a noisy first sample.
 """
 from __future__ import annotations
 
@@ -30,7 +39,11 @@ import numpy as np
 
 from idkit.model import Model
 
-__all__ = ["lack_of_fit_tolerance", "lack_of_fit", "constraint_margins", "decide"]
+__all__ = ["lack_of_fit_tolerance", "lack_of_fit", "constraint_margins", "decide", "whiteness_warnings",
+           "WHITENESS_WARN_P"]
+
+#: Ljung-Box p-value below which the residuals are called "far from white" (a warning, not a rejection)
+WHITENESS_WARN_P = 1e-6
 
 
 def lack_of_fit_tolerance(n: int) -> float:
@@ -110,3 +123,29 @@ def decide(*, status: str, finite: bool, lack: Sequence[tuple[str, Mapping[str, 
             "checks": {"stationary": status == "converged", "finite": bool(finite),
                        "lack_of_fit": {k: v for k, v in lack}, "constraints": dict(constraints),
                        "x0_violations": list(x0_violations)}}
+
+
+def whiteness_warnings(analyses: Sequence[Mapping[str, Any]], n_logs: int) -> list[str]:
+    """Warnings for outputs whose residuals fail the Ljung-Box test strongly (``p < WHITENESS_WARN_P``).
+
+    Parameters
+    ----------
+    analyses : sequence of mapping
+        Per log ``{"data": path, "outputs": {name: output_analysis(...)}}``.
+    n_logs : int
+        Number of logs (the log is named when there are several).
+    """
+    out = []
+    for k, a in enumerate(analyses):
+        for name, o in (a.get("outputs") or {}).items():
+            w = o.get("whiteness") or {}
+            pv = w.get("p_value")
+            if pv is None or not (pv < WHITENESS_WARN_P):
+                continue
+            ac = o.get("autocorrelation") if isinstance(o.get("autocorrelation"), dict) else {}
+            outside, lags = ac.get("outside"), len(ac.get("lags", [])) - 1
+            extra = f", {outside}/{lags} lags outside the 99 % band" if outside is not None and lags > 0 else ""
+            where = "" if n_logs == 1 else f" of log {k + 1} ({a.get('data')})"
+            out.append(f"residuals of {name}{where} are correlated (Ljung-Box p = {pv:.2g}{extra}): unmodelled "
+                       f"dynamics or disturbance; the Gauss-Newton intervals understate the uncertainty")
+    return out
