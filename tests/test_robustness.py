@@ -601,3 +601,19 @@ def test_unusable_cache_location_warns_and_runs_in_the_virtual_machine(tmp_path,
     assert not info["compiled"] and f is fn
     err = capfd.readouterr().err
     assert "cache folder" in err and "virtual machine" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_huge_input_cell_prints_no_runtime_warnings(tmp_path):
+    """One input cell of 1e300: the command ends with its one-line verdict/error and no numpy RuntimeWarning
+    lines (the hold detection is scale-free, the substep check runs under np.errstate)."""
+    import csv
+
+    rows = list(csv.reader(open(ROOT / "data" / "dc_motor_id.csv", newline="")))
+    rows[50][1] = "1e300"
+    log = tmp_path / "big.csv"
+    with open(log, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    p = subprocess.run([PY, "-m", "idkit", "identify", "--model", str(ROOT / "examples/dc_motor/dc_motor.py"),
+                        "--data", str(log), "--starts", "1"], capture_output=True, text=True, timeout=300)
+    assert p.returncode != 0 and "Warning" not in p.stderr and "Traceback" not in p.stderr, p.stderr[-1500:]
+    assert p.stderr.strip().splitlines()[-1].startswith("idkit identify: error:"), p.stderr[-500:]

@@ -75,6 +75,8 @@ def near_nyquist_fraction(u: np.ndarray) -> np.ndarray:
     """
     u2 = _as2d(u)
     x = u2 - u2.mean(axis=0)
+    m = np.max(np.abs(x), axis=0) if x.size else np.zeros(x.shape[1:])
+    x = x / np.where(m > 0, m, 1.0)  # the fraction is scale-free: no overflow for cells near 1e300 (issue 12)
     P = np.abs(np.fft.rfft(x, axis=0)) ** 2
     nb = P.shape[0]
     k0 = int(np.ceil(_NYQ_BAND * (nb - 1)))

@@ -414,8 +414,10 @@ def choose_substeps(model: Model, time: np.ndarray, inputs: np.ndarray, hold: st
     while True:
         y = OpenLoop(model, np.asarray(time), np.asarray(inputs), hold, s, horizon=n).outputs(p, x0)
         if prev is not None and np.all(np.isfinite(y)):
-            scale = np.maximum(np.sqrt(np.mean(y**2, axis=0)), 1e-12)
-            err = np.sqrt(np.mean((y - prev) ** 2, axis=0)) / scale
+            with np.errstate(over="ignore", invalid="ignore"):  # outputs near 1e300 (a huge input cell): no
+                # RuntimeWarning lines before the one-line error; a non-finite err just does not agree (issue 12)
+                scale = np.maximum(np.sqrt(np.mean(y**2, axis=0)), 1e-12)
+                err = np.sqrt(np.mean((y - prev) ** 2, axis=0)) / scale
             if np.all(err < rtol):
                 return s // 2
         if s >= max_substeps:
