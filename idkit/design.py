@@ -339,7 +339,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str], *, file: str
     Raises
     ------
     DesignError
-        An item without ``=``, or a dotted key crossing a non-table value.
+        An item without ``=``, a key given twice, or a dotted key crossing a non-table value.
 
     Notes
     -----
@@ -353,6 +353,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str], *, file: str
 
     out = copy.deepcopy(data)
     keys: set[str] = set()
+    seen: dict[str, str] = {}
     for item in overrides:
         if "=" not in item:
             raise DesignError(f"override {item!r} is not of the form table.key=value", file=file)
@@ -360,6 +361,10 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str], *, file: str
         parts = dotted.strip().split(".")
         if not all(p.strip() for p in parts):
             raise DesignError(f"override {item!r}: empty key", file=file, key=dotted.strip() or None)
+        canon = ".".join(p.strip() for p in parts)
+        if canon in keys:  # the later one would silently win: refused, as --vary refuses a repeated key (issue 12)
+            raise DesignError(f"set twice ({item!r} after {seen[canon]!r}); give each key once", file=file, key=canon)
+        seen[canon] = item
         node = out
         for p in parts[:-1]:
             nxt = node.setdefault(p, {})

@@ -617,3 +617,21 @@ def test_a_huge_input_cell_prints_no_runtime_warnings(tmp_path):
                         "--data", str(log), "--starts", "1"], capture_output=True, text=True, timeout=300)
     assert p.returncode != 0 and "Warning" not in p.stderr and "Traceback" not in p.stderr, p.stderr[-1500:]
     assert p.stderr.strip().splitlines()[-1].startswith("idkit identify: error:"), p.stderr[-500:]
+
+
+@pytest.mark.parametrize("argv, key, words", [
+    (["linearize", "--model", "ehs_pump", "--at", "x1=1e308"], "--at", "not finite"),
+    (["simulate", "design/sun2018_blf.toml", "--set", "gains.k1=1", "--set", " gains.k1 =5"], "gains.k1", "twice"),
+    (["montecarlo", "design/sun2018_blf.toml", "--seed", "1", "--samples", "2", "--set", "gains.k1=1",
+      "--set", "gains.k1=5"], "gains.k1", "twice"),
+])
+def test_non_finite_linearisation_and_repeated_set_are_refused(tmp_path, capsys, monkeypatch, argv, key, words):
+    from idkit.cli.main import main as idkit_main
+
+    monkeypatch.chdir(ROOT)
+    out = ["--out", str(tmp_path / ("o.json" if argv[0] == "linearize" else "o"))]
+    assert idkit_main(argv + out) == 2
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert len(err) == 1 and f"key '{key}'" in err[0] and words in err[0], err
+    assert "null" not in cap.out and not (tmp_path / "o").exists() and not (tmp_path / "o.json").exists()

@@ -111,6 +111,13 @@ def linearization_document(model: Any, values: dict[str, float], at: dict[str, f
     A, B, C, D = linearize(model, x, u, p)
     m = model.without_delays()
     xdot = np.array(m.f(0.0, x, u, np.zeros(m.nu), p, np.zeros(0)), float).ravel()
+    for key, arr in (("A", A), ("B", B), ("C", C), ("D", D), ("xdot_op", xdot)):  # no nulls in the JSON (issue 12)
+        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(np.asarray(arr, float))))
+        if bad:
+            where = ", ".join(f"{k}={float(v):g}" for k, v in at.items()) or "the model's initial state, inputs 0"
+            raise DesignError(f"the linearisation at {where} is not finite ({bad} non-finite entr"
+                              f"{'y' if bad == 1 else 'ies'} in {key}): choose an operating point where the model "
+                              "is defined", key="--at")
     return {"model": model.name, "states": model.state_names, "inputs": model.input_names,
             "outputs": model.output_names, "x_op": x.tolist(), "u_op": u.tolist(),
             "parameters": {k: float(v) for k, v in model.parameters.as_dict(p).items()},
