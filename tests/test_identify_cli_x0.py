@@ -48,6 +48,16 @@ def test_two_logs_x0_report_and_plots(tmp_path, logs, capsys):
     assert sorted(p.name for p in plots.iterdir()) == ["compare_1.png", "compare_2.png", "residuals_1.png",
                                                        "residuals_2.png"]
     assert "x1(0)" in text and "reached the best minimum" in text
+    # one fit line per log, each naming its log; plots readable like the JSON (0644 under the usual umask)
+    for p_, _ in logs:
+        assert f"fit x ({p_}): rmse" in text
+    import os
+    import stat
+
+    umask = os.umask(0)
+    os.umask(umask)
+    for png in plots.iterdir():
+        assert stat.S_IMODE(png.stat().st_mode) == stat.S_IMODE(out.stat().st_mode) == 0o666 & ~umask
 
 
 def test_fixed_state_from_x0(tmp_path, logs):
@@ -88,3 +98,24 @@ def test_bad_input_exit_2_nothing_written(tmp_path, logs, capsys, extra, phrase)
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and not out.exists() and not plots.exists()
     assert phrase in err[-1] and len(err[-1]) < 400
+
+
+def test_state_on_its_bound_is_printed_with_its_value(capsys):
+    from idkit.cli.identify import _print_result
+
+    doc = {"parameters": {"D": {"fixed": False, "value": 0.2, "std": 0.01, "ci95": [0.18, 0.22]}},
+           "fit": {"rmse": {"x": 0.005}, "nrmse_percent": {"x": 1.7}, "per_log": [
+               {"data": "a.csv", "rmse": {"x": 0.005}, "nrmse_percent": {"x": 1.7}},
+               {"data": "b.csv", "rmse": {"x": 0.006}, "nrmse_percent": {"x": 1.9}}]},
+           "initial_states": [{"data": "a.csv", "states": {"theta": {
+               "value": 0.84613, "fixed": False, "source": "model default", "std": None, "ci95": None,
+               "bounds": [-0.84613, 0.84613], "at_bound": True}}}],
+           "solver": {"status": "converged", "success": True, "iterations": 3, "wall_s": 0.1, "reasons": []},
+           "identifiability": {"condition_number": 10.0},
+           "verdict": {"warnings": ["residuals of x are correlated"], "notes": ["x1(0) is held"]}}
+    _print_result(doc)
+    text = capsys.readouterr().out
+    line = next(ln for ln in text.splitlines() if ln.startswith("theta(0)"))
+    assert "0.84613" in line and "on its bound" in line and "nan" not in line
+    assert "fit x (a.csv): rmse 0.005" in text and "fit x (b.csv): rmse 0.006" in text
+    assert "warning: residuals of x are correlated" in text and "note: x1(0) is held" in text
