@@ -360,8 +360,7 @@ def identify_multiple_shooting(
     theta_ss = prob.theta0(start_d)
     r, J = prob.eval(theta_ss, True)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
-        raise SolverError("simulation at the start point is not finite (check start values, initial states, "
-                          "hold, substeps)")
+        raise DataError(_est._nonfinite_start_message(model, free_l, p_start, inits))
     ident = identifiability(J, free_l, nf)
     if ident["unidentifiable"] and not allow_unidentifiable:
         raise UnidentifiableError(_est._unidentifiable_message(model, ident, sorted({n for q in measured for n in q})),
