@@ -171,8 +171,8 @@ class IdentificationReport:
         Raises
         ------
         DataError
-            The model names differ, the result names a parameter the model does not declare, or
-            it lacks one of the model's parameters (a parameter held fixed is listed with
+            The model names differ, ``x0`` has the wrong length, the result names a parameter the
+            model does not declare, or it lacks one of the model's parameters (a parameter held fixed is listed with
             ``"fixed": true``; a missing one would silently take its nominal value).
         """
         if self.model != model.name:
@@ -186,6 +186,10 @@ class IdentificationReport:
         if missing:
             raise DataError(f"the result lacks parameter(s) {', '.join(missing)} of model {model.name} "
                             f"(neither identified nor listed as fixed)", file=self.path, column="parameters")
+        nx = len(getattr(model, "state_names", ()) or ())
+        if self.x0 and nx and len(self.x0) != nx:
+            raise DataError(f"x0 has {len(self.x0)} entries, model {model.name} has {nx} states", file=self.path,
+                            column="x0")
 
     def with_units(self, model: Any) -> "IdentificationReport":
         """A copy whose estimates carry the units declared in ``model``."""
@@ -312,7 +316,17 @@ def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> Identif
             if lo is None or hi is None or not lo <= v <= hi:
                 raise DataError(f"bad 95 % interval {list(ci)} for value {v}", file=path, column=str(n))
             civ = (lo, hi)
-        out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(e.get("std")), civ, bool(e.get("fixed", False)))
+        fixed = e.get("fixed", False)
+        if not isinstance(fixed, bool):  # "no" would read as true (issue 12)
+            raise DataError(f"'fixed' must be true or false, got {fixed!r}"[:120], file=path, column=f"{n}.fixed")
+        std = e.get("std")
+        if std is not None and (_finite_or_none(std) is None or std < 0):
+            raise DataError(f"'std' must be a non-negative number or null, got {std!r}"[:120], file=path,
+                            column=f"{n}.std")
+        out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(std), civ, fixed)
+    x0 = doc.get("x0")
+    if x0 is not None and not (isinstance(x0, list) and all(_finite_or_none(x) is not None for x in x0)):
+        raise DataError(f"'x0' must be a list of finite numbers, got {x0!r}"[:120], file=path, column="x0")
     return IdentificationReport(model, out, dict(doc.get("fit") or {}), dict(doc.get("solver") or {}),
                                 dict(doc.get("identifiability") or {}), list(doc.get("x0") or []),
                                 dict(doc.get("info") or {}), path,

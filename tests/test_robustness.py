@@ -635,3 +635,32 @@ def test_non_finite_linearisation_and_repeated_set_are_refused(tmp_path, capsys,
     err = cap.err.strip().splitlines()
     assert len(err) == 1 and f"key '{key}'" in err[0] and words in err[0], err
     assert "null" not in cap.out and not (tmp_path / "o").exists() and not (tmp_path / "o.json").exists()
+
+
+# ---------------------------------------------------------------- result files: field types
+@pytest.mark.parametrize("edit, column, words", [
+    (lambda d: d["parameters"]["R"].__setitem__("fixed", "no"), "R.fixed", "true or false"),
+    (lambda d: d["parameters"]["R"].__setitem__("std", "x"), "R.std", "non-negative number"),
+    (lambda d: d["parameters"]["R"].__setitem__("std", -1.0), "R.std", "non-negative number"),
+    (lambda d: d["parameters"]["R"].update(fixed=False, ci95=[3.0, 1.0]), "R", "interval"),
+    (lambda d: d.__setitem__("x0", [0.0]), "x0", "entries"),
+    (lambda d: d.__setitem__("x0", ["a", 0.0]), "x0", "finite numbers"),
+])
+def test_predict_checks_the_result_fields(tmp_path, capsys, edit, column, words):
+    """A result written by hand (not by idkit) with a wrong type in one field: exit 2 naming the field."""
+    from idkit.cli.main import main as idkit_main
+    from idkit.models import get_model
+
+    plant = str(ROOT / "examples" / "dc_motor" / "dc_motor.py")
+    model = get_model(plant)
+    doc = {"model": model.name,
+           "parameters": {p.name: {"value": p.nominal, "std": None, "ci95": None, "fixed": True}
+                          for p in model.parameters},
+           "x0": [0.0] * len(model.state_names)}
+    edit(doc)
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps(doc))
+    assert idkit_main(["predict", "--model", plant, "--params", str(res), "--data",
+                       str(ROOT / "data" / "dc_motor_val.csv")]) == 2
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("idkit: loading")]
+    assert len(err) == 1 and f"column '{column}'" in err[0] and words in err[0], err

@@ -396,6 +396,9 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
             raise DataError(f"{fv:g} is outside the declared bounds [{lo:g}, {hi:g}] of {model.name}", file=path,
                             column=f"parameters.{n}.value")
         vals[n] = fv
+    from idkit.results import report_from_json
+
+    report_from_json(doc, path).check_model(model)  # field types: fixed, std, ci95, x0 and its length (issue 12)
     return vals, doc
 
 
