@@ -664,3 +664,22 @@ def test_predict_checks_the_result_fields(tmp_path, capsys, edit, column, words)
                        str(ROOT / "data" / "dc_motor_val.csv")]) == 2
     err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("idkit: loading")]
     assert len(err) == 1 and f"column '{column}'" in err[0] and words in err[0], err
+
+
+@pytest.mark.parametrize("key, value", [("gains.k1", -3), ("gains.k2", 0), ("gains.gamma", -1),
+                                        ("bounds.eps1", -1), ("bounds.Theta", -0.5), ("fuzzy.width", 1e-300)])
+def test_sun2018_values_outside_the_papers_domain_are_refused(tmp_path, capsys, key, value):
+    """Sun et al. 2018 needs k_i > 0 and gamma > 0 (b of (33) positive) and eps_i >= 0; a basis width of
+    1e-300 underflows: each refused before anything runs (exit 2 naming the key); the defaults still run."""
+    from idkit.cli.main import main as idkit_main
+    from idkit.errors import DesignError
+    from idkit.scenario import load_design
+
+    sun = str(ROOT / "design" / "sun2018_blf.toml")
+    assert idkit_main(["simulate", sun, "--set", f"{key}={value}", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"key '{key}'" in err[0] and "outside" in err[0], err
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(DesignError, match=key):
+        load_design(sun, [f"{key}={value}"])
+    load_design(sun, [])

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idkit.certification.problem import CertificationProblem, records_origin
-from idkit.design import bounded, positive, step
+from idkit.design import bounded, nonnegative, positive, step
 from idkit.controllers.sun2018 import build_controller, conditions
 from idkit.models.strict_feedback import build as build_plant
 from idkit.references import ReferenceSpec
@@ -36,13 +36,15 @@ class Plant:
 class Gains:
     """Design parameters of Section 4."""
 
-    k1: float = 2.0
-    k2: float = 2.0
+    # k_1 "a positive gain constant" (Section 3, below (8)), k_2 > 0 "a design parameter" (below (18)); gamma > 0
+    # so that b = min{k_i pi / k_bi^2, gamma / 2} of (33) is positive (Theorem 1)
+    k1: float = positive(2.0)
+    k2: float = positive(2.0)
     kb1: float = positive(1.0)
     kb2: float = positive(1.0)
     a1: float = positive(1.0)
     a2: float = positive(1.0)
-    gamma: float = 1.0
+    gamma: float = positive(1.0)
 
 
 @dataclass(frozen=True)
@@ -67,7 +69,9 @@ class Fuzzy:
     """Fuzzy basis (left open by the paper)."""
 
     centres: tuple[float, ...] = bounded((-1.5, -0.75, 0.0, 0.75, 1.5), -1e6, 1e6, min_len=1, max_len=1000)
-    width: float = positive(1.0, hi=1e6)
+    # the paper leaves the basis open; a numerical floor: width**2 underflows to 0 below about 1e-154 (a 0/0 in
+    # the normalised basis), and below 1e-6 every basis vanishes between centres spaced O(1) apart
+    width: float = bounded(1.0, 1e-6, 1e6)
 
 
 @dataclass(frozen=True)
@@ -85,9 +89,11 @@ class Bounds:
 
     a21: float = 1.0
     a22: float = 1.0
-    eps1: float = 0.0
-    eps2: float = 0.0
-    Theta: float = 0.0
+    # eps_i: "for any given eps_i > 0" (Lemma 1 before (9), (19)), an approximation-error bound; 0 is its most
+    # favourable limit. Theta bounds ||Phi||^2 (the adaptive law's target): not negative either
+    eps1: float = nonnegative(0.0)
+    eps2: float = nonnegative(0.0)
+    Theta: float = nonnegative(0.0)
 
 
 @dataclass(frozen=True)
