@@ -68,7 +68,7 @@ from idkit.identification.verdict import (constraint_margins, decide, lack_of_fi
                                           whiteness_warnings)
 from idkit.model import Model
 
-__all__ = ["Dataset", "IdentificationResult", "make_dataset", "estimate_noise", "identify",
+__all__ = ["resolve_free_fixed", "Dataset", "IdentificationResult", "make_dataset", "estimate_noise", "identify",
            "identifiability", "fit_initial_state", "default_fixed", "METHODS"]
 
 #: Estimators ``identify(method=...)`` accepts.
@@ -401,6 +401,48 @@ def _stack(model: Model, datasets: Sequence[Dataset], free: Sequence[str], fixed
                            for d, s, i, w, h in zip(datasets, substeps, inits, weights, horizons)])
 
 
+
+def resolve_free_fixed(model: Model, free: Sequence[str] | None, fixed: dict[str, float],
+                       start: Mapping[str, float]) -> tuple[list[str], dict[str, float]]:
+    """The free parameters (in declaration order) and the fixed values, checked.
+
+    Parameters
+    ----------
+    model : Model
+        The plant.
+    free : sequence of str or None
+        Parameters to estimate; ``None``: all except :func:`default_fixed` and ``fixed``.
+    fixed : dict
+        Values to hold (parameters neither free nor fixed are held at their nominal).
+    start : mapping
+        Start values of free parameters (checked against the bounds).
+
+    Raises
+    ------
+    DataError
+        Unknown names, a parameter both fixed and free, a value outside its bounds.
+    """
+    table = model.parameters
+    _check_names(model, fixed, "--fix")
+    _check_names(model, start, "--start")
+    _check_names(model, list(free or []), "--free")
+    if free is None:
+        fixed = {**default_fixed(model), **fixed}
+        free_l = [n for n in table.names if n not in fixed]
+    else:
+        free_l = [n for n in table.names if n in set(free)]
+        for n in table.names:
+            if n not in free_l and n not in fixed:
+                fixed[n] = table[n].nominal
+    both = set(free_l) & set(fixed)
+    if both:
+        raise DataError(f"parameters both fixed and free: {', '.join(sorted(both))}")
+    for n, v in {**start, **fixed}.items():
+        par = table[n]
+        if not (par.lower <= v <= par.upper):
+            raise DataError(f"value {v:g} of {n} outside its bounds [{par.lower:g}, {par.upper:g}]")
+    return free_l, fixed
+
 def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[str] | None = None,
              fixed: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
              fit_x0: bool = True, x0: Any = None, fix_x0: Sequence[str] = (), free_x0: Sequence[str] = (),
@@ -485,26 +527,8 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     if method_options and method != "multiple-shooting":
         raise DataError(f"unknown options for method {method}: {', '.join(sorted(method_options))}")
-    fixed = dict(fixed or {})
     start = dict(start or {})
-    _check_names(model, fixed, "--fix")
-    _check_names(model, start, "--start")
-    _check_names(model, list(free or []), "--free")
-    if free is None:
-        fixed = {**default_fixed(model), **fixed}
-        free = [n for n in table.names if n not in fixed]
-    else:
-        free = [n for n in table.names if n in set(free)]
-        for n in table.names:
-            if n not in free and n not in fixed:
-                fixed[n] = table[n].nominal
-    both = set(free) & set(fixed)
-    if both:
-        raise DataError(f"parameters both fixed and free: {', '.join(sorted(both))}")
-    for n, v in {**start, **fixed}.items():
-        par = table[n]
-        if not (par.lower <= v <= par.upper):
-            raise DataError(f"value {v:g} of {n} outside its bounds [{par.lower:g}, {par.upper:g}]")
+    free, fixed = resolve_free_fixed(model, free, dict(fixed or {}), start)
     noise = dict(noise or {})
     for k, v in noise.items():
         if k not in model.output_names:

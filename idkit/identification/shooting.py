@@ -95,7 +95,7 @@ import numpy as np
 
 from idkit.errors import DataError, SolverError, UnidentifiableError
 from idkit.identification import estimator as _est
-from idkit.identification.estimator import Dataset, IdentificationResult, default_fixed, estimate_noise, identifiability
+from idkit.identification.estimator import Dataset, IdentificationResult, estimate_noise, identifiability
 from idkit.identification.initial import InitialState, initial_bounds, measured_states, resolve_initial_state
 from idkit.identification.lm import active_set, colscale
 from idkit.identification.openloop import OpenLoop, choose_substeps
@@ -213,31 +213,6 @@ def _decrement(J: np.ndarray, r: np.ndarray, active: np.ndarray) -> float:
     return float(r @ (Js @ gn)) / max(float(r @ r), 1e-300)
 
 
-def _resolve_free(model: Model, free: Sequence[str] | None, fixed: dict[str, float],
-                  start: dict[str, float]) -> tuple[list[str], dict[str, float]]:
-    """Free set and fixed values, resolved and checked exactly as :func:`identify` does."""
-    table = model.parameters
-    _est._check_names(model, fixed, "--fix")
-    _est._check_names(model, start, "--start")
-    _est._check_names(model, list(free or []), "--free")
-    if free is None:
-        fixed = {**default_fixed(model), **fixed}
-        free_l = [n for n in table.names if n not in fixed]
-    else:
-        free_l = [n for n in table.names if n in set(free)]
-        for n in table.names:
-            if n not in free_l and n not in fixed:
-                fixed[n] = table[n].nominal
-    both = set(free_l) & set(fixed)
-    if both:
-        raise DataError(f"parameters both fixed and free: {', '.join(sorted(both))}")
-    for n, v in {**start, **fixed}.items():
-        par = table[n]
-        if not (par.lower <= v <= par.upper):
-            raise DataError(f"value {v:g} of {n} outside its bounds [{par.lower:g}, {par.upper:g}]")
-    return free_l, fixed
-
-
 def identify_multiple_shooting(
     model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[str] | None = None,
     fixed: Mapping[str, float] | None = None, start: Mapping[str, float] | None = None,
@@ -324,7 +299,7 @@ def identify_multiple_shooting(
     m = model.without_delays()
     nx = m.nx
     start_d = dict(start or {})
-    free_l, fixed_d = _resolve_free(model, free, dict(fixed or {}), start_d)
+    free_l, fixed_d = _est.resolve_free_fixed(model, free, dict(fixed or {}), start_d)
     nf = len(free_l)
     noise = dict(noise or {})
     for k, v in noise.items():
