@@ -658,3 +658,65 @@ def test_wrong_json_types_exit_2_not_1(sf_ok, tmp_path, capsys, edit, word):
     assert idkit_main(["verify", str(f)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and word in err[0] and "c.json" in err[0], err
+
+
+def test_face_beyond_is_where_the_search_stopped(sf_ok):
+    """Relabelled faces with a self-consistent ``beyond`` (findings and notes recomputed by idkit's own helpers)."""
+    from idkit.certification.certify import certificate_findings, face_note
+    from idkit.certification.verify import _rebuild
+
+    _, _, prob = _rebuild(sf_ok, None, None)
+
+    def forged(mut) -> dict:
+        c = copy.deepcopy(sf_ok)
+        mut(c)
+        c["findings"] = certificate_findings(c["conditions"], c["riccati"], c["gain_set"], list(prob.findings))
+        return c
+
+    bx = sf_ok["gain_set"]["box_exact"]
+    assert _face(sf_ok, "Kv", "lower")["bound_by"] == "condition"
+    assert _face(sf_ok, "Kv", "upper")["bound_by"] == "pull-back margin"
+    assert _face(sf_ok, "c1", "upper")["bound_by"] == "search limit"
+
+    def kv_lower_pullback(c):  # really bound by remark4.a: relabelled, moved just outside the box
+        f = _face(c, "Kv", "lower")
+        f.update(bound_by="pull-back margin", condition=None, refuted=False, witness=None,
+                 beyond=str(Fraction(bx["Kv"][0]) - Fraction(1, 10**6)))
+        f["note"] = face_note(f)
+
+    def kv_upper_far(c):  # really the pull-back margin: claimed bound by remark4.b far out, with its witness
+        f = _face(c, "Kv", "upper")
+        w = {k: list(v) for k, v in bx.items()}
+        w["Kv"] = [bx["Kv"][0], "100"]
+        f.update(bound_by="condition", condition="remark4.b", refuted=True, witness={"box": w, "piece": ""},
+                 beyond="100")
+        f["note"] = face_note(f)
+
+    def c1_upper_pullback(c):  # the search limit relabelled as the pull-back margin just outside
+        f = _face(c, "c1", "upper")
+        f.update(bound_by="pull-back margin", beyond=str(Fraction(bx["c1"][1]) + Fraction(1, 10**6)))
+        f["note"] = face_note(f)
+
+    _fails(forged(kv_lower_pullback), "lower face of Kv", "search from the design stops it", "remark4.a")
+    _fails(forged(kv_upper_far), "upper face of Kv", "search from the design stops it", "pull-back margin")
+    _fails(forged(c1_upper_pullback), "upper face of c1", "search from the design stops it", "search limit")
+
+
+def test_box_of_another_design_point_with_faces_relabelled(sf_ok):
+    """A box certified around c2 = 17.2 presented for a design at c2 = 20 (inside it), search limits relabelled."""
+    from idkit.certification.certify import certificate_findings, face_note
+    from idkit.certification.verify import _rebuild
+
+    other = _cert(SF, ("gains.c2=20",))
+    lo, hi = (Fraction(v) for v in sf_ok["gain_set"]["box_exact"]["c2"])
+    assert lo < 20 < hi and other["verdict"] == "certified"
+    c = copy.deepcopy(other)
+    c["gain_set"] = copy.deepcopy(sf_ok["gain_set"])
+    _, _, prob = _rebuild(c, None, None)
+    for f in c["gain_set"]["faces"]:
+        if f["bound_by"] == "search limit":
+            f["bound_by"] = "pull-back margin"
+            f["beyond"] = str(Fraction(c["gain_set"]["box_exact"][f["gain"]][1]) + Fraction(1, 10**6))
+            f["note"] = face_note(f)
+    c["findings"] = certificate_findings(c["conditions"], c["riccati"], c["gain_set"], list(prob.findings))
+    _fails(c, "not the box idkit's search finds from this design", "c2")

@@ -35,6 +35,7 @@ recompute it); it is reported, but the verification never rests on it.
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 from fractions import Fraction
@@ -683,6 +684,38 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_h
     return problems + descr
 
 
+def _rederive_faces(faces: list[Any], problem: Any, bx: Mapping[str, tuple[Fraction, Fraction]],
+                    gains: list[str]) -> list[str]:
+    """Re-run the deterministic box search (as ``certify`` does) and compare the box and every face record with it.
+
+    A face's ``beyond`` is where the search stopped; it is not taken from the record itself.
+    """
+    from idkit.certification.certify import box_faces, find_box
+    from idkit.jsonio import to_jsonable
+
+    point = dict(problem.point)
+    search: list[dict[str, Any]] = []
+    found = find_box(problem.conditions, point, gains, problem.box_limits, faces=search)
+    if found is None:
+        return ["gain_set: idkit's box search from this design finds no box, but the certificate stores one"]
+    if {g: (Fraction(a), Fraction(b)) for g, (a, b) in found.items()} != dict(bx):
+        diff = [g for g in gains if (Fraction(found[g][0]), Fraction(found[g][1])) != bx[g]]
+        return [f"gain_set.box_exact is not the box idkit's search finds from this design (differs in "
+                f"{', '.join(diff[:4])})"]
+    want = to_jsonable(box_faces(problem.conditions, point, found, gains, problem.box_limits, search))
+    problems = []
+    for f, w in zip(faces, want):
+        if _canon(f) != _canon(w):
+            problems.append(f"gain_set.faces: the {f['side']} face of {f['gain']} claims {f['bound_by']!r} with "
+                            f"beyond = {f['beyond']}, but the search from the design stops it at beyond = "
+                            f"{w['beyond']} ({w['bound_by']}{' ' + str(w['condition']) if w['condition'] else ''})")
+    return problems
+
+
+def _canon(x: Any) -> str:
+    return json.dumps(x, sort_keys=True)
+
+
 def _verify_faces(gs: Mapping[str, Any], problem: Any, bx: Mapping[str, tuple[Fraction, Fraction]],
                   gains: list[str], base: Any, source: str | None) -> list[str]:
     """Each face: present once, its ``beyond`` outward, and the claim about the box with that face moved re-proved."""
@@ -710,6 +743,7 @@ def _verify_faces(gs: Mapping[str, Any], problem: Any, bx: Mapping[str, tuple[Fr
         miss = [f"{g} {s}" for g, s in want if (g, s) not in got]
         problems.append(f"gain_set.faces do not record every face once, in order ({'missing: ' + ', '.join(miss[:4]) if miss else 'repeated or reordered'})")
         return problems
+    problems += _rederive_faces(faces, problem, bx, gains)
     conds = {c.id: c for c in problem.conditions}
     depth = FACE_DEPTH * len(gains)
     for f in faces:
