@@ -392,6 +392,10 @@ def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Pat
     from idkit.certification.certify import verify_certificate
     from idkit.jsonio import read_json
 
+    if params is not None and design is None:
+        from idkit.cli.certify import PARAMS_NEEDS_DESIGN
+
+        raise DataError(PARAMS_NEEDS_DESIGN)
     user = None
     if design is not None:
         from idkit.scenario import load_design

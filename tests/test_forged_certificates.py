@@ -720,3 +720,11 @@ def test_box_of_another_design_point_with_faces_relabelled(sf_ok):
             f["note"] = face_note(f)
     c["findings"] = certificate_findings(c["conditions"], c["riccati"], c["gain_set"], list(prob.findings))
     _fails(c, "not the box idkit's search finds from this design", "c2")
+
+
+def test_api_params_without_design_is_bad_input(tmp_path, sf_ok):
+    import idkit
+
+    (tmp_path / "r.json").write_text('{"parameters": {"M": {"value": 1.0}}}')
+    with pytest.raises(DataError, match="--params needs --design"):
+        idkit.verify(copy.deepcopy(sf_ok), params=str(tmp_path / "r.json"))

@@ -22,6 +22,9 @@ from idkit.jsonio import check_output_file, read_json, write_json_atomic
 __all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic", "problem_from_design",
            "design_data_from_file"]
 
+#: The error of ``idkit verify --params`` (and :func:`idkit.verify`) without a design file.
+PARAMS_NEEDS_DESIGN = "--params needs --design (they are compared together with the certificate)"
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
@@ -229,7 +232,7 @@ def verify_main(argv: list[str]) -> int:
                     help="with --params: the certificate was made with certify --allow-rejected (default: off)")
     args = ap.parse_args(argv)
     if args.params and not args.design:
-        raise DesignError("idkit verify: --params needs --design (they are compared together with the certificate)")
+        raise DataError(PARAMS_NEEDS_DESIGN)
     cert = read_json(args.cert, what="certificate")  # unreadable or not JSON: bad input, exit 2
     user = None
     if args.design:
