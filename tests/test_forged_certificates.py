@@ -728,3 +728,16 @@ def test_api_params_without_design_is_bad_input(tmp_path, sf_ok):
     (tmp_path / "r.json").write_text('{"parameters": {"M": {"value": 1.0}}}')
     with pytest.raises(DataError, match="--params needs --design"):
         idkit.verify(copy.deepcopy(sf_ok), params=str(tmp_path / "r.json"))
+
+
+def test_montecarlo_gains_accepts_a_genuine_generic_certificate(motor, tmp_path, capsys, monkeypatch):
+    """montecarlo --gains makes exactly simulate --gains' comparison (a generic design naming a plant file)."""
+    d, cert, _ = motor
+    monkeypatch.chdir(d)  # montecarlo resolves a relative plant file against the working directory
+    assert cert["gain_set"]["verified"] is True
+    (tmp_path / "m.json").write_text(json.dumps(cert))
+    rc = idkit_main(["montecarlo", str(d / "motor.toml"), "--samples", "2", "--seed", "1", "--gains",
+                     str(tmp_path / "m.json"), "--out", str(tmp_path / "mc")])
+    assert rc == 0, capsys.readouterr().err
+    summary = json.loads((tmp_path / "mc" / "summary.json").read_text())
+    assert set(summary["gain_box"]) == set(cert["gain_set"]["box"])

@@ -138,18 +138,13 @@ def main(argv: list[str]) -> int:
     spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
     if args.gains:
         from idkit.cli.simulate import check_gains_certificate
-        from idkit.design import parse_design
         from idkit.errors import DataError
-        from idkit.scenario import load_scenario
+        from idkit.scenario import load_design
 
-        # the same check as simulate --gains, before anything runs: the certificate must verify for this
-        # design and hold a verified gain box (a tampered box is refused, exit 2; issue 12)
-        scen = spec.design_data.get("scenario")
-        if not isinstance(scen, str):
-            raise DesignError("missing value", file=args.design, key="scenario")
-        mod = load_scenario(scen, file=args.design)
-        cert = check_gains_certificate(args.gains, mod, parse_design(dict(spec.design_data), mod.Design,
-                                                                     file=args.design))
+        # exactly the check of simulate --gains (the design loaded as simulate loads it), before anything
+        # runs: the certificate must verify for this design and hold a verified gain box (exit 2 otherwise)
+        mod, design = load_design(args.design, list(args.set))
+        cert = check_gains_certificate(args.gains, mod, design)
         try:
             box = dict(cert["gain_set"]["box"] or {})
         except (KeyError, TypeError, ValueError) as exc:
