@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence, TypeVar
 
 from idkit.errors import DesignError
+from idkit.textfiles import read_text_capped
 
 __all__ = ["read_toml", "parse_design", "apply_overrides", "design_to_dict", "parse_value", "positive", "nonnegative",
            "one_of", "Range", "bounded", "count", "seed", "step", "FLOAT_LIMIT", "INT_LIMIT", "MAX_STEPS",
@@ -55,25 +56,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     f = str(p)
     if not f:
         raise DesignError("empty file name")
-    try:
-        with p.open("rb") as fh:
-            raw = fh.read(MAX_DESIGN_BYTES + 1)
-    except FileNotFoundError:
-        raise DesignError("file not found", file=f) from None
-    except IsADirectoryError:
-        raise DesignError("is a directory, not a file", file=f) from None
-    except PermissionError:
-        raise DesignError("permission denied (cannot read)", file=f) from None
-    except OSError as exc:
-        raise DesignError(f"cannot read: {exc.strerror or exc}", file=f) from None
-    if len(raw) > MAX_DESIGN_BYTES:
-        raise DesignError(f"larger than {MAX_DESIGN_BYTES // 2**20} MiB; not a design file", file=f)
-    if raw.startswith(b"\xef\xbb\xbf"):
-        raw = raw[3:]
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise DesignError(f"not UTF-8 text (byte {exc.start})", file=f) from None
+    text = read_text_capped(p, MAX_DESIGN_BYTES, DesignError, "design file")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

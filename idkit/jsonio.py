@@ -27,6 +27,7 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 
 from idkit.errors import DataError, OutputError
+from idkit.textfiles import read_text_capped
 
 __all__ = ["to_jsonable", "write_json_atomic", "write_text_atomic", "staged_directory", "read_json", "check_output_file",
            "check_not_an_input", "check_output_dir", "file_mode", "MAX_JSON_BYTES"]
@@ -109,25 +110,7 @@ def read_json(path: str | Path, *, what: str = "JSON file") -> Any:
     p = str(path)
     if not p:
         raise DataError(f"empty file name (expected a {what})")
-    try:
-        with open(p, "rb") as fh:
-            raw = fh.read(MAX_JSON_BYTES + 1)
-    except FileNotFoundError:
-        raise DataError("file not found", file=p) from None
-    except IsADirectoryError:
-        raise DataError(f"is a directory, not a {what}", file=p) from None
-    except PermissionError:
-        raise DataError("permission denied (cannot read)", file=p) from None
-    except OSError as exc:
-        raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
-    if len(raw) > MAX_JSON_BYTES:
-        raise DataError(f"larger than {MAX_JSON_BYTES // 2**20} MiB; not a {what}", file=p)
-    if raw.startswith(b"\xef\xbb\xbf"):
-        raw = raw[3:]
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise DataError(f"not UTF-8 text (byte {exc.start}); not a {what}", file=p) from None
+    text = read_text_capped(p, MAX_JSON_BYTES, DataError, what)
     try:
         return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
     except DuplicateKeyError as exc:

@@ -12,7 +12,6 @@ checked, never executed.
 from __future__ import annotations
 
 import itertools
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -359,13 +358,10 @@ def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
     elif model is not None and not (hasattr(model, "name") and hasattr(model, "parameters")):
         raise TypeError(f"load_result: model must be an idkit Model, a model name or a plant file path, "
                         f"not {type(model).__name__}")
+    from idkit.jsonio import read_json
+
     p = str(path)
-    try:
-        doc = json.loads(Path(p).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError("file not found", file=p) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(f"not valid JSON: {exc}", file=p) from None
+    doc = read_json(p, what="identification result")
     rep = report_from_json(doc, p)
     if model is not None:
         rep.check_model(model)
@@ -397,11 +393,10 @@ def check_result_file(path: str | Path, allow_rejected: bool = False) -> str | N
     DataError
         The result is rejected or did not converge (and ``allow_rejected`` is false).
     """
+    from idkit.jsonio import read_json
+
     p = str(path)
-    try:
-        doc = json.loads(Path(p).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None  # the reader that follows reports it
+    doc = read_json(p, what="identification result")  # bounded: size, depth, digits, duplicate keys
     if not isinstance(doc, Mapping):
         return None
     verdict = doc.get("verdict") if isinstance(doc.get("verdict"), Mapping) else {}
