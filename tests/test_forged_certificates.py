@@ -352,13 +352,16 @@ def test_user_plant_file_is_not_run_without_design(motor, tmp_path, capsys):
     forged = copy.deepcopy(cert)
     forged["design_data"]["plant"]["model"] = str(d / "evil.py")
     forged["plant_parameters"] = forged["design_data"]["plant"]
+    import hashlib
+
+    forged["user_file_sha256"]["design_data.plant.model"] = hashlib.sha256((d / "evil.py").read_bytes()).hexdigest()
     (tmp_path / "evil.json").write_text(json.dumps(_rehash(forged)))
     assert idkit_main(["verify", str(tmp_path / "evil.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "evil.py" in err[0] and "--design" in err[0]
     # with the user's own design file: compared first, nothing of the certificate is imported
     assert idkit_main(["verify", str(tmp_path / "evil.json"), "--design", str(d / "motor.toml")]) == 1
-    assert "differs from the given design file (first difference at 'plant.model')" in capsys.readouterr().out
+    assert "plant file " + str(d / "dc_motor.py") + " is not the certified one" in capsys.readouterr().out
     import idkit.certification.verify as v
 
     assert not marker.exists() and v._verify_box.__name__ == "_verify_box"
@@ -367,7 +370,7 @@ def test_user_plant_file_is_not_run_without_design(motor, tmp_path, capsys):
     from idkit.scenario import load_design
 
     mod, design = load_design(str(d / "motor.toml"))
-    with pytest.raises(DataError, match="does not verify for this design.*plant.model"):
+    with pytest.raises(DataError, match="does not verify for this design.*plant file.*not the certified one"):
         check_gains_certificate(str(tmp_path / "evil.json"), mod, design)
     assert not marker.exists()
     # the genuine certificate verifies with the user's design file (its plant file is the user's)
@@ -741,3 +744,39 @@ def test_montecarlo_gains_accepts_a_genuine_generic_certificate(motor, tmp_path,
     assert rc == 0, capsys.readouterr().err
     summary = json.loads((tmp_path / "mc" / "summary.json").read_text())
     assert set(summary["gain_box"]) == set(cert["gain_set"]["box"])
+
+
+def test_design_copied_or_moved_still_verifies_and_changed_plant_file_fails(motor, tmp_path, capsys):
+    """design_file is for messages only; user files are compared by the SHA-256 of their bytes, recorded at certify."""
+    import hashlib
+    import shutil
+
+    d, cert, _ = motor
+    assert cert["user_file_sha256"] == {
+        "design_data.plant.model": hashlib.sha256((d / "dc_motor.py").read_bytes()).hexdigest()}
+    (tmp_path / "m.json").write_text(json.dumps(cert))
+    # the design copied under another name, and the whole folder moved elsewhere
+    shutil.copy(d / "motor.toml", d / "motor_copy.toml")
+    assert idkit_main(["verify", str(tmp_path / "m.json"), "--design", str(d / "motor_copy.toml")]) == 0
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for n in ("motor.toml", "dc_motor.py"):
+        shutil.copy(d / n, moved / n)
+    assert idkit_main(["verify", str(tmp_path / "m.json"), "--design", str(moved / "motor.toml")]) == 0
+    capsys.readouterr()
+    # the plant file edited in place after certification: refused, naming the file
+    (moved / "dc_motor.py").write_text((moved / "dc_motor.py").read_text() + "\n# edited\n")
+    assert idkit_main(["verify", str(tmp_path / "m.json"), "--design", str(moved / "motor.toml")]) == 1
+    out = capsys.readouterr().out
+    assert "plant file " + str(moved / "dc_motor.py") in out and "sha256" in out
+    c = copy.deepcopy(cert)
+    c["design_data"]["plant"]["model"] = str(moved / "dc_motor.py")
+    c["plant_parameters"] = c["design_data"]["plant"]
+    c["user_file_sha256"]["design_data.plant.model"] = hashlib.sha256((d / "dc_motor.py").read_bytes()).hexdigest()
+    (tmp_path / "same_path.json").write_text(json.dumps(_rehash(c)))
+    assert idkit_main(["verify", str(tmp_path / "same_path.json"), "--design", str(moved / "motor.toml")]) == 1
+    assert "changed since the certificate was made" in capsys.readouterr().out
+    # malformed hashes are bad input
+    c["user_file_sha256"] = {"design_data.plant.model": "not hex"}
+    (tmp_path / "bad.json").write_text(json.dumps(_rehash(c)))
+    assert idkit_main(["verify", str(tmp_path / "bad.json"), "--design", str(moved / "motor.toml")]) == 2

@@ -770,6 +770,11 @@ def certify(problem: CertificationProblem, *, box: bool = True, max_depth: int |
         "conditions": conds_out, "riccati": ric_out, "gain_set": gain_set, "findings": findings,
         "extra": dict(problem.extra),
     }
+    if origin is not None and isinstance(origin.design, Mapping):
+        from idkit.certification.verify import user_file_hashes
+
+        # the user files (plant, scenario, result, CSV) by content: verify --design compares these, not paths
+        cert["user_file_sha256"] = user_file_hashes(to_jsonable(origin.design))
     if plot_dir is not None and problem.box_gains:
         cert["plots"] = plot_slices(problem, gain_set.get("box"), plot_dir)
     cert = to_jsonable(cert)

@@ -43,7 +43,8 @@ from typing import Any, Mapping
 
 from idkit.errors import DataError, DesignError
 
-__all__ = ["verify_certificate", "check_structure", "parse_rational", "user_files", "MAX_NESTING",
+__all__ = ["verify_certificate", "check_structure", "parse_rational", "user_files", "user_file_paths",
+           "user_file_hashes", "MAX_NESTING",
            "MAX_RATIONAL_DIGITS", "MAX_EXPONENT", "MAX_PIECES", "RTOL_CLAIM", "RTOL_DIAGNOSTIC", "CERT_FIELDS", "effective_identified"]
 
 #: Deepest nesting of JSON containers accepted in a certificate.
@@ -62,7 +63,8 @@ RTOL_CLAIM = 1e-9
 RTOL_DIAGNOSTIC = 1e-6
 #: Fields a version-2 certificate may hold (anything else is refused).
 CERT_FIELDS = ("version", "idkit_version", "design", "scenario", "design_data", "plant_parameters", "identified",
-               "verdict", "point", "conditions", "riccati", "gain_set", "findings", "extra", "plots", "integrity")
+               "verdict", "point", "conditions", "riccati", "gain_set", "findings", "extra", "plots", "integrity",
+               "user_file_sha256")
 _NOT_GIVEN: Any = object()
 _MAX_STRING = 100_000
 _MAX_NODES = 5_000_000
@@ -240,28 +242,22 @@ def _identified(x: Any, source: str | None) -> dict[str, tuple[float, float]] | 
 _PATH_KEYS = ("model", "params", "file", "scenario", "path")
 
 
-def user_files(cert: Mapping[str, Any]) -> list[str]:
-    """The user files (code or data) a certificate's embedded design names, as ``"where = value"``.
+def user_file_paths(data: Any) -> list[tuple[str, str]]:
+    """``(where, value)`` of every user file an embedded design names (``where`` as ``design_data.plant.model``).
 
-    A scenario that is not built in (a file or an installed plug-in), a generic plant model
-    that is not built in, and every string value that looks like a path (``.py``, a path
-    separator) under a key that names a file.  ``idkit verify`` rebuilds such a design only
-    from the user's own design file (``--design``), never from the certificate.
+    A generic plant model that is not built in, and every string value that looks like a path
+    (``.py``, a path separator) under a key that names a file; ``design_file`` (for messages only,
+    never read) is left out.
 
     Parameters
     ----------
-    cert : mapping
-        The parsed certificate.
+    data : object
+        The embedded design (``design_data``).
     """
     from idkit.models import MODELS
-    from idkit.scenario import SCENARIOS
     from idkit.userfiles import looks_like_path
 
-    out: list[str] = []
-    name = cert.get("scenario")
-    if isinstance(name, str) and name not in SCENARIOS:
-        out.append(f"scenario = {name[:80]!r}")
-    data = cert.get("design_data")
+    out: list[tuple[str, str]] = []
     stack: list[tuple[Any, str]] = [(data, "design_data")]
     while stack:
         v, where = stack.pop()
@@ -276,8 +272,123 @@ def user_files(cert: Mapping[str, Any]) -> list[str]:
             code = where == "design_data.plant.model" and v not in MODELS
             if code or (key in _PATH_KEYS and (looks_like_path(v) or v.endswith((".py", ".json", ".csv", ".toml")))) \
                     or v.strip().endswith(".py") or ".py:" in v:
-                out.append(f"{where} = {v[:80]!r}")
+                out.append((where, v))
     return sorted(out)
+
+
+def user_file_hashes(data: Any) -> dict[str, str]:
+    """``where -> sha256`` of the bytes of each user file the design names (:func:`user_file_paths`) that exists.
+
+    Recorded by ``certify`` (``user_file_sha256``): a design copied or moved elsewhere is compared
+    by these contents, not by its absolute paths.
+
+    Parameters
+    ----------
+    data : object
+        The embedded design (``design_data``).
+    """
+    import hashlib
+    from pathlib import Path
+
+    from idkit.userfiles import split_spec
+
+    out: dict[str, str] = {}
+    for where, v in user_file_paths(data):
+        path = Path(split_spec(v)[0])
+        try:
+            if path.is_file():
+                out[where] = hashlib.sha256(path.read_bytes()).hexdigest()
+        except OSError:
+            continue
+    return out
+
+
+def user_files(cert: Mapping[str, Any]) -> list[str]:
+    """The user files (code or data) a certificate's embedded design names, as ``"where = value"``.
+
+    A scenario that is not built in (a file or an installed plug-in), a generic plant model
+    that is not built in, and every string value that looks like a path (``.py``, a path
+    separator) under a key that names a file.  ``idkit verify`` rebuilds such a design only
+    from the user's own design file (``--design``), never from the certificate.
+
+    Parameters
+    ----------
+    cert : mapping
+        The parsed certificate.
+    """
+    from idkit.scenario import SCENARIOS
+
+    out: list[str] = []
+    name = cert.get("scenario")
+    if isinstance(name, str) and name not in SCENARIOS:
+        out.append(f"scenario = {name[:80]!r}")
+    out += [f"{where} = {v[:80]!r}" for where, v in user_file_paths(cert.get("design_data"))]
+    return sorted(out)
+
+
+def _stored_hashes(cert: Mapping[str, Any], source: str | None) -> dict[str, str]:
+    h = cert.get("user_file_sha256")
+    if h is None:
+        return {}
+    wheres = {w for w, _ in user_file_paths(cert.get("design_data"))}
+    if not (isinstance(h, dict) and all(isinstance(k, str) and k in wheres and isinstance(v, str)
+                                        and re.fullmatch(r"[0-9a-f]{64}", v) for k, v in h.items())):
+        raise _bad("field 'user_file_sha256' must map user-file keys of design_data to SHA-256 hex digests", source)
+    return dict(h)
+
+
+def _set_at(data: Any, where: str, value: str) -> None:
+    """Set the value at ``design_data.a.b[2].c`` (as :func:`user_file_paths` names it) in ``data``."""
+    parts = re.findall(r"\.([^.\[]+)|\[(\d+)\]", where[len("design_data"):])
+    cur = data
+    for i, (k, n) in enumerate(parts):
+        key: Any = int(n) if n else k
+        if i == len(parts) - 1:
+            cur[key] = value
+        else:
+            cur = cur[key]
+
+
+def _file_kind(where: str) -> str:
+    if where == "design_data.plant.model":
+        return "plant file"
+    if where == "design_data.scenario":
+        return "scenario file"
+    if where.endswith(".params"):
+        return "identification result"
+    return "file"
+
+
+def _by_content(cert_data: Any, user_data: Any, hashes: Mapping[str, str]) -> tuple[Any, Any, list[str]]:
+    """Both designs with ``design_file`` left out and each hashed user file replaced by its content hash.
+
+    Returns the two normalised designs and the changed files (a user file whose content is not the certified one).
+    """
+    import copy
+
+    a, b = copy.deepcopy(cert_data), copy.deepcopy(user_data)
+    for d in (a, b):
+        if isinstance(d, dict):
+            d.pop("design_file", None)
+    if not hashes:
+        return a, b, []
+    now = user_file_hashes(user_data)
+    upaths = dict(user_file_paths(user_data))
+    cpaths = dict(user_file_paths(cert_data))
+    changed = []
+    for where, h in sorted(hashes.items()):
+        if where not in upaths:
+            continue
+        if now.get(where) != h:
+            what = "changed since the certificate was made" if upaths[where] == cpaths.get(where) else \
+                f"is not the certified one ({cpaths.get(where, '?')!s:.80})"
+            changed.append(f"{_file_kind(where)} {upaths[where]!s:.120} {what} (sha256 "
+                           f"{(now.get(where) or 'unreadable')[:16]}..., certified {h[:16]}...): the certificate was "
+                           f"proved for the file it hashed")
+            continue
+        _set_at(a, where, "sha256:" + h)
+        _set_at(b, where, "sha256:" + h)
+    return a, b, changed
 
 
 def _rebuild(cert: Mapping[str, Any], source: str | None, user: tuple[Any, Any] | None) -> tuple[Any, Any, Any]:
@@ -871,10 +982,14 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     ident_raw = cert.get("identified")
     _identified(ident_raw, source)
     if design_data is not None:
-        # compare before anything is built or imported
-        if not _same(design_data, cert["design_data"]):
+        # compare before anything is built or imported: design_file (for messages) left out, user files by
+        # the content hash recorded at certification (a copied or moved design still compares equal)
+        mine, theirs, changed = _by_content(cert["design_data"], design_data, _stored_hashes(cert, source))
+        if changed:
+            return changed
+        if not _same(theirs, mine):
             return [f"the embedded design differs from the given design file (first difference at "
-                    f"'{_first_difference(_same_form(cert['design_data']), _same_form(design_data))}')"]
+                    f"'{_first_difference(_same_form(mine), _same_form(theirs))}')"]
         if user_design is not None and cert.get("scenario") != getattr(user_design[0], "NAME", None):
             return [f"scenario {cert.get('scenario')!r} is not the given design file's "
                     f"{getattr(user_design[0], 'NAME', None)!r}"]
