@@ -567,11 +567,14 @@ def test_identified_ranges_said_compared_refused(tmp_path, capsys):
     assert "identified ranges embedded in the certificate" in capsys.readouterr().out
     # --design without the --params the certificate was made with: a missing input (exit 2, issue 10 review)
     assert idkit_main(["verify", str(p), "--design", EHS]) == 2
-    assert "give the same result with --params" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "give the same result with --params" in err and err.count("idkit verify") == 1
     res = tmp_path / "result.json"
     res.write_text(json.dumps({"parameters": {k: {"value": (lo + hi) / 2, "ci95": [lo, hi]}
                                               for k, (lo, hi) in ranges.items() if k != "not_a_parameter"}}))
     assert idkit_main(["verify", str(p), "--design", EHS, "--params", str(res)]) == 0
+    # the ranges are the given --params': no note that they are not the design file's
+    assert "identified ranges embedded in the certificate" not in capsys.readouterr().out
     other = tmp_path / "other.json"
     other.write_text(json.dumps({"parameters": {"V10": {"value": 4.9e-4, "ci95": [4.7e-4, 5.0e-4]},
                                                 "D1": {"value": 5.5e-5, "ci95": [5.4e-5, 5.6e-5]}}}))
@@ -780,3 +783,12 @@ def test_design_copied_or_moved_still_verifies_and_changed_plant_file_fails(moto
     c["user_file_sha256"] = {"design_data.plant.model": "not hex"}
     (tmp_path / "bad.json").write_text(json.dumps(_rehash(c)))
     assert idkit_main(["verify", str(tmp_path / "bad.json"), "--design", str(moved / "motor.toml")]) == 2
+
+
+@pytest.mark.parametrize("text", ["\uff12\uff11\uff19/2", "\u0663", "1.\u0665", "1e\u0663"])
+def test_non_ascii_digits_are_not_rationals(text):
+    from idkit.certification.verify import parse_rational
+
+    with pytest.raises(DataError, match="not a rational number"):
+        parse_rational(text, "x")
+    assert parse_rational("219/2", "x") == Fraction(219, 2)

@@ -70,8 +70,8 @@ _MAX_STRING = 100_000
 _MAX_NODES = 5_000_000
 _MAX_INT_BITS = 64
 
-_RAT = re.compile(r"[+-]?(\d+)(?:/(\d+))?")
-_DEC = re.compile(r"[+-]?(\d*)(?:\.(\d*))?(?:[eE]([+-]?\d+))?")
+_RAT = re.compile(r"[+-]?(\d+)(?:/(\d+))?", re.ASCII)  # ASCII digits only
+_DEC = re.compile(r"[+-]?(\d*)(?:\.(\d*))?(?:[eE]([+-]?\d+))?", re.ASCII)
 
 
 def _bad(msg: str, source: str | None) -> DataError:
@@ -1022,7 +1022,7 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     mod, design, problem = _rebuild(cert, source, user)
     ident = _identified(ident_raw, source)
     _check_identified_keys(mod, design, problem, ident, source)
-    if ident and notes is not None:
+    if ident and notes is not None and (identified is _NOT_GIVEN or identified is None):  # not the given --params
         notes.append(f"the problem used identified ranges embedded in the certificate for {', '.join(sorted(ident))} "
                      f"(not the design file's values)")
     iv = cert.get("idkit_version")

@@ -241,7 +241,7 @@ def verify_main(argv: list[str]) -> int:
         from idkit.api import design_sets
 
         if not args.params and isinstance(cert, dict) and cert.get("identified"):
-            raise DesignError("idkit verify: the certificate was made with identified parameters: give the same "
+            raise DesignError("the certificate was made with identified parameters: give the same "
                               "result with --params RESULT.JSON", key="--params")
         # the user's own file (its code is the user's), with --params as certify applied it
         user = load_design(args.design, design_sets(args.design, [], args.params, args.allow_rejected))
