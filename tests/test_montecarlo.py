@@ -360,3 +360,21 @@ def test_unreachable_scheduler_is_a_one_line_error(tmp_path, capsys):
 def test_negative_seed_is_a_design_error():
     with pytest.raises(DesignError, match="seed"):
         draw_samples(3, -1)
+
+
+def test_montecarlo_resolves_plant_paths_against_the_design_file(tmp_path, monkeypatch):
+    """A generic design names its plant file relative to itself; run from another folder."""
+    import shutil
+    from pathlib import Path
+
+    from idkit.cli.main import main as cli
+
+    ex = tmp_path / "ex"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "examples" / "dc_motor", ex)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    rc = cli(["montecarlo", str(ex / "motor_pid.toml"), "--samples", "2", "--seed", "1",
+              "--vary", "controller.kp=uniform:0.5:1", "--t-final", "0.2", "--out", str(tmp_path / "mc")])
+    assert rc == 0
+    assert (tmp_path / "mc" / "samples.csv").exists()

@@ -124,8 +124,10 @@ class RunSpec:
                   t_final: float | None = None) -> "RunSpec":
         """Read a design file (with ``table.key=value`` overrides) into a spec."""
         from idkit.design import apply_overrides, read_toml
+        from idkit.scenario import resolve_design_paths
 
         data = apply_overrides(read_toml(path), list(overrides), file=path)
+        data = resolve_design_paths(data, path)  # plant files, CSV references: relative to the design file
         return cls(design_data=data, label=label, t_final=t_final, file=path)
 
     def build(self) -> Run:
