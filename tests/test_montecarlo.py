@@ -371,6 +371,9 @@ def test_montecarlo_resolves_plant_paths_against_the_design_file(tmp_path, monke
 
     ex = tmp_path / "ex"
     shutil.copytree(Path(__file__).resolve().parents[1] / "examples" / "dc_motor", ex)
+    design = ex / "motor_pid.toml"  # at the plant file's nominal values: no identification result here
+    design.write_text("".join(line for line in design.read_text().splitlines(keepends=True)
+                              if not line.startswith("params =")))
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
