@@ -89,11 +89,13 @@ ax[-1].set_xlabel("t [s]"); plt.tight_layout(); plt.show()'''),
 
 `certify` proves, in exact rational arithmetic, that the linearised closed loop is Hurwitz at the
 operating point (and at the 16 corners of the 95 % intervals), and for LQR that its Riccati
-equation has a stabilising solution P > 0."""),
+equation has a stabilising solution P > 0. `verify` re-proves the certificate; because the design
+names a plant file (Python), it is checked against our own design file and result (`design=`,
+`params=`): a certificate alone never makes idkit run code it names."""),
     code('''params = OUT / "dc_motor_result.json"
 for name in ("motor_lqr.toml", "motor_pid.toml"):
     cert = idkit.certify(EX / name, params=params, lmi=False)
-    print(name, cert.verdict.upper(), "- re-verifies:", idkit.verify(cert) == [])
+    print(name, cert.verdict.upper(), "- re-verifies:", idkit.verify(cert, design=EX / name, params=params) == [])
     print("  ", cert.data["findings"][1])
 cert.to_pandas().head()'''),
     md("""
