@@ -7,8 +7,8 @@ modules the notebook ran (recorded by the script from the kernel) have the code 
 outputs were made (AST hash, docstrings and comments excluded).  When this fails, rerun
 ``.venv/bin/python scripts/make_notebooks.py``.
 
-Slow check (``pytest -m slow``): every notebook is executed again and its text outputs are compared
-with the stored ones, numbers rounded to 3 significant digits.
+Execution check (default run, about 50 s for the six): every notebook is executed again and its
+text outputs are compared with the stored ones, numbers rounded to 3 significant digits.
 """
 from __future__ import annotations
 
@@ -120,9 +120,8 @@ def _texts(nb) -> list[str]:
     return out
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_notebook_reexecutes_to_its_stored_outputs(name):
+def test_notebook_reexecutes_to_its_stored_outputs(name):  # ~50 s for all six: CI checks they execute
     pytest.importorskip("nbclient")
     nb = MK.build(name)
     MK.execute(nb)
