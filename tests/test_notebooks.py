@@ -116,8 +116,19 @@ def _texts(nb) -> list[str]:
             for o in c.outputs:
                 t = o.get("text") or o.get("data", {}).get("text/plain", "")
                 if t and "Figure size" not in t and "<IPython" not in t:
-                    out.append(_rounded(t.replace(str(ROOT), "<repo>")))  # the checkout's path is not a result
+                    out.append(_rounded(_REPO_PATH.sub("<repo>/", t.replace(str(ROOT), "<repo>"))))
     return out
+
+
+# an absolute path into a checkout (the one that made the stored outputs, or this one) is not a result
+_REPO_PATH = re.compile(r"/[^\s'\"]*?/(?=(?:data|design|examples|out|notebooks|docs)/)")
+
+
+def test_checkout_paths_are_not_compared():
+    a = "Identified model 'm' from /work/main/data/x.csv rmse 0.1"
+    b = "Identified model 'm' from /tmp/ci/clone/data/x.csv rmse 0.1"
+    assert _REPO_PATH.sub("<repo>/", a) == _REPO_PATH.sub("<repo>/", b)
+    assert _REPO_PATH.sub("<repo>/", "rmse 0.1 m/s") == "rmse 0.1 m/s"
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
