@@ -99,12 +99,9 @@ def identify(model: Any, data: Any, *, options: Mapping[str, Any] | None = None,
                     fit_x0=fit_x0, max_iter=max_iter, allow_unidentifiable=allow_unidentifiable)
     doc = res.to_json()
     doc.setdefault("info", {})["options"] = dict(options or {})
-    from idkit.reporting.units import model_units
+    from idkit.reporting.units import add_parameter_units
 
-    units = model_units(m)
-    for n, entry in doc["parameters"].items():  # a unit beside each parameter, as idkit identify writes it
-        if isinstance(entry, dict) and n in units:
-            entry.setdefault("unit", units[n])
+    add_parameter_units(doc, m)  # as idkit identify writes it
     if out is not None:
         from idkit.jsonio import write_json_atomic
 

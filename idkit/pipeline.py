@@ -44,7 +44,7 @@ from typing import Any, Callable, Literal, Mapping
 from idkit.errors import DataError, DesignError
 from idkit.design import bounded, count, seed
 from idkit.jsonio import check_output_dir, staged_directory, write_json_atomic
-from idkit.reporting.units import metric_units, model_units
+from idkit.reporting.units import add_parameter_units, metric_units
 
 __all__ = ["Identify", "DesignRef", "Simulate", "MonteCarlo", "Report", "Pipeline", "PipelineResult",
            "load_pipeline", "run_pipeline", "intervals_from_result"]
@@ -232,18 +232,16 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: An
     res = identify(model, data, free=list(cfg.free) or None, fixed=dict(cfg.fixed), start=dict(cfg.start),
                    fit_x0=cfg.fit_x0, x0=dict(cfg.x0) or None, fix_x0=tuple(cfg.fix_x0), free_x0=tuple(cfg.free_x0),
                    max_iter=cfg.max_iter, allow_unidentifiable=cfg.allow_unidentifiable)
-    if not res.accepted:  # a rejected fit never feeds certification or simulation (exit 5, nothing written)
-        from idkit.errors import FitRejectedError
+    from idkit.errors import FitRejectedError
 
-        reasons = list(res.verdict.get("reasons", ["no verdict"]))
+    try:  # a rejected fit never feeds certification or simulation (exit 5, nothing written)
+        res.raise_if_rejected()
+    except FitRejectedError as exc:
         raise FitRejectedError(f"{cfg.data}: identification rejected, the pipeline stops before certify: "
-                               + "; ".join(reasons), reasons)
+                               + "; ".join(exc.reasons), exc.reasons) from None
     doc = res.to_json()
     doc.setdefault("info", {})["data"] = cfg.data
-    units = model_units(model)
-    for n, entry in doc["parameters"].items():  # a unit beside each parameter, as idkit identify writes it
-        if isinstance(entry, dict) and n in units:
-            entry.setdefault("unit", units[n])
+    add_parameter_units(doc, model)  # as idkit identify writes it
     bounds = {p.name: (float(p.lower), float(p.upper)) for p in model.parameters}
     doc["bounds"] = {k: list(v) for k, v in bounds.items() if k in res.free}
     return doc

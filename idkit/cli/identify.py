@@ -241,12 +241,9 @@ def identify_main(argv: Sequence[str]) -> int:
                    starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
                    progress=_progress)
     doc = res.to_json()
-    from idkit.reporting.units import model_units
+    from idkit.reporting.units import add_parameter_units
 
-    units = model_units(model)
-    for n, entry in doc["parameters"].items():  # a unit beside each parameter ("-" dimensionless)
-        if isinstance(entry, dict) and n in units:
-            entry.setdefault("unit", units[n])
+    units = add_parameter_units(doc, model)  # a unit beside each parameter ("-" dimensionless)
     doc["fit"].setdefault("units", {n: units[n] for n in doc["fit"]["rmse"] if n in units})
     doc["info"]["options"] = parse_options(a.option)
     doc["info"]["map"] = mapping

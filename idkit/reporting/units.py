@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Mapping
 
-__all__ = ["unit_of", "model_units", "run_units", "metric_units", "parameter_units", "label", "power_unit", "per_second",
+__all__ = ["unit_of", "model_units", "add_parameter_units", "run_units", "metric_units", "parameter_units", "label", "power_unit", "per_second",
            "DIMENSIONLESS"]
 
 #: How a declared dimensionless unit is written in the models.
@@ -208,6 +208,29 @@ def parameter_units(model: Any, names: Iterable[str] | None = None) -> dict[str,
     table = {p.name: p.unit for p in model.parameters}
     return {n: table[n] for n in (names if names is not None else table) if n in table}
 
+
+
+def add_parameter_units(doc: dict[str, Any], model: Any) -> dict[str, str]:
+    """Put a ``unit`` beside each parameter of a ``result.json`` document (in place).
+
+    Parameters
+    ----------
+    doc : dict
+        The document of :meth:`IdentificationResult.to_json`; entries that already
+        carry a unit keep it.
+    model : Model
+        The identified plant, whose declarations give the units.
+
+    Returns
+    -------
+    dict
+        The plant's ``name -> unit`` table (:func:`model_units`), for further fields.
+    """
+    units = model_units(model)
+    for n, entry in doc.get("parameters", {}).items():
+        if isinstance(entry, dict) and n in units:
+            entry.setdefault("unit", units[n])
+    return units
 
 def label(name: str, unit: str | None) -> str:
     """Axis or column label ``name [unit]``; ``[-]`` for dimensionless, the bare name when the unit is unknown."""
