@@ -83,33 +83,25 @@ class Ops:
         """Absolute value."""
         return abs(x)
 
-    def min(self, *xs: Any) -> Any:
-        """Minimum (ball-valued for arb)."""
-        if self.kind == "float":
-            return min(xs)
+    def _fold(self, xs: tuple[Any, ...], dual_op: str, arb_op: str) -> Any:
+        """Fold ``xs`` with a dual-number or arb ball extremum (``dual_op``/``arb_op`` method names)."""
         if any(isinstance(x, Dual) for x in xs):
             out = Dual.lift(xs[0], xs)
             for x in xs[1:]:
-                out = out.minimum(Dual.lift(x, xs))
+                out = getattr(out, dual_op)(Dual.lift(x, xs))
             return out
         out = flint.arb(xs[0])
         for x in xs[1:]:
-            out = out.min(flint.arb(x))
+            out = getattr(out, arb_op)(flint.arb(x))
         return out
+
+    def min(self, *xs: Any) -> Any:
+        """Minimum (ball-valued for arb)."""
+        return min(xs) if self.kind == "float" else self._fold(xs, "minimum", "min")
 
     def max(self, *xs: Any) -> Any:
         """Maximum (ball-valued for arb)."""
-        if self.kind == "float":
-            return max(xs)
-        if any(isinstance(x, Dual) for x in xs):
-            out = Dual.lift(xs[0], xs)
-            for x in xs[1:]:
-                out = out.maximum(Dual.lift(x, xs))
-            return out
-        out = flint.arb(xs[0])
-        for x in xs[1:]:
-            out = out.max(flint.arb(x))
-        return out
+        return max(xs) if self.kind == "float" else self._fold(xs, "maximum", "max")
 
     def const(self, x: float | str | Fraction) -> Any:
         """A constant given as text or rational (exact in arb)."""
