@@ -524,6 +524,20 @@ def _first_difference(a: Any, b: Any, where: str = "") -> str:
     return where.lstrip(".") or "(top level)"
 
 
+def _index_tables(stored: list[Any], field: str, key: str, what: str, source: str | None,
+                  problems: list[str]) -> dict[str, Mapping[str, Any]]:
+    """``key value -> table`` of a certificate's list ``field``; a repeated key is a problem, a
+    non-table entry or a key of the wrong type is malformed (exit 2)."""
+    index: dict[str, Mapping[str, Any]] = {}
+    for i, entry in enumerate(stored):
+        if not isinstance(entry, dict):
+            raise _bad(f"{field}[{i}] is not a table", source)
+        k = _get(entry, key, str, f"{field}[{i}].", source)
+        if k in index:
+            problems.append(f"{what} {k} is listed twice")
+        index[k] = entry
+    return index
+
 def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None
                        ) -> tuple[list[str], list[Any], list[dict[str, Any]]]:
     from idkit.certification.conditions import check_point
@@ -531,14 +545,7 @@ def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None
 
     problems: list[str] = []
     stored = _get(cert, "conditions", list, "", source)
-    by_id: dict[str, Mapping[str, Any]] = {}
-    for i, c in enumerate(stored):
-        if not isinstance(c, dict):
-            raise _bad(f"conditions[{i}] is not a table", source)
-        cid = _get(c, "id", str, f"conditions[{i}].", source)
-        if cid in by_id:
-            problems.append(f"condition {cid} is listed twice")
-        by_id[cid] = c
+    by_id = _index_tables(stored, "conditions", "id", "condition", source, problems)
     want = [c.id for c in problem.conditions]
     missing = [c for c in want if c not in by_id]
     extra = [c for c in by_id if c not in set(want)]
@@ -580,14 +587,7 @@ def _verify_riccati(cert: Mapping[str, Any], problem: Any, source: str | None) -
 
     problems: list[str] = []
     stored = _get(cert, "riccati", list, "", source)
-    by_eq: dict[str, Mapping[str, Any]] = {}
-    for i, e in enumerate(stored):
-        if not isinstance(e, dict):
-            raise _bad(f"riccati[{i}] is not a table", source)
-        eq = _get(e, "equation", str, f"riccati[{i}].", source)
-        if eq in by_eq:
-            problems.append(f"Riccati equation {eq} is listed twice")
-        by_eq[eq] = e
+    by_eq = _index_tables(stored, "riccati", "equation", "Riccati equation", source, problems)
     want = [rp.equation for rp in problem.riccati]
     if sorted(want) != sorted(by_eq):
         problems.append(f"the certificate's Riccati equations {sorted(by_eq)} are not the scenario's {sorted(want)}")
