@@ -167,9 +167,9 @@ class Model:
 
     # -- sizes and names -------------------------------------------------
     def __repr__(self) -> str:
-        names = lambda sigs: ", ".join(s.name for s in sigs)  # noqa: E731
-        return (f"Model({self.name!r}: states [{names(self.states)}], inputs [{names(self.inputs)}], "
-                f"outputs [{names(self.outputs)}], {len(self.parameters)} parameters, {len(self.delays)} delays)")
+        return (f"Model({self.name!r}: states [{', '.join(self.state_names)}], "
+                f"inputs [{', '.join(self.input_names)}], outputs [{', '.join(self.output_names)}], "
+                f"{len(self.parameters)} parameters, {len(self.delays)} delays)")
 
     @property
     def nx(self) -> int:
