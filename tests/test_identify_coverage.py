@@ -47,6 +47,7 @@ def _study(fits):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # 40 seeds: about 2 min on 2 cores
 def test_piezo_coverage_study():
     m = get_model("piezo_boucwen", input="u")
     fits = []
@@ -65,6 +66,7 @@ def test_piezo_coverage_study():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(7200)  # 40 seeds: about 20 min on 2 cores (10^4 samples, 12 fitted variables each)
 def test_ehs_coverage_study():
     m = get_model("ehs_pump", form="physical")
     fits = []

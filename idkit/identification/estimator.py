@@ -57,6 +57,7 @@ from idkit.errors import DataError, SolverError, UnidentifiableError
 from idkit.identification.initial import InitialState, initial_bounds, resolve_initial_state
 from idkit.identification.inputs import HOLDS, choose_hold
 from idkit.identification.lm import STRUCT_TOL as _STRUCT_TOL
+from idkit.identification.lm import colscale as _colscale
 from idkit.identification.lm import covariance as _covariance
 from idkit.identification.lm import levenberg_marquardt as _lm
 from idkit.identification.logs import Log, signal_columns
@@ -604,7 +605,9 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
             its += inf["iterations"]
             cost = inf["cost"] if inf["status"] != "non-finite" else math.inf
             return th, {"cost": float(cost), "status": inf["status"], "iterations": its,
-                        "at_noise_level": (inf["status"] == "converged" and math.isfinite(cost)
+                        # not required to be stationary: a start that fits at the noise level is in the basin
+                        # that matters, and the best start is polished to stationarity below
+                        "at_noise_level": (math.isfinite(cost) and inf["status"] != "non-finite"
                                            and _at_noise_level(prob, inf["r"], sig0))}
         except (np.linalg.LinAlgError, FloatingPointError, RuntimeError) as exc:  # a start that breaks the simulator
             return np.asarray(th0, dtype=float), {"cost": math.inf, "status": f"failed: {exc}", "iterations": 0}
@@ -705,6 +708,26 @@ def _nonfinite_start_message(model: Model, free: Sequence[str], p: np.ndarray, i
             f"values where the model is finite (--start NAME=VALUE), or check the initial states, hold and substeps")
 
 
+def _unconstrained_estimate(J: np.ndarray, r: np.ndarray, theta: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """``theta`` plus the full Gauss-Newton step ``-J^+ r`` over the variables not ``held`` (bounds ignored).
+
+    For a variable on a bound this is where the local quadratic model of the
+    cost has its minimum; ``nan`` entries when the step cannot be computed.
+    """
+    fr = ~held
+    out = np.asarray(theta, dtype=float).copy()
+    if not np.any(fr):
+        return out
+    try:
+        d = _colscale(J[:, fr])
+        step = np.linalg.lstsq(J[:, fr] / d, r, rcond=1e-12)[0] / d
+    except np.linalg.LinAlgError:
+        out[fr] = math.nan
+        return out
+    out[fr] = out[fr] - step
+    return out
+
+
 def _at_noise_level(prob: StackedProblem, r: np.ndarray, sig0: Sequence[np.ndarray]) -> bool:
     """Whether every log's every output passes the lack-of-fit test at the stacked residual ``r``."""
     for q, B, s0 in zip(prob.parts, prob.residual_blocks(r), sig0):
@@ -740,29 +763,45 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)) and np.all(np.isfinite(theta)))
     m, nth = J.shape
     s2 = float(r @ r) / max(m - nth, 1)
-    cov, undetermined = _covariance(J, s2, info["active"])
-    finite = finite and bool(np.all(np.isfinite(np.diag(cov)[~info["active"] & ~undetermined])))
+    # a parameter on a bound keeps its column in the covariance (the others' intervals are not narrowed by
+    # treating it as known); its interval is that of the unconstrained Gauss-Newton estimate, cut to the bounds
+    held = np.asarray(info["active"], dtype=bool).copy()
+    held[:nf] = False
+    cov, undetermined = _covariance(J, s2, held)
+    finite = finite and bool(np.all(np.isfinite(np.diag(cov)[~held & ~undetermined])))
+    beyond = _unconstrained_estimate(J, r, theta, held) if finite and np.any(info["active"][:nf]) else theta
     std = np.full(len(table), np.nan)
     lo = p_hat.copy()
     hi = p_hat.copy()
-    at_bound, undet = [], []
+    at_bound, refused, undet, on_bound = [], [], [], []
+    notes: list[str] = []
     for i, n in enumerate(free):
         k = table.index(n)
         par = table[n]
-        if info["active"][i]:
-            at_bound.append(n)
-            std[k], lo[k], hi[k] = math.nan, math.nan, math.nan
-            continue
         if undetermined[i]:
             undet.append(n)
             std[k], lo[k], hi[k] = math.inf, par.lower, par.upper
             continue
         ss = math.sqrt(max(cov[i, i], 0.0))
         std[k] = p_hat[k] * math.log(10.0) * ss if par.scale == "log" else par.typical * ss
+        centre = beyond[i] if info["active"][i] else theta[i]
         with np.errstate(over="ignore"):
-            lo[k] = max(par.from_scaled(theta[i] - _Z95 * ss), par.lower)
-            hi[k] = min(par.from_scaled(theta[i] + _Z95 * ss), par.upper)
-    det = [i for i, n in enumerate(free) if not info["active"][i] and not undetermined[i]]
+            lo[k] = max(par.from_scaled(centre - _Z95 * ss), par.lower)
+            hi[k] = min(par.from_scaled(centre + _Z95 * ss), par.upper)
+        if info["active"][i]:
+            side = "lower" if theta[i] <= prob.lb[i] + 1e-9 * max(1.0, abs(theta[i])) else "upper"
+            unc = par.from_scaled(centre) if math.isfinite(centre) else math.nan
+            if not lo[k] <= hi[k] or not math.isfinite(unc):
+                # the bound is refuted at the 5 % level: the data want the parameter outside its declared range
+                refused.append(n)
+                at_bound.append(f"{n} (on its {side} bound {p_hat[k]:.6g}; the unconstrained estimate "
+                                f"{unc:.6g} +- {_Z95 * std[k]:.3g} lies outside the bounds)")
+                lo[k] = hi[k] = math.nan
+            else:
+                on_bound.append(n)
+                notes.append(f"{n} is on its {side} bound {p_hat[k]:.6g}: its interval is the 95 % interval of the "
+                             f"unconstrained Gauss-Newton estimate ({unc:.6g}) cut to the bounds")
+    det = [i for i, n in enumerate(free) if free[i] not in refused and not undetermined[i]]
     cov_json = None
     if det:
         dpdth = np.array([p_hat[table.index(free[i])] * math.log(10.0) if table[free[i]].scale == "log"
@@ -773,7 +812,6 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     # initial states with intervals, and the declared bounds at the estimate
     x0_lo, x0_hi = initial_bounds(model, p_hat)
     x0_rows, x0_viol = [], []
-    notes: list[str] = []
     for k, (q, o, x0k, ini) in enumerate(zip(prob.parts, prob.offsets, x0s, inits)):
         states: dict[str, Any] = {}
         j = o
@@ -855,7 +893,8 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
                  "noise_given": sorted(noise), "weights_std": [{n: float(s) for n, s in zip(ms_, sg)}
                                                                for ms_, sg in zip(measured, sig)],
                  "fit_x0": bool(fit_x0), "state_names": model.state_names, "s2": s2,
-                 "allow_unidentifiable": bool(allow_unidentifiable), "at_bound": at_bound,
+                 "allow_unidentifiable": bool(allow_unidentifiable), "at_bound": refused,
+                 "on_bound": on_bound,
                  "undetermined": undet, "compile": prob.parts[0].compile_info,
                  "timing_s": {"setup": float(t_check - t_start), "fit": float(_time.perf_counter() - t_check)}}
     fit = {"rmse": fits[0]["rmse"], "nrmse_percent": fits[0]["nrmse_percent"], "per_log": fits}

@@ -11,6 +11,12 @@ The problem object needs ``eval(theta, with_jac) -> (r, J)``, ``lb``, ``ub``
   covariance metric, i.e. statistically nothing is left to gain; this stops
   the crawl along a poorly determined valley such as the Bouc-Wen
   ``theta(0), x2(0)`` pair), or a scaled step below ``1e-8`` after a decrease.
+* Steps: damped Gauss-Newton steps from one SVD of the column-scaled Jacobian
+  per iteration (never the normal equations, which square its condition
+  number); the damping falls by 10 after a step the linear model predicted
+  well (gain ratio above 0.75), by 3 after a fair one, and rises by 4 after
+  a refused one.  A step that crosses a bound is tried both clipped and
+  re-solved with the crossing variables on their bounds; the lower cost wins.
 * Only finite trial steps are tried and only finite residuals accepted: a
   step whose linear solve, candidate point, residual or Jacobian is not
   finite is rejected (the damping is raised); a Jacobian that is not finite
@@ -44,6 +50,48 @@ def active_set(theta: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray)
     """
     tol = 1e-10 * np.maximum(1.0, np.abs(theta))
     return ((theta <= lb + tol) & (g > 0)) | ((theta >= ub - tol) & (g < 0))
+
+
+def _svd_parts(Js: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(S, V', U'r)`` of ``Js = U S V'`` (``U`` itself is not formed: ``U'r = S^-1 V' Js'r``)."""
+    _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
+    ur = (Vt @ (Js.T @ r)) / np.where(sv > 0, sv, 1.0)
+    return sv, Vt, ur
+
+
+def _damped_step(sv: np.ndarray, Vt: np.ndarray, ur: np.ndarray, lam: float) -> np.ndarray:
+    """``-(Js'Js + lam I)^-1 Js'r = -V S/(S^2 + lam) U'r`` (never forms ``Js'Js``: no squared condition number)."""
+    return -(Vt.T @ (sv / (sv**2 + lam) * ur))
+
+
+def _bounded_step(Jall: np.ndarray, r: np.ndarray, theta: np.ndarray, d: np.ndarray, fr: np.ndarray, lam: float,
+                  lb: np.ndarray, ub: np.ndarray, svd: tuple[np.ndarray, np.ndarray, np.ndarray]
+                  ) -> np.ndarray:
+    """Damped step over the variables ``fr`` that stays inside the bounds.
+
+    ``Jall`` is the Jacobian scaled by the column norms ``d``; ``svd`` the
+    :func:`_svd_parts` of its ``fr`` columns.  A variable the step would
+    carry across a bound is moved onto it and the step of the others is
+    recomputed with that move in the residual (at most once per variable).
+    """
+    free = fr.copy()
+    delta = np.zeros_like(theta)
+    moved = np.zeros_like(fr)
+    parts = svd
+    for _ in range(int(fr.sum()) + 1):
+        idx = np.flatnonzero(free)
+        if idx.size:
+            delta[idx] = _damped_step(*parts, lam) / d[idx]
+        cand = theta + delta
+        out = free & ((cand < lb) | (cand > ub))
+        if not np.any(out):
+            break
+        delta[out] = np.clip(cand, lb, ub)[out] - theta[out]
+        free &= ~out
+        moved |= out
+        r_eff = r + Jall[:, moved] @ (delta[moved] * d[moved])
+        parts = _svd_parts(Jall[:, free], r_eff) if np.any(free) else (np.zeros(0), np.zeros((0, 0)), np.zeros(0))
+    return delta
 
 
 def colscale(J: np.ndarray) -> np.ndarray:
@@ -123,17 +171,18 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
         if dec < 1e-8 or dec * cost < 1e-4 * s2 or (step < 1e-8 and it > 1):
             status = "converged"
             break
-        A = Js.T @ Js
-        gs = Js.T @ r
+        # damped steps from one SVD of the scaled Jacobian (:func:`_svd_parts`; forming Js'Js would square the
+        # condition number, 1e7 -> 1e14 for the EHS with its initial pressures)
+        try:
+            svd = _svd_parts(Js, r)
+        except np.linalg.LinAlgError:
+            status = "stalled"
+            break
         improved = False
         new = None
         for _ in range(30):
             delta = np.zeros_like(theta)
-            try:
-                delta[fr] = -np.linalg.solve(A + lam * np.eye(A.shape[0]), gs) / d[fr]
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
+            delta[fr] = _damped_step(*svd, lam) / d[fr]
             cand = np.clip(theta + delta, prob.lb, prob.ub)
             if not np.all(np.isfinite(cand)):
                 nonfinite += 1
@@ -145,6 +194,20 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
                 lam *= 4
                 continue
             cc = float(rc @ rc)
+            if np.any(cand != theta + delta):
+                # the step crossed a bound: clipping bends it off the damped direction (the fit can then crawl
+                # along the bound), so the step re-solved with the crossing variables on their bounds is tried
+                # too, and the lower cost taken (neither is always better: a bound that moves with the
+                # parameters, Lemma 1 of 000, can favour the clipped one)
+                try:
+                    alt = np.clip(theta + _bounded_step(J / d, r, theta, d, fr, lam, prob.lb, prob.ub, svd), prob.lb,
+                                  prob.ub)
+                    ra, _ = prob.eval(alt, False)
+                    ca_ = float(ra @ ra)
+                    if np.all(np.isfinite(alt)) and np.all(np.isfinite(ra)) and ca_ < cc:
+                        cand, rc, cc = alt, ra, ca_
+                except np.linalg.LinAlgError:
+                    pass
             if cc < cost:
                 rn, Jn = prob.eval(cand, True)
                 if not (np.all(np.isfinite(rn)) and np.all(np.isfinite(Jn))):
@@ -152,8 +215,12 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
                     lam *= 4
                     continue
                 step = float(np.max(np.abs(cand - theta)))
+                # gain ratio: actual over predicted decrease of the (clipped) step; a step the linear model
+                # predicted well lets the damping fall fast (a factor 10), a poor one keeps it
+                lin = r + Js @ ((cand - theta)[fr] * d[fr])
+                rho = (cost - cc) / max(cost - float(lin @ lin), 1e-300)
                 theta = cand
-                lam = max(lam / 3, 1e-12)
+                lam = max(lam / (10.0 if rho > 0.75 else 3.0 if rho > 0.25 else 1.0), 1e-12)
                 improved = True
                 rel = (cost - cc) / max(cost, 1e-300)
                 new = (rn, Jn)

@@ -16,10 +16,12 @@ pickled); results are taken in start order (deterministic: the same log
 gives the same result whatever the timing) and the run stops once
 ``agree`` starts have reached the best cost found so far (same minimum:
 weighted cost within ``1e-6`` relative or ``1e-3`` absolute), or as soon as the
-best start found so far is stationary and fits every output at its noise level
-(its summary says ``at_noise_level``: the lack-of-fit test of :mod:`idkit.identification.verdict`
+best start found so far fits every output at its noise level (its summary
+says ``at_noise_level``: the lack-of-fit test of :mod:`idkit.identification.verdict`
 passes, so no other minimum can fit better than the noise allows; this is what
-keeps a good start as cheap as a single fit).  The result says how many starts
+keeps a good start as cheap as a single fit).  Such a start need not be
+stationary yet (a slow valley can outlast its iteration budget): the caller
+polishes the best start to stationarity, and the verdict checks it there.  The result says how many starts
 were tried and how many reached the best minimum.
 """
 from __future__ import annotations

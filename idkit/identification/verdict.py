@@ -17,8 +17,13 @@
 * **declared constraints** of the model (``expr > 0``, e.g. ``beta > |chi|``)
   at the estimate, and the declared bounds of fitted initial states at the
   estimated parameters;
-* **determined**: no free parameter held at a bound or undetermined (no
-  interval).
+* **determined**: no free parameter undetermined, and none pushed beyond a
+  declared bound by the data.  A parameter that ends on a bound gets the
+  Gauss-Newton interval of the unconstrained estimate (the full step from the
+  bound, all columns kept), cut to the bounds; it is accepted when that cut is
+  not empty (the data do not refute the bound at the 5 % level: a truth just
+  inside a bound lands there about half the time) and named in the notes,
+  and refused when the whole 95 % interval lies beyond the bound.
 
 Warnings (printed, stored in ``verdict.warnings``, exit code unchanged): residuals
 far from white (Ljung-Box ``p < WHITENESS_WARN_P`` on any output), i.e. unmodelled
@@ -97,8 +102,10 @@ def decide(*, status: str, finite: bool, lack: Sequence[tuple[str, Mapping[str, 
         :func:`constraint_margins` output.
     x0_violations : sequence of str
         Fitted initial states outside their declared bounds at the estimate.
-    at_bound, undetermined : sequence of str
-        Free parameters without an interval.
+    at_bound : sequence of str
+        Free parameters on a bound whose unconstrained interval lies outside the bounds (one entry each, with values).
+    undetermined : sequence of str
+        Free parameters the data do not determine.
     """
     reasons = []
     if status != "converged":
@@ -116,7 +123,7 @@ def decide(*, status: str, finite: bool, lack: Sequence[tuple[str, Mapping[str, 
     for s in x0_violations:
         reasons.append(f"initial state {s} outside its declared bounds at the estimate")
     if at_bound:
-        reasons.append(f"parameters held at a bound (no interval): {', '.join(at_bound)}")
+        reasons.append(f"parameters the data push beyond a declared bound (no interval): {'; '.join(at_bound)}")
     if undetermined:
         reasons.append(f"parameters not determined by the data: {', '.join(undetermined)}")
     return {"accepted": not reasons, "reasons": reasons,
