@@ -200,6 +200,9 @@ def identify_main(argv: Sequence[str]) -> int:
                     help="processes for the starts (default: the available cores)")
     ap.add_argument("--noise", action="append", default=[], metavar="OUTPUT=sigma",
                     help="noise level of an output (default: estimated from the log)")
+    ap.add_argument("--substeps", type=int, default=None, metavar="N",
+                    help="RK4 steps per sample interval (default: the fewest whose outputs agree with twice as "
+                         "many; the result warns when doubling them would move an estimate)")
     ap.add_argument("--plots", default=None, metavar="DIR",
                     help="write measured-vs-simulated and residual plots here (default: none)")
     ap.add_argument("--allow-unidentifiable", action="store_true",
@@ -239,7 +242,7 @@ def identify_main(argv: Sequence[str]) -> int:
     res = identify(model, datasets, free=a.free or None, fixed=fixed, start=start, fit_x0=not a.no_fit_x0,
                    x0=x0 or None, fix_x0=a.fix_x0, free_x0=a.free_x0, noise=noise or None, method=a.method,
                    starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
-                   progress=_progress)
+                   substeps=a.substeps, progress=_progress)
     doc = res.to_json()
     from idkit.reporting.units import add_parameter_units
 

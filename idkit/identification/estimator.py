@@ -54,6 +54,7 @@ import casadi as ca
 import numpy as np
 
 from idkit.errors import DataError, SolverError, UnidentifiableError
+from idkit.identification.discretization import SHIFT_WARN_SD, discretization_shift
 from idkit.identification.initial import InitialState, initial_bounds, resolve_initial_state
 from idkit.identification.inputs import HOLDS, choose_hold
 from idkit.identification.lm import STRUCT_TOL as _STRUCT_TOL
@@ -77,6 +78,8 @@ METHODS: tuple[str, ...] = ("lm", "multiple-shooting")
 
 _PRACT_TOL = 1.0
 _Z95 = 1.959963984540054
+#: Most RK4 substeps per sample the integration-error check raises the count to by itself.
+_MAX_AUTO_SUBSTEPS = 32
 
 
 @dataclass(frozen=True)
@@ -478,8 +481,12 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     fix_x0, free_x0 : sequence of str
         States held at their value / fitted even when ``fit_x0`` is false.
     substeps : int, optional
-        RK4 steps per sample (chosen per log by
-        :func:`~idkit.identification.openloop.choose_substeps` when omitted).
+        RK4 steps per sample interval.  When omitted: the fewest whose outputs
+        agree with twice as many (:func:`~idkit.identification.openloop.choose_substeps`),
+        then doubled and refitted while doubling them would move an estimate
+        by more than ``SHIFT_WARN_SD`` of its standard deviations
+        (:mod:`idkit.identification.discretization`; up to 32); given: used
+        as is, with a warning when the check fails.
     allow_unidentifiable : bool
         Fit even when the identifiability check fails.
     max_iter : int
@@ -531,6 +538,8 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     start = dict(start or {})
     free, fixed = resolve_free_fixed(model, free, dict(fixed or {}), start)
     noise = dict(noise or {})
+    if substeps is not None and not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise DataError(f"--substeps {substeps}: must be an integer >= 1")
     for k, v in noise.items():
         if k not in model.output_names:
             raise DataError(f"--noise {k}: model {model.name} has no output {k!r}")
@@ -673,8 +682,35 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         ident = ident_est
     else:
         ident["checked_at"] = "start point"
-    return _result(model, datasets, prob, theta, info, free, ident, measured, sig0, sig, subs, inits, ms, iters,
-                   t_start, t_check, fit_x0, allow_unidentifiable, noise)
+    res = _result(model, datasets, prob, theta, info, free, ident, measured, sig0, sig, subs, inits, ms, iters,
+                  t_start, t_check, fit_x0, allow_unidentifiable, noise)
+    if substeps is not None:
+        return res
+    # substeps were chosen from the outputs' size; if doubling them would move an estimate by more than
+    # SHIFT_WARN_SD of its standard deviations, refit with twice as many (from the estimate, one start)
+    history = []
+    while True:
+        disc = res.info.get("discretization") or {}
+        shift, used = disc.get("max_shift_sd"), max(disc.get("substeps") or [0])
+        if shift is None or shift <= SHIFT_WARN_SD or used >= _MAX_AUTO_SUBSTEPS:
+            break
+        history.append({"substeps": disc["substeps"], "max_shift_sd": shift, "worst": disc["worst"]})
+        if progress is not None:
+            progress(f"identify: integration error moves {disc['worst']} by {shift:.2g} standard deviations: "
+                     f"refitting with {2 * used} RK4 substeps per sample")
+        prev = res
+        res = identify(model, datasets, free=free, fixed=fixed, start={n: prev.value(n) for n in free},
+                       fit_x0=fit_x0, x0=x0, fix_x0=fix_x0, free_x0=free_x0, substeps=2 * used,
+                       allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress,
+                       continuation=False, compile=compile, starts=1, workers=workers, noise=noise or None)
+        for k in ("starts_tried", "starts_reached_best"):
+            res.solver[k] = prev.solver[k]
+        res.solver["iterations"] += prev.solver["iterations"]
+        res.solver["wall_s"] = float(_time.perf_counter() - t_start)
+        res.verdict["multistart"] = prev.verdict.get("multistart")
+    if history and res.info.get("discretization") is not None:
+        res.info["discretization"]["refined_from"] = history
+    return res
 
 
 def _only_kind(ident: dict[str, Any], kind: str) -> dict[str, Any]:
@@ -870,6 +906,12 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
                      at_bound=at_bound, undetermined=undet)
     verdict["multistart"] = {k: ms[k] for k in ("reached_best", "tried", "stopped_early", "runs", "best")}
     verdict["warnings"] = whiteness_warnings(analyses, len(datasets))
+    disc = discretization_shift(model, prob, theta, J, cov, names_theta, held, nf) if finite else None
+    if disc is not None and disc["max_shift_sd"] is not None and disc["max_shift_sd"] > SHIFT_WARN_SD:
+        verdict["warnings"].append(
+            f"integration error: with {disc['checked_with'][0]} RK4 substeps per sample instead of "
+            f"{disc['substeps'][0]} the estimate of {disc['worst']} would move by {disc['max_shift_sd']:.2g} of its "
+            f"standard deviations; refit with --substeps {disc['checked_with'][0]} (or more)")
     verdict["notes"] = notes
     wall = _time.perf_counter() - t_start
     solver = {"status": "converged" if verdict["accepted"] else "rejected", "success": bool(verdict["accepted"]),
@@ -895,7 +937,7 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
                  "fit_x0": bool(fit_x0), "state_names": model.state_names, "s2": s2,
                  "allow_unidentifiable": bool(allow_unidentifiable), "at_bound": refused,
                  "on_bound": on_bound,
-                 "undetermined": undet, "compile": prob.parts[0].compile_info,
+                 "undetermined": undet, "compile": prob.parts[0].compile_info, "discretization": disc,
                  "timing_s": {"setup": float(t_check - t_start), "fit": float(_time.perf_counter() - t_check)}}
     fit = {"rmse": fits[0]["rmse"], "nrmse_percent": fits[0]["nrmse_percent"], "per_log": fits}
     return IdentificationResult(model.name, table.names, p_hat, list(free), std, lo, hi, x0s[0], ident_json,
