@@ -103,3 +103,63 @@ def test_truth_clearly_beyond_its_bound_is_rejected_naming_it():
     res = _bounded_fit(y)
     assert not res.accepted
     assert any("k (on its upper bound" in r for r in res.verdict["reasons"]), res.verdict["reasons"]
+
+
+def _piezo_log(seed: int):
+    """Independent scipy log of 000 eqs. 1-3 (input = applied voltage u), from rest 0.7 s before the log.
+
+    Same generator as /tmp/rev9b/gen_piezo.py: truth 15-30 % off Section IV's values, M = 1, n = 2,
+    25 random sines 0.05-8 Hz (1.2 V rms) after a 0.3 s raised-cosine ramp, DOP853 rtol 1e-10,
+    10 s at 1 kHz, position with 5e-3 white noise.
+    """
+    from scipy.integrate import solve_ivp
+
+    r = np.random.default_rng(1000 + seed)
+    nom = dict(D=0.15, F=1.0, mu1=1.0, mu2=1.0, beta=1.0, chi=0.5)
+    p = {k: v * (1 + r.uniform(0.15, 0.3) * r.choice([-1, 1])) for k, v in nom.items()}
+    if not p["beta"] > abs(p["chi"]):
+        p["chi"] = 0.5 * p["beta"]
+    r = np.random.default_rng(seed)
+    f = r.uniform(0.05, 8.0, 25)
+    a = r.normal(size=25)
+    a *= 1.2 / np.sqrt(np.sum(a**2) / 2)
+    ph = r.uniform(0, 2 * np.pi, 25)
+    t0, tr = 0.7, 0.3
+
+    def uu(t):
+        s = min(max((t + t0) / tr, 0.0), 1.0)
+        e, de = 0.5 - 0.5 * np.cos(np.pi * s), (0.5 * np.pi / tr * np.sin(np.pi * s) if 0 < s < 1 else 0.0)
+        w = 2 * np.pi * f * t + ph
+        return e * np.sum(a * np.sin(w)), de * np.sum(a * np.sin(w)) + e * np.sum(a * 2 * np.pi * f * np.cos(w))
+
+    def rhs(t, s):
+        u, du = uu(t)
+        th = s[2]
+        return [s[1], p["mu1"] * u + p["mu2"] * th - p["D"] * s[1] - p["F"] * s[0],
+                du - p["beta"] * abs(du) * abs(th) * th - p["chi"] * du * th**2]
+
+    tt = np.arange(10001) / 1000.0
+    sol = solve_ivp(rhs, (-t0, 10.0), [0.0, 0.0, 0.0], method="DOP853", rtol=1e-10, atol=1e-12,
+                    t_eval=np.concatenate([[-t0], tt]), max_step=0.01)
+    x = sol.y[0, 1:] + 5e-3 * np.random.default_rng(50000 + seed).normal(size=tt.size)
+    return tt, np.array([uu(t)[0] for t in tt]), x, p, sol.y[:, 1]
+
+
+@pytest.mark.slow
+def test_piezo_true_minimum_when_the_log_starts_moving():
+    """Piezo, position only, M and n fixed, defaults: the true minimum on a log that starts at speed.
+
+    Found (seed 7 of /tmp/rev9b/gen_piezo.py, x2(0) = -0.33 m/s, theta(0) = -0.64 V): all 8 starts
+    end at chi = 65 > beta = 7.9, rejected after 1110 iterations, 155 s. x2(0) starts at the model
+    default 0 in every start although the log's slope gives about -0.4; with --x0 x2=-0.33 one
+    start reaches the truth in 8 iterations (all |z| < 1.3). 24 other seeds: accepted, true minimum.
+    """
+    from idkit.models.piezo_boucwen import build
+
+    tt, u, x, p, _ = _piezo_log(7)
+    m = build(input="u")
+    ds = make_dataset(m, Log("piezo_seed7.csv", tt, {"u": u, "x": x}))
+    res = identify(m, ds, fixed={"M": 1.0, "n": 2.0})
+    z = {n: (res.value(n) - p[n]) / res.std[res.names.index(n)] for n in p}
+    assert res.accepted, res.verdict["reasons"]
+    assert max(abs(v) for v in z.values()) < 5, z
