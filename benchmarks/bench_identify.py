@@ -1,6 +1,7 @@
 """Identification benchmarks (figures measured in one run, printed).
 
     .venv/bin/python benchmarks/bench_identify.py [--skip-scipy] [--skip-ehs] [--skip-shooting]
+        [--ehs-scipy-cap=SECONDS]
 
 The timed fits run with a warm compile cache (one warm-up call each).
 
@@ -17,10 +18,18 @@ The timed fits run with a warm compile cache (one warm-up call each).
    free set (8 of Section 4's 10; C_cpil and b4 fixed, see
    ``idkit.identification.estimator.default_fixed``) from a start 20-35 % off, target <= 10 s;
    and Section 4's 10 with ``allow_unidentifiable`` (does not converge: b4
-   and C_cpil run to their bounds; reported, not a target).
+   and C_cpil run to their bounds; reported, not a target).  Against the
+   same kind of scipy baseline (``_scipy_ehs_baseline``: least_squares on a
+   solve_ivp LSODA simulation of a hand-written right-hand side, the same 8
+   parameters as log10 and the 4 initial states, from the same start); it is
+   slow (about 2 s a simulation, 13 per Jacobian), so it is stopped after
+   ``--ehs-scipy-cap`` seconds (default ``EHS_SCIPY_CAP``) and, when it has not
+   reached idkit's cost by then, the printed ratio is a lower bound.
+   ``--skip-scipy`` skips both baselines.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -142,7 +151,178 @@ EHS_START = {"M": 12.0, "b1": 5.0, "b23": 200.0, "V10": 4.0e-4, "V20": 3.2e-4, "
              "beta_e": 7e8}  # 20-35 % off Section 4's values (the truth of the log)
 
 
-def bench_ehs(skip_shooting: bool) -> None:
+EHS_SIGMA = {"x": 1e-6, "v": 1e-5, "P1": 1e3, "P2": 1e3}  # the log's noise levels (data/README.md)
+EHS_CONST = {"A1": 1.9635e-3, "A2": 1.2566e-3, "K_dr": 5.0, "b4": 532.0, "C_cpil": 2.4e-16}  # Table 2, fixed
+EHS_BOUNDS = {"M": (0.8, 50.0), "b1": (2.0, 100.0), "b23": (10.0, 3000.0), "V10": (3.1e-4, 4.9e-4),
+              "V20": (2.2e-4, 4.2e-4), "C_cli": (5e-11, 1.6e-10), "D1": (1e-7, 5.5e-5),
+              "beta_e": (1.0 / 2e-8, 1.0 / 6.67e-10)}  # Table 3 of 004
+
+
+#: default wall-time cap [s] of the EHS scipy baseline (keeps the EHS bench near 5 min on a loaded 2-core machine)
+EHS_SCIPY_CAP = 200.0
+
+
+class _WallCap(Exception):
+    """Raised from the baseline's residual function when its wall-time budget is spent."""
+
+
+def _scipy_ehs_baseline(t: np.ndarray, u: np.ndarray, y: dict[str, np.ndarray], start: dict[str, float], *,
+                        cap_s: float = EHS_SCIPY_CAP, rtol: float = 1e-6, h_log: float = 1e-2, h_state: float = 1.0,
+                        method: str = "LSODA", verbose: int = 0) -> dict:
+    """EHS baseline: scipy least_squares on a single-shooting solve_ivp simulation, 8 parameters + x0.
+
+    The right-hand side is 004's eqs. (1)-(11) typed again in numpy/math
+    (Assumption 1, delta_p = 0, standard tanh friction, lam1 = 1000 s/m, the
+    Table 2 constants and b4, C_cpil held at Section 4's values, as idkit's
+    default free set).  Unknowns: log10 of M, b1, b23, V10, V20, C_cli, D1,
+    beta_e (bounded by Table 3's ranges) and the 4 initial states in units of
+    their output's noise level (``x0 / sigma``), started at the log's first
+    sample.  Holding x0 at the first sample is not an option: its pressure
+    noise (3 kPa on P2) alone leaves the position 520 sigma off at the
+    truth.  Residuals are (simulated - measured) / sigma per output with the
+    log's documented noise levels; ``x_scale='jac'``, method ``trf``.
+
+    Tuning (measured on this log at the truth, 2-core machine under load):
+
+    * input: linear interpolation of the samples (what ``np.interp`` gives,
+      written as an index look-up because it is called 10^5 times per
+      simulation) and u' the segment slope: the log was simulated with a
+      first-order hold, so this is exact; a cubic spline leaves 0.6 sigma of
+      model error on x and is slower (the spline is evaluated per call).
+    * integrator: ``LSODA`` (it switches between Adams and BDF); at rtol 1e-5
+      with the same simulation error (0.02-0.06 sigma on x, v) LSODA took
+      1.4 s, BDF 5.3 s, Radau 8.4 s, RK45 1.4 s (the plant, a 144 Hz
+      hydraulic mode with 1.5 % damping, is oscillatory more than stiff at
+      these values; LSODA is kept for robustness away from them).
+    * tolerance and Jacobian: the adaptive step control makes the
+      simulation a noisy function of the parameters, so a forward
+      difference is only as good as rtol allows.  Relative error of one
+      finite-difference Jacobian column (d r / d log10 M) against a central
+      difference at rtol 1e-9: 4.4 (rtol 1e-5, step 1e-3), 0.51 (1e-6, 1e-3),
+      0.036 (1e-6, 1e-2), 0.020 (1e-7, 3e-3), 0.013 (1e-8, 1e-3, but
+      4.4 s per simulation).  Default rtol 1e-6 (atol 1e-9 m, 1e-8 m/s,
+      0.1 Pa) with a log10 step 1e-2 (2.3 %), the cheapest with a Jacobian
+      good to a few per cent.  scipy's ``diff_step`` is relative to
+      ``|x|``, which is meaningless for log-parameters (from -9.8 to 8.7) and
+      initial states near zero, so the user passes a forward-difference
+      ``jac`` with absolute steps (``h_log`` on log10 p, ``h_state`` = 1
+      sigma on x0), one simulation per column like '2-point'.
+    * ftol = xtol = gtol = 1e-8 (above the cost's simulation noise).
+
+    The fit is stopped by ``cap_s`` seconds of wall time (an exception from
+    the residual function) or ``max_nfev`` = 200 residual calls; the best
+    point evaluated (lowest cost, a finite-difference point included) is
+    returned.
+
+    Parameters
+    ----------
+    t, u : ndarray (N,)
+        Sample times (uniform) and input voltage of the log.
+    y : dict
+        Measured outputs ``x, v, P1, P2`` of the log.
+    start : dict
+        Start values of the 8 free parameters.
+    cap_s : float
+        Wall-time budget [s].
+    rtol : float
+        ``solve_ivp`` relative tolerance (atol scales with it).
+    h_log, h_state : float
+        Forward-difference steps on log10 p and on x0 / sigma.
+    method : str
+        ``solve_ivp`` method.
+    verbose : int
+        ``least_squares`` verbosity.
+
+    Returns
+    -------
+    dict
+        ``est`` (parameters), ``x0``, ``cost`` (0.5 sum of squared weighted
+        residuals), ``rmse_over_sigma`` per output, ``wall`` [s], ``sims``
+        (simulations), ``status`` (how it stopped).
+    """
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import least_squares
+
+    names = list(EHS_BOUNDS)
+    outs = ["x", "v", "P1", "P2"]
+    sig = np.array([EHS_SIGMA[o] for o in outs])
+    Y = np.vstack([y[o] for o in outs])
+    A1, A2, kdr, b4, ccp = (EHS_CONST[k] for k in ("A1", "A2", "K_dr", "b4", "C_cpil"))
+    dA = A1 - A2
+    dt = float(t[1] - t[0])
+    slope = np.diff(u) / np.diff(t)
+    last = slope.size - 1
+    atol = rtol * np.array([1e-3, 1e-2, 1e5, 1e5])  # 1e-9 m, 1e-8 m/s, 0.1 Pa at rtol 1e-6
+
+    def simulate(p: np.ndarray, x0: np.ndarray):
+        M, b1, b23, V10, V20, ccli, D1, be = p
+
+        def rhs(tt, s):
+            k = min(max(int(tt / dt), 0), last)
+            uu = u[k] + slope[k] * (tt - t[k])
+            x, v, P1, P2 = s
+            qp = kdr * (D1 * uu + ccp * slope[k])                        # (4), (8), (11)
+            leak = ccli * (P1 - P2)                                      # (8)
+            sv = 0.5 * (1.0 + math.tanh(500.0 * v))                      # sm(v), (7), lam1 = 1000
+            return [v, (A1 * P1 - A2 * P2 - b1 * x - b23 * v - b4 * math.tanh(v)) / M,   # (1), (14)-(16)
+                    be / (V10 + A1 * x) * (qp + v * dA * (1.0 - sv) - A1 * v - leak),    # (2), (3), (6)
+                    be / (V20 - A2 * x) * (-qp + v * dA * sv + A2 * v + leak)]           # (2), (3), (6)
+
+        return solve_ivp(rhs, (t[0], t[-1]), x0, method=method, t_eval=t, rtol=rtol, atol=atol)
+
+    n_p = len(names)
+    state = {"best": math.inf, "q": None, "r": None, "sims": 0, "t0": 0.0, "cache": (None, None)}
+
+    def resid(q: np.ndarray) -> np.ndarray:
+        if time.perf_counter() - state["t0"] > cap_s:
+            raise _WallCap
+        state["sims"] += 1
+        sol = simulate(10.0 ** q[:n_p], q[n_p:] * sig)
+        if not sol.success or sol.y.shape[1] != t.size or not np.all(np.isfinite(sol.y)):
+            r = np.full(Y.size, 1e6)
+        else:
+            r = ((sol.y - Y) / sig[:, None]).ravel()
+        c = 0.5 * float(r @ r)
+        if c < state["best"]:
+            state["best"], state["q"], state["r"] = c, q.copy(), r
+        state["cache"] = (q.copy(), r)
+        return r
+
+    steps = np.r_[np.full(n_p, h_log), np.full(4, h_state)]
+
+    def jac(q: np.ndarray) -> np.ndarray:
+        cq, r0 = state["cache"]
+        if cq is None or not np.array_equal(cq, q):
+            r0 = resid(q)
+        J = np.empty((r0.size, q.size))
+        for j in range(q.size):
+            qj = q.copy()
+            # step away from a bound (the perturbed point stays feasible)
+            s = steps[j] if j >= n_p or qj[j] + steps[j] <= hi[j] else -steps[j]
+            qj[j] += s
+            J[:, j] = (resid(qj) - r0) / s
+        state["cache"] = (q.copy(), r0)
+        return J
+
+    lo = np.r_[np.log10([EHS_BOUNDS[n][0] for n in names]), np.full(4, -np.inf)]
+    hi = np.r_[np.log10([EHS_BOUNDS[n][1] for n in names]), np.full(4, np.inf)]
+    q0 = np.r_[np.log10([start[n] for n in names]), Y[:, 0] / sig]
+    status = ""
+    state["t0"] = time.perf_counter()
+    try:
+        sol = least_squares(resid, q0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", ftol=1e-8,
+                            xtol=1e-8, gtol=1e-8, max_nfev=200, verbose=verbose)
+        status = f"stopped by scipy: status {sol.status} ({sol.message}), nfev {sol.nfev}, njev {sol.njev}"
+    except _WallCap:
+        status = f"stopped by the wall-time cap of {cap_s:g} s"
+    wall = time.perf_counter() - state["t0"]
+    qb, rb = state["q"], state["r"].reshape(Y.shape)
+    return {"est": dict(zip(names, 10.0 ** qb[:n_p])), "x0": qb[n_p:] * sig, "cost": state["best"],
+            "rmse_over_sigma": {o: float(np.sqrt(np.mean(rb[i] ** 2))) for i, o in enumerate(outs)},
+            "wall": wall, "sims": state["sims"], "status": status}
+
+
+def bench_ehs(skip_shooting: bool, skip_scipy: bool = False, scipy_cap: float = EHS_SCIPY_CAP) -> None:
     m = get_model("ehs_pump", form="physical")
     log = read_log(DATA / "ehs_random.csv")
     ds = make_dataset(m, log)
@@ -155,6 +335,7 @@ def bench_ehs(skip_shooting: bool) -> None:
           f"on 2 processes ({res.solver['starts_tried']} starts tried, {res.solver['starts_reached_best']} at the "
           f"best): wall {wall:.2f} s (target <= 10 s), {res.solver['iterations']} it, status {res.solver['status']}, "
           f"max |rel. error| {worst:.2e}, truth inside 95 % CI for {inside}/{len(res.free)}", flush=True)
+    defaults, dwall = res, wall
     rest = make_dataset(m, read_log(DATA / "ehs_from_rest.csv"))
     r2, wall2 = _timed(identify, m, rest, workers=2)
     print(f"ehs_pump on ehs_from_rest.csv (independent simulator, from rest at x = 0.01 m, truth 10-25 % off the "
@@ -168,7 +349,37 @@ def bench_ehs(skip_shooting: bool) -> None:
     res, wall = _timed(identify, m, ds, free=ten, start=EHS_START, allow_unidentifiable=True, starts=1)
     print(f"ehs_pump, Section 4's 10 free (--allow-unidentifiable; flagged {res.identifiability['unidentifiable']}): "
           f"wall {wall:.2f} s, {res.solver['iterations']} it, status {res.solver['status']}, reasons "
-          f"{res.solver['reasons']}")
+          f"{res.solver['reasons']}", flush=True)
+    if not skip_scipy:
+        _compare_ehs_scipy(m, ds, defaults, dwall, scipy_cap)
+
+
+def _compare_ehs_scipy(m, ds, res, wall: float, cap: float) -> None:
+    """Run the EHS scipy baseline from ``EHS_START`` and print it against idkit's defaults (``res``, ``wall``)."""
+    sb = _scipy_ehs_baseline(ds.time, ds.inputs[:, 0], ds.outputs, EHS_START, cap_s=cap)
+    n = ds.time.size
+    ik = {o: res.fit["rmse"][o] / s for o, s in EHS_SIGMA.items()}
+    icost = 0.5 * n * sum(v**2 for v in ik.values())
+    fmt = lambda d: ", ".join(f"{k} {v:.4g}" for k, v in d.items())  # noqa: E731
+    serr = {k: v / m.parameters[k].nominal - 1 for k, v in sb["est"].items()}
+    ierr = {k: res.value(k) / m.parameters[k].nominal - 1 for k in sb["est"]}
+    print(f"ehs_pump: scipy least_squares (trf, x_scale jac, forward-difference jac, log10 steps 1e-2) + solve_ivp "
+          f"(LSODA rtol 1e-6, linear-interpolated input), 8 free + 4 initial states from EHS_START: {sb['status']}; "
+          f"wall {sb['wall']:.1f} s, {sb['sims']} simulations", flush=True)
+    print(f"ehs_pump: rmse / noise level per output: scipy {fmt(sb['rmse_over_sigma'])}; idkit {fmt(ik)}")
+    print(f"ehs_pump: cost 0.5 sum((r/sigma)^2): scipy {sb['cost']:.6g}, idkit {icost:.6g} "
+          f"(noise floor about {0.5 * 4 * n:.0f})")
+    print("ehs_pump: relative error vs the log's truth: scipy " + ", ".join(f"{k} {v:+.1e}" for k, v in serr.items())
+          + f" (max {max(abs(v) for v in serr.values()):.2e}); idkit max {max(abs(v) for v in ierr.values()):.2e}")
+    ratio = sb["cost"] / icost
+    if ratio > 1 + 1e-3:
+        verdict = f"scipy reached a worse minimum (cost {ratio:.4g}x idkit's), so the ratio is a lower bound"
+    elif ratio < 1 - 1e-3:
+        verdict = f"scipy reached a LOWER cost than idkit ({ratio:.5f}x): idkit stopped short of the minimum"
+    else:
+        verdict = f"at equal accuracy (cost ratio {ratio:.5f})"
+    print(f"ehs_pump: speed-up vs scipy, idkit defaults (x0 fitted, multi-start on 2 processes) vs scipy (one start): "
+          f"{sb['wall'] / wall:.1f}x; {verdict}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,7 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     bench_piezo("--skip-scipy" in args, "--skip-shooting" in args)
     if "--skip-ehs" not in args:
-        bench_ehs("--skip-shooting" in args)
+        caps = [float(a.split("=", 1)[1]) for a in args if a.startswith("--ehs-scipy-cap=")]
+        bench_ehs("--skip-shooting" in args, "--skip-scipy" in args, caps[-1] if caps else EHS_SCIPY_CAP)
     return 0
 
 
