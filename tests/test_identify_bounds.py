@@ -3,7 +3,8 @@
 References are closed forms: the plant ``x' = -a x + k u``, ``x(0) = 0``,
 ``u = 1`` has ``x(t) = k/a (1 - exp(-a t))``, linear in ``k``, so the
 unconstrained least-squares estimate of ``k`` and its standard deviation are
-ordinary least squares (no idkit code), and the bounded linear steps are
+ordinary least squares (no idkit code); a truth on the bound is refused only
+when that estimate is more than 4 sd beyond it, and the bounded linear steps are
 checked against :func:`scipy.optimize.lsq_linear`.
 """
 from __future__ import annotations
@@ -73,8 +74,8 @@ def test_estimate_on_its_bound_gets_the_cut_interval_of_the_unconstrained_estima
     assert res.value("k") == pytest.approx(K_UB, abs=1e-12)
     assert res.std[i] == pytest.approx(sd, rel=1e-3)
     z = 1.959963984540054
-    assert res.ci_low[i] == pytest.approx(k_hat - z * sd, abs=1e-3 * sd)
-    assert res.ci_high[i] == pytest.approx(K_UB, abs=1e-12)  # cut at the bound
+    assert res.ci_low[i] == pytest.approx(K_UB - z * sd, abs=1e-3 * sd)  # the bound - 1.96 sd ...
+    assert res.ci_high[i] == pytest.approx(K_UB, abs=1e-12)  # ... cut at the bound
     assert res.ci_low[i] <= k_true <= res.ci_high[i]
     assert any("k is on its upper bound" in n for n in res.verdict["notes"])
 
@@ -83,13 +84,22 @@ def test_data_far_beyond_the_bound_are_a_rejection_naming_the_parameter():
     k_true = K_UB * 1.01  # the plant's k is outside the declared range: about 100 sd beyond the bound
     y = k_true * G + _noise(1)
     k_hat, sd = _ols(y)
-    assert k_hat - 1.96 * sd > K_UB
+    assert k_hat - 4.0 * sd > K_UB
     res = _fit(y)
     assert not res.accepted
     msg = "; ".join(res.verdict["reasons"])
     assert "beyond a declared bound" in msg and "k (on its upper bound 1.5" in msg
-    quoted = float(re.search(r"unconstrained estimate ([-0-9.e+]+)", msg).group(1))
-    assert quoted == pytest.approx(k_hat, rel=1e-5)  # the unconstrained estimate is quoted
+    m_ = re.search(r"unconstrained estimate ([-0-9.e+]+) is ([-0-9.e+]+) of its standard deviations", msg)
+    assert float(m_.group(1)) == pytest.approx(k_hat, rel=1e-5)  # the unconstrained estimate is quoted
+    assert float(m_.group(2)) == pytest.approx((k_hat - K_UB) / sd, rel=1e-2)  # and how far beyond, in sd
+
+
+def test_truth_a_few_sd_beyond_the_bound_is_accepted_below_four_and_refused_above():
+    sd0 = SIGMA / math.sqrt(float(G @ G))
+    for k_true, lo_z, hi_z, accepted in ((K_UB, 2.5, 3.5, True), (K_UB + 5.2 * sd0, 4.5, 6.0, False)):
+        seed = _seed_with(lambda kh, sd: lo_z < (kh - K_UB) / sd < hi_z, k_true)
+        res = _fit(k_true * G + _noise(seed))
+        assert res.accepted is accepted, (lo_z, res.verdict["reasons"])
     i = res.names.index("k")
     assert math.isnan(res.ci_low[i]) and math.isnan(res.ci_high[i])
 

@@ -42,6 +42,15 @@ def test_identify_and_predict(tmp_path, capsys):
     assert pd_["rmse"]["x"] < 2 * 5e-3  # noise level of the log (README)
     assert (tmp_path / "pred.png").stat().st_size > 1000
     assert not list(tmp_path.glob(".*"))  # no temp files left
+    assert "rejected fit" not in capsys.readouterr().err
+    # the same values marked as a rejected fit: predict still runs, and says so
+    doc["verdict"] = {"accepted": False, "reasons": ["lack of fit in x of piezo.csv"]}
+    rej = tmp_path / "rejected.json"
+    rej.write_text(json.dumps(doc))
+    rc = main(["predict", "--model", "piezo_boucwen", "--params", str(rej),
+               "--data", str(DATA / "piezo_multisine_v.csv")])
+    err = capsys.readouterr().err
+    assert rc == 0 and "holds a rejected fit (lack of fit in x of piezo.csv)" in err
 
 
 def test_unidentifiable_exit_3_nothing_written(tmp_path, capsys):

@@ -48,7 +48,8 @@ def test_piezo_independent_log_initial_state_and_parameters(piezo_log):
     res = identify(m, ds, fixed={"M": 1.0, "n": 2.0}, starts=1)
     assert res.solver["status"] == "converged" and res.accepted, res.verdict["reasons"]
     st = res.initial_states[0]["states"]
-    assert st["x1"]["source"] == "log:x" and st["theta"]["source"] == "model default"
+    # unmeasured states start from a fit on the log's first samples (not the model default)
+    assert st["x1"]["source"] == "log:x" and st["theta"]["source"].startswith("fit on the first")
     # the log starts 1.3 s into the experiment: x0 is far from the default (zeros)
     assert abs(L["state0"][0]) > 20 * 5e-3
     for i, s in enumerate(("x1", "x2", "theta")):

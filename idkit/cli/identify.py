@@ -454,6 +454,12 @@ def predict_main(argv: Sequence[str]) -> int:
     model = _model(a.model, pre_opts)
     vals, doc = _read_params(a.params, model)
     p = model.parameters.vector(vals)
+    verdict = doc.get("verdict") if isinstance(doc, dict) else None
+    if isinstance(verdict, dict) and verdict.get("accepted") is False:
+        why = verdict.get("reasons")
+        why = "; ".join(str(r) for r in why) if isinstance(why, list) and why else "no reason recorded"
+        print(f"idkit predict: warning: {a.params} holds a rejected fit ({why}): its values are not an estimate "
+              f"idkit vouches for", file=sys.stderr)
     log = read_log(a.data, time_column=a.time_column)
     data = _dataset(a.model, model, log, parse_mapping(a.map), a.hold)
     from idkit.identification.openloop import OpenLoop, choose_substeps

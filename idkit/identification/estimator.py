@@ -78,6 +78,8 @@ METHODS: tuple[str, ...] = ("lm", "multiple-shooting")
 
 _PRACT_TOL = 1.0
 _Z95 = 1.959963984540054
+#: A parameter on a bound is refused when its unconstrained estimate lies more than this many sd beyond it.
+_Z_REFUTE = 4.0
 #: Most RK4 substeps per sample the integration-error check raises the count to by itself.
 _MAX_AUTO_SUBSTEPS = 32
 
@@ -371,6 +373,57 @@ def _unidentifiable_message(model: Model, ident: dict[str, Any], measured: Seque
             + ", or measure another output; --allow-unidentifiable overrides")
 
 
+def _prefit_unmeasured(model: Model, data: Dataset, init: InitialState, p: np.ndarray, substeps: int,
+                       weights: np.ndarray) -> InitialState:
+    """Start values of the fitted, unmeasured initial states from a fit on the log's first samples.
+
+    A state no output measures (the piezo velocity and hysteresis state)
+    would otherwise start at the model default in every start of the
+    multi-start, however far the log's own start is from it (a log that
+    starts at speed).  Here the fitted entries of ``init`` are fitted alone,
+    with the parameters held at their start values ``p``, on the first
+    ``max(50, N/64)`` samples (the first prefix of the horizon continuation),
+    inside the declared initial-state bounds; the unmeasured entries take the
+    result (measured ones keep their first samples).  Not compiled (a short
+    prefix); skipped when there is nothing to do or the fit does not lower
+    the prefix's cost.
+    """
+    unmeasured = np.array([src == "model default" for src in init.source]) & np.asarray(init.free, dtype=bool)
+    if not np.any(unmeasured):
+        return init
+    n = max(50, data.time.size // 64)
+    if data.time.size < 2 * n:
+        return init
+    fixed = dict(zip(model.parameters.names, np.asarray(p, dtype=float)))
+    try:
+        prob = ExperimentProblem(model, data, [], fixed, substeps, init, weights, horizon=n, compile=False)
+        prob.set_x0_bounds(p)
+        th0 = prob.theta0({})
+        r0, _ = prob.eval(th0, False)
+        th, info = _lm(prob, th0, max_iter=30)
+    except (np.linalg.LinAlgError, FloatingPointError, RuntimeError):
+        return init
+    if not (info["status"] != "non-finite" and math.isfinite(info["cost"]) and info["cost"] < float(r0 @ r0)):
+        return init
+    x = prob.x0(th)
+    value = np.where(unmeasured, x, init.value)
+    source = [f"fit on the first {n} samples" if u else src for u, src in zip(unmeasured, init.source)]
+    return InitialState(value, init.free, source)
+
+
+def _check_distinct(datasets: Sequence[Dataset]) -> None:
+    """Refuse one experiment given twice (same samples): its noise would count as independent evidence."""
+    for j, b in enumerate(datasets):
+        for a in datasets[:j]:
+            same = (a.time.shape == b.time.shape and np.array_equal(a.time, b.time)
+                    and np.array_equal(a.inputs, b.inputs) and a.outputs.keys() == b.outputs.keys()
+                    and all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs))
+            if same:
+                what = f"{a.path} is given twice" if a.path == b.path else f"{a.path} and {b.path} hold the same samples"
+                raise DataError(f"--data: {what}: one experiment counted twice would narrow every interval by "
+                                f"sqrt(2); give each experiment once")
+
+
 def _check_names(model: Model, names: Sequence[str], what: str) -> None:
     table = model.parameters
     for n in names:
@@ -533,6 +586,7 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         raise DataError("no data: give at least one log")
     if method not in METHODS:
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    _check_distinct(datasets)
     if method_options and method != "multiple-shooting":
         raise DataError(f"unknown options for method {method}: {', '.join(sorted(method_options))}")
     start = dict(start or {})
@@ -560,6 +614,7 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
             choose_substeps(model, d.time, d.inputs, d.hold, p_start, np.clip(i.value, *initial_bounds(model, p_start)))
             for d, i in zip(datasets, inits)]
     weights = [1.0 / s for s in sig0]
+    inits = [_prefit_unmeasured(model, d, i, p_start, s_, w) for d, i, s_, w in zip(datasets, inits, subs, weights)]
     prob = _stack(model, datasets, free, fixed, subs, inits, weights, [None] * len(datasets), compile)
     prob.set_x0_bounds(p_start)
     theta = prob.theta0(start)
@@ -800,7 +855,8 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     m, nth = J.shape
     s2 = float(r @ r) / max(m - nth, 1)
     # a parameter on a bound keeps its column in the covariance (the others' intervals are not narrowed by
-    # treating it as known); its interval is that of the unconstrained Gauss-Newton estimate, cut to the bounds
+    # treating it as known); its interval is the estimate (the bound) +- 1.96 sd cut to the bounds, and it is
+    # refused only when the unconstrained Gauss-Newton estimate lies more than _Z_REFUTE sd beyond the bound
     held = np.asarray(info["active"], dtype=bool).copy()
     held[:nf] = False
     cov, undetermined = _covariance(J, s2, held)
@@ -820,23 +876,28 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
             continue
         ss = math.sqrt(max(cov[i, i], 0.0))
         std[k] = p_hat[k] * math.log(10.0) * ss if par.scale == "log" else par.typical * ss
-        centre = beyond[i] if info["active"][i] else theta[i]
         with np.errstate(over="ignore"):
-            lo[k] = max(par.from_scaled(centre - _Z95 * ss), par.lower)
-            hi[k] = min(par.from_scaled(centre + _Z95 * ss), par.upper)
+            lo[k] = max(par.from_scaled(theta[i] - _Z95 * ss), par.lower)
+            hi[k] = min(par.from_scaled(theta[i] + _Z95 * ss), par.upper)
         if info["active"][i]:
-            side = "lower" if theta[i] <= prob.lb[i] + 1e-9 * max(1.0, abs(theta[i])) else "upper"
-            unc = par.from_scaled(centre) if math.isfinite(centre) else math.nan
-            if not lo[k] <= hi[k] or not math.isfinite(unc):
-                # the bound is refuted at the 5 % level: the data want the parameter outside its declared range
+            lower = theta[i] <= prob.lb[i] + 1e-9 * max(1.0, abs(theta[i]))
+            side = "lower" if lower else "upper"
+            excess = ((prob.lb[i] - beyond[i]) if lower else (beyond[i] - prob.ub[i])) / ss if ss > 0 else math.inf
+            unc = par.from_scaled(beyond[i]) if math.isfinite(beyond[i]) else math.nan
+            if not (math.isfinite(excess) and excess <= _Z_REFUTE):
+                # the data refute the declared range: the parameter wants to be well outside it
                 refused.append(n)
-                at_bound.append(f"{n} (on its {side} bound {p_hat[k]:.6g}; the unconstrained estimate "
-                                f"{unc:.6g} +- {_Z95 * std[k]:.3g} lies outside the bounds)")
+                far = not (math.isfinite(excess) and excess < 50.0)  # the linearisation says nothing that far out
+                at_bound.append(f"{n} (on its {side} bound {p_hat[k]:.6g}; " + (
+                    "the data push it far beyond, where the linearised model does not reach)" if far else
+                    f"the unconstrained estimate {unc:.6g} is {excess:.3g} of its standard deviations "
+                    f"({std[k]:.3g}) beyond it)"))
                 lo[k] = hi[k] = math.nan
             else:
                 on_bound.append(n)
-                notes.append(f"{n} is on its {side} bound {p_hat[k]:.6g}: its interval is the 95 % interval of the "
-                             f"unconstrained Gauss-Newton estimate ({unc:.6g}) cut to the bounds")
+                notes.append(f"{n} is on its {side} bound {p_hat[k]:.6g} (the unconstrained estimate {unc:.6g} is "
+                             f"{max(excess, 0.0):.2g} sd beyond it): its interval is the bound +- 1.96 sd, cut to "
+                             f"the bounds")
     det = [i for i, n in enumerate(free) if free[i] not in refused and not undetermined[i]]
     cov_json = None
     if det:

@@ -18,12 +18,16 @@
   at the estimate, and the declared bounds of fitted initial states at the
   estimated parameters;
 * **determined**: no free parameter undetermined, and none pushed beyond a
-  declared bound by the data.  A parameter that ends on a bound gets the
-  Gauss-Newton interval of the unconstrained estimate (the full step from the
-  bound, all columns kept), cut to the bounds; it is accepted when that cut is
-  not empty (the data do not refute the bound at the 5 % level: a truth just
-  inside a bound lands there about half the time) and named in the notes,
-  and refused when the whole 95 % interval lies beyond the bound.
+  declared bound by the data.  A parameter that ends on a bound keeps its
+  column in the covariance and gets the interval ``bound +- 1.96 sd`` cut to
+  the bounds (a one-sided interval: it covers a truth within 1.96 sd inside
+  the bound); it is accepted, with a note, unless the unconstrained
+  Gauss-Newton estimate (the full step from the bound) lies more than 4 of
+  its standard deviations beyond the bound: then the data refute the
+  declared range (a wrong model or a wrong range), and the fit is refused.
+  4 sd, not 1.96: a truth exactly on its bound (a friction that is zero, a
+  lower bound of 0) puts the unconstrained estimate beyond it half the time,
+  and 1.96 would refuse 2.5 % of such correct fits per parameter.
 
 Warnings (printed, stored in ``verdict.warnings``, exit code unchanged): residuals
 far from white (Ljung-Box ``p < WHITENESS_WARN_P`` on any output), i.e. unmodelled
@@ -103,7 +107,8 @@ def decide(*, status: str, finite: bool, lack: Sequence[tuple[str, Mapping[str, 
     x0_violations : sequence of str
         Fitted initial states outside their declared bounds at the estimate.
     at_bound : sequence of str
-        Free parameters on a bound whose unconstrained interval lies outside the bounds (one entry each, with values).
+        Free parameters on a bound whose unconstrained estimate lies more than 4 sd beyond it (one entry each,
+        with values).
     undetermined : sequence of str
         Free parameters the data do not determine.
     """
