@@ -198,11 +198,19 @@ def _scipy_ehs_baseline(t: np.ndarray, u: np.ndarray, y: dict[str, np.ndarray], 
       simulation a noisy function of the parameters, so a forward
       difference is only as good as rtol allows.  Relative error of one
       finite-difference Jacobian column (d r / d log10 M) against a central
-      difference at rtol 1e-9: 4.4 (rtol 1e-5, step 1e-3), 0.51 (1e-6, 1e-3),
-      0.036 (1e-6, 1e-2), 0.020 (1e-7, 3e-3), 0.013 (1e-8, 1e-3, but
-      4.4 s per simulation).  Default rtol 1e-6 (atol 1e-9 m, 1e-8 m/s,
-      0.1 Pa) with a log10 step 1e-2 (2.3 %), the cheapest with a Jacobian
-      good to a few per cent.  scipy's ``diff_step`` is relative to
+      difference at rtol 1e-9 (pressure atol 1e-7 rtol): 4.4 (rtol 1e-5,
+      step 1e-3), 0.51 (1e-6, 1e-3), 0.036 (1e-6, 1e-2), 0.020 (1e-7,
+      3e-3), 0.013 (1e-8, 1e-3, but 4.4 s per simulation).  Default rtol
+      1e-6 with a log10 step 1e-2 (2.3 %), the cheapest with a Jacobian good
+      to a few per cent, and atol 1e-9 m, 1e-8 m/s, 1e-3 Pa (1e-3 of the
+      noise on x, v, 1e-6 on the pressures).  Whole fits from ``EHS_START``
+      (one run each, loaded machine): this setting stops on xtol after
+      540 s, 290 simulations, at cost 27482 (noise floor 20002: x 1.49
+      sigma, parameters up to 68 % off): the Jacobian's noise stalls the
+      trust region before the minimum; with pressure atol 0.1 Pa it was at
+      cost 72929 after the 200 s cap; rtol 1e-7 with step 3e-3 was at cost
+      2.0e6 after 480 s (226 simulations, M 3.2x the truth), so a tighter
+      tolerance does not help within any sensible budget.  scipy's ``diff_step`` is relative to
       ``|x|``, which is meaningless for log-parameters (from -9.8 to 8.7) and
       initial states near zero, so the user passes a forward-difference
       ``jac`` with absolute steps (``h_log`` on log10 p, ``h_state`` = 1
@@ -252,7 +260,7 @@ def _scipy_ehs_baseline(t: np.ndarray, u: np.ndarray, y: dict[str, np.ndarray], 
     dt = float(t[1] - t[0])
     slope = np.diff(u) / np.diff(t)
     last = slope.size - 1
-    atol = rtol * np.array([1e-3, 1e-2, 1e5, 1e5])  # 1e-9 m, 1e-8 m/s, 0.1 Pa at rtol 1e-6
+    atol = rtol * np.array([1e-3, 1e-2, 1e3, 1e3])  # 1e-9 m, 1e-8 m/s, 1e-3 Pa at rtol 1e-6
 
     def simulate(p: np.ndarray, x0: np.ndarray):
         M, b1, b23, V10, V20, ccli, D1, be = p
