@@ -206,8 +206,8 @@ def _scipy_ehs_baseline(t: np.ndarray, u: np.ndarray, y: dict[str, np.ndarray], 
       noise on x, v, 1e-6 on the pressures).  Whole fits from ``EHS_START``
       (one run each, loaded machine): this setting stops on xtol after
       540 s, 290 simulations, at cost 27482 (noise floor 20002: x 1.49
-      sigma, parameters up to 68 % off): the Jacobian's noise stalls the
-      trust region before the minimum; with pressure atol 0.1 Pa it was at
+      sigma, parameters up to 68 % off): the trust region shrinks to nothing,
+      most likely on the Jacobian's noise (a local minimum is not excluded); with pressure atol 0.1 Pa it was at
       cost 72929 after the 200 s cap; rtol 1e-7 with step 3e-3 was at cost
       2.0e6 after 480 s (226 simulations, M 3.2x the truth), so a tighter
       tolerance does not help within any sensible budget.  scipy's ``diff_step`` is relative to
