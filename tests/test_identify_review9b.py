@@ -50,19 +50,9 @@ def test_same_log_twice_is_not_two_experiments():
     assert said or ratio < 1.1, f"same log twice: k std {ratio:.3f}x narrower and nothing said"
 
 
-K_UB = 1.5
-G = (1.0 - np.exp(-A * T)) / A  # x = k G for u = 1, x(0) = 0
-
-
-def _bounded_plant():
-    b = ModelBuilder("ramp_to_bound_review9b")
-    x = b.state("x")
-    u = b.input("u")
-    a = b.parameter("a", A, lower=0.1, upper=10.0)
-    k = b.parameter("k", 1.0, lower=0.1, upper=K_UB)
-    b.ode("x", -a * x + k * u)
-    b.output("y", x)
-    return b.build()
+# the same closed-form bounded plant and log as tests/test_identify_bounds.py (k <= 1.5, x = k G)
+from test_identify_bounds import G, K_UB  # noqa: E402
+from test_identify_bounds import _plant as _bounded_plant  # noqa: E402
 
 
 def _bounded_fit(y):
