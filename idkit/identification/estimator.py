@@ -695,7 +695,12 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
                  f"process(es), stopping once {agree} agree")
     ms = run_starts(local, start_list, workers=nw, agree=max(1, min(agree, len(start_list))))
     theta = ms["theta"]
-    theta, info = _lm(prob, theta, max_iter=max_iter, progress=progress, t_start=t_start)
+    # the polish: a best start that fitted at the noise level but ran out of iterations in a slow valley
+    # (the EHS's weakly determined initial-pressure directions) gets three times the budget to become stationary
+    best_run = next((r_ for r_ in ms["runs"] if r_["start"] == ms["best"]), None)
+    crawling = bool(best_run and best_run["status"] == "max_iterations" and best_run["at_noise_level"])
+    theta, info = _lm(prob, theta, max_iter=3 * max_iter if crawling else max_iter, progress=progress,
+                      t_start=t_start)
     iters = sum(r_["iterations"] for r_ in ms["runs"]) + info["iterations"]
     # re-weight each log's outputs by their residual level, then refine (same compiled functions)
     sig = [s.copy() for s in sig0]
@@ -716,7 +721,7 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
             theta, info = _lm(prob, theta, max_iter=max_iter, progress=progress, t_start=t_start)
             iters += info["iterations"]
     # declared initial-state bounds depend on the parameters: re-evaluate them at the estimate
-    for _ in range(4):  # a state on a bound that moves with the parameters: refit until the bound settles
+    for _ in range(12):  # a state on a bound that moves with the parameters: refit until the bound settles
         p_hat = prob.params(theta)
         lb_old, ub_old = prob.lb.copy(), prob.ub.copy()
         prob.set_x0_bounds(p_hat)
