@@ -24,7 +24,12 @@ the whole simulation by CasADi forward AD:
 * verdict (:mod:`idkit.identification.verdict`): ``"converged"`` only when the
   stationarity test, the lack-of-fit test (residuals at each output's noise
   level), the model's declared constraints and the finiteness checks all
-  pass; otherwise ``"rejected"`` with the reasons (the CLI exits with 4).
+  pass; otherwise ``"rejected"`` with the reasons (the CLI exits with 5);
+* fitted initial states that no output measures start from a fit of the
+  initial states alone on the log's first samples (``_prefit_unmeasured``);
+* integration error (:mod:`idkit.identification.discretization`): at the
+  estimate, the shift twice the RK4 substeps would cause, in standard
+  deviations; default substeps are doubled and refitted while it exceeds 0.2.
 
 Identifiability is checked *before* fitting: the SVD of the noise-weighted
 output sensitivities to the scaled free parameters at the start point, after
