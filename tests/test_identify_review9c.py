@@ -86,3 +86,32 @@ def test_same_samples_with_shifted_time_stamps_are_one_experiment():
     dss = [make_dataset(m, lg, hold="zoh") for lg in (one, shifted)]
     with pytest.raises(DataError):
         identify(m, dss, x0={"x": 0.0}, fit_x0=False, substeps=8, starts=1)
+
+
+def test_auto_substeps_refine_the_log_that_needs_it():
+    """With default substeps, a log still coarse when another log is at the cap is refined too.
+
+    Found: logs picked ``[32, 4]`` substeps (a coarsely sampled log and a finely sampled
+    low-noise one, /tmp/rev9c/multi2.json); doubling the second moves ``a`` by 4.3 sd, but the
+    refinement loop stops once the *largest* count reaches 32, and the warning advises
+    ``--substeps 64`` from log 1's count.  The estimate was 126 (true) sd from the truth
+    (a = 200.003 against 200; ``--substeps 64``: 2.3 sd).
+    """
+    m = _plant()
+
+    def log(name, seed, h, n, sigma):
+        r = np.random.default_rng(seed)
+        u = np.repeat(r.uniform(-1.0, 1.0, n // 10 + 1), 10)[:n]
+        e = np.exp(-A * h)
+        x = np.zeros(n)
+        for i in range(n - 1):
+            x[i + 1] = e * x[i] + K * (1.0 - e) * u[i]
+        return make_dataset(m, Log(name, np.arange(n) * h, {"u": u, "y": x + sigma * r.standard_normal(n)}),
+                            hold="zoh")
+
+    dss = [log("coarse.csv", 5, 0.3, 300, 1e-2), log("fine.csv", 6, H, 2000, 1e-6)]
+    fit = identify(m, dss, x0={"x": 0.0}, fit_x0=False, start={"a": A}, starts=1)
+    disc = fit.info["discretization"]
+    assert disc["max_shift_sd"] <= 0.2 or min(disc["substeps"]) >= 32, (
+        f"substeps {disc['substeps']}: doubling them moves {disc['worst']} by {disc['max_shift_sd']:.3g} sd, "
+        f"but the log below the cap was not refined")
