@@ -197,7 +197,10 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
     p = m.parameters.vector(rep.values)
     log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else data
     ds = make_dataset(m, log, dict(map) if map else None, hold)
-    ns = choose_substeps(m, ds.time, ds.inputs, ds.hold, p)
+    from idkit.identification.discretization import fitted_substeps
+
+    # at least the substeps the fit needed (it may have raised them above the output-size rule)
+    ns = max(choose_substeps(m, ds.time, ds.inputs, ds.hold, p), fitted_substeps(rep0.info))
     x0 = fit_initial_state(m, ds, p, substeps=ns) if fit_x0 else m.x0
     ol = OpenLoop(m, ds.time, ds.inputs, ds.hold, ns)
     Y = ol.outputs(p, x0)

@@ -464,7 +464,11 @@ def predict_main(argv: Sequence[str]) -> int:
     data = _dataset(a.model, model, log, parse_mapping(a.map), a.hold)
     from idkit.identification.openloop import OpenLoop, choose_substeps
 
-    ns = choose_substeps(model, data.time, data.inputs, data.hold, p)
+    from idkit.identification.discretization import fitted_substeps
+
+    # at least the substeps the fit needed (it may have raised them above the output-size rule)
+    ns = max(choose_substeps(model, data.time, data.inputs, data.hold, p),
+             fitted_substeps(doc.get("info") if isinstance(doc, dict) else None))
     x0 = model.x0 if a.no_fit_x0 else fit_initial_state(model, data, p, substeps=ns)
     ol = OpenLoop(model, data.time, data.inputs, data.hold, ns)
     Y = ol.outputs(p, x0)

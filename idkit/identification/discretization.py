@@ -26,7 +26,7 @@ from idkit.identification.openloop import OpenLoop
 from idkit.identification.problem import StackedProblem
 from idkit.model import Model
 
-__all__ = ["discretization_shift", "SHIFT_WARN_SD"]
+__all__ = ["discretization_shift", "SHIFT_WARN_SD", "fitted_substeps"]
 
 #: Shift of an estimate (in its standard deviations) above which the integration error is a warning.
 SHIFT_WARN_SD = 0.2
@@ -91,3 +91,17 @@ def discretization_shift(model: Model, prob: StackedProblem, theta: np.ndarray, 
             "checked_with": [2 * int(q.ol.substeps) for q in prob.parts],
             "max_output_change": change, "shift_sd": finite,
             "max_shift_sd": pars[worst] if worst else None, "worst": worst}
+
+
+def fitted_substeps(info: Any) -> int:
+    """Most RK4 substeps per sample the fit of a result used (its ``info`` table; 1 when it says nothing).
+
+    A prediction from a result integrates with at least as many: the fit may
+    have raised them above what the output-size rule picks.
+    """
+    if not isinstance(info, dict):
+        return 1
+    vals = info.get("substeps_per_log") or [info.get("substeps")]
+    nums = [int(v) for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            and 1 <= v <= 1024]
+    return max(nums) if nums else 1

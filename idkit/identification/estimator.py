@@ -416,11 +416,18 @@ def _prefit_unmeasured(model: Model, data: Dataset, init: InitialState, p: np.nd
     return InitialState(value, init.free, source)
 
 
-def _check_distinct(datasets: Sequence[Dataset]) -> None:
-    """Refuse one experiment given twice (same samples): its noise would count as independent evidence."""
+def _check_distinct(datasets: Sequence[Dataset], model: Model) -> None:
+    """Refuse one experiment given twice (same samples): its noise would count as independent evidence.
+
+    For a model that does not read the time ``t``, the same samples with
+    shifted time stamps (absolute against relative time) are the same experiment too.
+    """
+    timed = bool(ca.depends_on(ca.vertcat(ca.vec(model.rhs), ca.vec(model.y)), model.t)) if model.nx else True
     for j, b in enumerate(datasets):
         for a in datasets[:j]:
-            same = (a.time.shape == b.time.shape and np.array_equal(a.time, b.time)
+            same = (a.time.shape == b.time.shape
+                    and (np.array_equal(a.time, b.time)
+                         or (not timed and np.allclose(np.diff(a.time), np.diff(b.time), rtol=1e-9, atol=0.0)))
                     and np.array_equal(a.inputs, b.inputs) and a.outputs.keys() == b.outputs.keys()
                     and all(np.array_equal(a.outputs[k], b.outputs[k]) for k in a.outputs))
             if same:
@@ -538,13 +545,14 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         measures them, else at the model default.
     fix_x0, free_x0 : sequence of str
         States held at their value / fitted even when ``fit_x0`` is false.
-    substeps : int, optional
+    substeps : int or list of int, optional
         RK4 steps per sample interval.  When omitted: the fewest whose outputs
         agree with twice as many (:func:`~idkit.identification.openloop.choose_substeps`),
         then doubled and refitted while doubling them would move an estimate
         by more than ``SHIFT_WARN_SD`` of its standard deviations
-        (:mod:`idkit.identification.discretization`; up to 32); given: used
-        as is, with a warning when the check fails.
+        (:mod:`idkit.identification.discretization`; every log below 32 is
+        doubled); given (one for all logs, or one per log): used as is, with
+        a warning when the check fails.
     allow_unidentifiable : bool
         Fit even when the identifiability check fails.
     max_iter : int
@@ -591,14 +599,18 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         raise DataError("no data: give at least one log")
     if method not in METHODS:
         raise DataError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
-    _check_distinct(datasets)
+    _check_distinct(datasets, model)
     if method_options and method != "multiple-shooting":
         raise DataError(f"unknown options for method {method}: {', '.join(sorted(method_options))}")
     start = dict(start or {})
     free, fixed = resolve_free_fixed(model, free, dict(fixed or {}), start)
     noise = dict(noise or {})
-    if substeps is not None and not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
-        raise DataError(f"--substeps {substeps}: must be an integer >= 1")
+    if substeps is not None:
+        for v in (substeps if isinstance(substeps, (list, tuple)) else [substeps]):
+            if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1):
+                raise DataError(f"--substeps {v}: must be an integer >= 1")
+        if isinstance(substeps, (list, tuple)) and len(substeps) != len(datasets):
+            raise DataError(f"substeps: {len(substeps)} values for {len(datasets)} logs")
     for k, v in noise.items():
         if k not in model.output_names:
             raise DataError(f"--noise {k}: model {model.name} has no output {k!r}")
@@ -615,9 +627,11 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     sig0 = [np.array([noise[n] if n in noise else estimate_noise(d.outputs[n]) for n in ms])
             for d, ms in zip(datasets, measured)]
     p_start = table.vector({**fixed, **start})
-    subs = [substeps if substeps is not None else
+    given = (list(substeps) if isinstance(substeps, (list, tuple)) else [substeps] * len(datasets)
+             if substeps is not None else [None] * len(datasets))
+    subs = [int(g) if g is not None else
             choose_substeps(model, d.time, d.inputs, d.hold, p_start, np.clip(i.value, *initial_bounds(model, p_start)))
-            for d, i in zip(datasets, inits)]
+            for d, i, g in zip(datasets, inits, given)]
     weights = [1.0 / s for s in sig0]
     inits = [_prefit_unmeasured(model, d, i, p_start, s_, w) for d, i, s_, w in zip(datasets, inits, subs, weights)]
     prob = _stack(model, datasets, free, fixed, subs, inits, weights, [None] * len(datasets), compile)
@@ -756,16 +770,17 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     history = []
     while True:
         disc = res.info.get("discretization") or {}
-        shift, used = disc.get("max_shift_sd"), max(disc.get("substeps") or [0])
-        if shift is None or shift <= SHIFT_WARN_SD or used >= _MAX_AUTO_SUBSTEPS:
+        shift, used = disc.get("max_shift_sd"), list(disc.get("substeps") or [])
+        nxt = [min(2 * u_, _MAX_AUTO_SUBSTEPS) for u_ in used]  # every log below the cap is doubled
+        if shift is None or shift <= SHIFT_WARN_SD or nxt == used:
             break
-        history.append({"substeps": disc["substeps"], "max_shift_sd": shift, "worst": disc["worst"]})
+        history.append({"substeps": used, "max_shift_sd": shift, "worst": disc["worst"]})
         if progress is not None:
             progress(f"identify: integration error moves {disc['worst']} by {shift:.2g} standard deviations: "
-                     f"refitting with {2 * used} RK4 substeps per sample")
+                     f"refitting with {', '.join(map(str, nxt))} RK4 substeps per sample")
         prev = res
         res = identify(model, datasets, free=free, fixed=fixed, start={n: prev.value(n) for n in free},
-                       fit_x0=fit_x0, x0=x0, fix_x0=fix_x0, free_x0=free_x0, substeps=2 * used,
+                       fit_x0=fit_x0, x0=x0, fix_x0=fix_x0, free_x0=free_x0, substeps=nxt,
                        allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress,
                        continuation=False, compile=compile, starts=1, workers=workers, noise=noise or None)
         for k in ("starts_tried", "starts_reached_best"):
@@ -980,9 +995,9 @@ def _result(model: Model, datasets: list[Dataset], prob: StackedProblem, theta: 
     disc = discretization_shift(model, prob, theta, J, cov, names_theta, held, nf) if finite else None
     if disc is not None and disc["max_shift_sd"] is not None and disc["max_shift_sd"] > SHIFT_WARN_SD:
         verdict["warnings"].append(
-            f"integration error: with {disc['checked_with'][0]} RK4 substeps per sample instead of "
-            f"{disc['substeps'][0]} the estimate of {disc['worst']} would move by {disc['max_shift_sd']:.2g} of its "
-            f"standard deviations; refit with --substeps {disc['checked_with'][0]} (or more)")
+            f"integration error: with twice the RK4 substeps per sample ({', '.join(map(str, disc['substeps']))} "
+            f"now) the estimate of {disc['worst']} would move by {disc['max_shift_sd']:.2g} of its standard "
+            f"deviations; refit with --substeps {max(disc['checked_with'])} (or more)")
     verdict["notes"] = notes
     wall = _time.perf_counter() - t_start
     solver = {"status": "converged" if verdict["accepted"] else "rejected", "success": bool(verdict["accepted"]),
