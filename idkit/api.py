@@ -188,7 +188,8 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
     """
     from idkit.identification.estimator import fit_initial_state, make_dataset
     from idkit.identification.logs import read_log
-    from idkit.identification.openloop import OpenLoop, choose_substeps
+    from idkit.identification.discretization import prediction_substeps
+    from idkit.identification.openloop import OpenLoop
 
     rep0 = result if isinstance(result, IdentificationReport) else load_result(result)
     opts = options if options is not None else dict(rep0.info.get("options") or {})
@@ -197,10 +198,7 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
     p = m.parameters.vector(rep.values)
     log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else data
     ds = make_dataset(m, log, dict(map) if map else None, hold)
-    from idkit.identification.discretization import fitted_substeps
-
-    # at least the substeps the fit needed (it may have raised them above the output-size rule)
-    ns = max(choose_substeps(m, ds.time, ds.inputs, ds.hold, p), fitted_substeps(rep0.info))
+    ns = prediction_substeps(m, ds, p, rep0.info)
     x0 = fit_initial_state(m, ds, p, substeps=ns) if fit_x0 else m.x0
     ol = OpenLoop(m, ds.time, ds.inputs, ds.hold, ns)
     Y = ol.outputs(p, x0)

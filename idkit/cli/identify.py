@@ -462,13 +462,10 @@ def predict_main(argv: Sequence[str]) -> int:
               f"idkit vouches for", file=sys.stderr)
     log = read_log(a.data, time_column=a.time_column)
     data = _dataset(a.model, model, log, parse_mapping(a.map), a.hold)
-    from idkit.identification.openloop import OpenLoop, choose_substeps
+    from idkit.identification.discretization import prediction_substeps
+    from idkit.identification.openloop import OpenLoop
 
-    from idkit.identification.discretization import fitted_substeps
-
-    # at least the substeps the fit needed (it may have raised them above the output-size rule)
-    ns = max(choose_substeps(model, data.time, data.inputs, data.hold, p),
-             fitted_substeps(doc.get("info") if isinstance(doc, dict) else None))
+    ns = prediction_substeps(model, data, p, doc.get("info") if isinstance(doc, dict) else None)
     x0 = model.x0 if a.no_fit_x0 else fit_initial_state(model, data, p, substeps=ns)
     ol = OpenLoop(model, data.time, data.inputs, data.hold, ns)
     Y = ol.outputs(p, x0)

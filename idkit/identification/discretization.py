@@ -22,11 +22,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from idkit.identification.openloop import OpenLoop
+from idkit.identification.lm import gauss_newton_step
+from idkit.identification.openloop import OpenLoop, choose_substeps
 from idkit.identification.problem import StackedProblem
 from idkit.model import Model
 
-__all__ = ["discretization_shift", "SHIFT_WARN_SD", "fitted_substeps"]
+__all__ = ["discretization_shift", "SHIFT_WARN_SD", "fitted_substeps", "prediction_substeps"]
 
 #: Shift of an estimate (in its standard deviations) above which the integration error is a warning.
 SHIFT_WARN_SD = 0.2
@@ -67,8 +68,7 @@ def discretization_shift(model: Model, prob: StackedProblem, theta: np.ndarray, 
     """
     diffs, change = [], []
     p = prob.params(theta)
-    for q, x0k in zip(prob.parts, prob.x0s(theta)):
-        thk = prob.split(theta)[prob.parts.index(q)]
+    for q, thk, x0k in zip(prob.parts, prob.split(theta), prob.x0s(theta)):
         fine = OpenLoop(model, q.data.time, q.data.inputs, q.data.hold, 2 * q.ol.substeps, horizon=q.ol.n)
         Yf = fine.outputs(p, x0k)[:, q.out_idx]
         Yc = q.simulate(thk)
@@ -79,8 +79,7 @@ def discretization_shift(model: Model, prob: StackedProblem, theta: np.ndarray, 
     fr = ~np.asarray(held, dtype=bool)
     shift = np.full(theta.size, math.nan)
     if np.all(np.isfinite(e)) and np.all(np.isfinite(J[:, fr])) and np.any(fr):
-        d = np.maximum(np.sqrt(np.sum(J[:, fr] ** 2, axis=0)), 1e-300)
-        step = -np.linalg.lstsq(J[:, fr] / d, e, rcond=1e-12)[0] / d
+        step = gauss_newton_step(J[:, fr], e)
         sd = np.sqrt(np.maximum(np.diag(cov)[fr], 0.0))
         with np.errstate(divide="ignore", invalid="ignore"):
             shift[fr] = np.where(np.isfinite(sd) & (sd > 0), np.abs(step) / sd, math.nan)
@@ -105,3 +104,24 @@ def fitted_substeps(info: Any) -> int:
     nums = [int(v) for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
             and 1 <= v <= 1024]
     return max(nums) if nums else 1
+
+
+def prediction_substeps(model: Model, data: Any, p: np.ndarray, info: Any) -> int:
+    """RK4 substeps for simulating a result's parameters ``p`` on ``data`` (``idkit predict``).
+
+    The output-size rule (:func:`~idkit.identification.openloop.choose_substeps`)
+    on this log, but never fewer than the fit used (:func:`fitted_substeps` of
+    the result's ``info``): the fit may have raised them above that rule.
+
+    Parameters
+    ----------
+    model : Model
+        Plant.
+    data : Dataset
+        The log to simulate (``time``, ``inputs``, ``hold``).
+    p : ndarray
+        Full parameter vector.
+    info : dict
+        The result's ``info`` table.
+    """
+    return max(choose_substeps(model, data.time, data.inputs, data.hold, p), fitted_substeps(info))

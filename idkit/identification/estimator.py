@@ -63,8 +63,8 @@ from idkit.identification.discretization import SHIFT_WARN_SD, discretization_sh
 from idkit.identification.initial import InitialState, initial_bounds, resolve_initial_state
 from idkit.identification.inputs import HOLDS, choose_hold
 from idkit.identification.lm import STRUCT_TOL as _STRUCT_TOL
-from idkit.identification.lm import colscale as _colscale
 from idkit.identification.lm import covariance as _covariance
+from idkit.identification.lm import gauss_newton_step
 from idkit.identification.lm import levenberg_marquardt as _lm
 from idkit.identification.logs import Log, signal_columns
 from idkit.identification.multistart import default_workers, run_starts, sobol_starts
@@ -835,12 +835,9 @@ def _unconstrained_estimate(J: np.ndarray, r: np.ndarray, theta: np.ndarray, hel
     if not np.any(fr):
         return out
     try:
-        d = _colscale(J[:, fr])
-        step = np.linalg.lstsq(J[:, fr] / d, r, rcond=1e-12)[0] / d
+        out[fr] = out[fr] + gauss_newton_step(J[:, fr], r)
     except np.linalg.LinAlgError:
         out[fr] = math.nan
-        return out
-    out[fr] = out[fr] - step
     return out
 
 

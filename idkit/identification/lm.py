@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["levenberg_marquardt", "covariance", "active_set", "colscale", "STRUCT_TOL"]
+__all__ = ["levenberg_marquardt", "covariance", "active_set", "colscale", "gauss_newton_step", "STRUCT_TOL"]
 
 #: Relative singular value below which a direction is not determined by the data.
 STRUCT_TOL = 1e-7
@@ -50,6 +50,15 @@ def active_set(theta: np.ndarray, g: np.ndarray, lb: np.ndarray, ub: np.ndarray)
     """
     tol = 1e-10 * np.maximum(1.0, np.abs(theta))
     return ((theta <= lb + tol) & (g > 0)) | ((theta >= ub - tol) & (g < 0))
+
+
+def gauss_newton_step(J: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Undamped Gauss-Newton step ``-J^+ v`` (least squares on the column-scaled ``J``, ``rcond=1e-12``).
+
+    Raises ``numpy.linalg.LinAlgError`` when the least-squares solve fails.
+    """
+    d = colscale(J)
+    return -np.linalg.lstsq(J / d, v, rcond=1e-12)[0] / d
 
 
 def _svd_parts(Js: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
