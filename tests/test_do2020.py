@@ -60,18 +60,22 @@ def test_riccati_M_hand_values():
     assert riccati_M_control1(0.65, 0.65, 0.1)[0, 0] == 0.0
 
 
-def test_table1_riccati_has_no_solution_and_scipy_returns_a_non_solution():
+def test_table1_riccati_has_no_solution_and_a_non_solution_is_refused():
     prob = riccati_problem_control1(0.65, 0.65, 0.1, -2 * np.eye(2), (0.0001, 1.0))
     P, sol, verdict = sc1.solve_checked(prob)
     assert P is None and not sol.exists
     ev = np.asarray(sol.hamiltonian_eigenvalues)
     assert np.min(np.abs(ev.real)) < 1e-9  # an imaginary-axis pair: no stabilising solution
-    # scipy's CARE (A'X + XA - X B r^-1 B' X + Q = 0 with r = -1/M22) answers without error
-    c = prob.M[1, 1]
-    X = sl.solve_continuous_are(A_CHAIN, B_CHAIN, prob.Q, np.array([[-1.0 / c]]))
-    res = A_CHAIN.T @ X + X @ A_CHAIN + X @ prob.M @ X + prob.Q
-    assert np.linalg.norm(res) > 1.0 and np.min(np.linalg.eigvalsh(X)) < 0
+    # a plausible candidate (the admissible problem's stabilising P, Q = +2 I) is not a solution of (20):
+    # idkit's own residual sees exactly -4 I (older scipy returned such a P for Table 1 without error;
+    # scipy 1.17 raises; the test relies on neither)
+    admissible = riccati_problem_control1(0.65, 0.65, 0.1, 2 * np.eye(2), (0.0001, 1.0))
+    P_adm, _, _ = sc1.solve_checked(admissible)
+    assert P_adm is not None
+    res = A_CHAIN.T @ P_adm + P_adm @ A_CHAIN + P_adm @ prob.M @ P_adm + prob.Q
+    np.testing.assert_allclose(res, -4 * np.eye(2), atol=1e-9)
     # the independent argument: M22 P12^2 + Q11 = 0 has no real P12 when M22 < 0 < -Q11
+    c = prob.M[1, 1]
     assert c < 0 < -prob.Q[0, 0]
 
 

@@ -1,4 +1,4 @@
-"""Riccati solver against closed forms, a no-solution case and scipy's silent non-solution."""
+"""Riccati solver against closed forms, a no-solution case and a plausible non-solution our checks catch."""
 from __future__ import annotations
 
 import numpy as np
@@ -54,13 +54,26 @@ def test_no_real_solution_imaginary_axis():
     np.testing.assert_allclose(np.sort(np.abs(s.hamiltonian_eigenvalues.imag)), [np.sqrt(0.75)] * 2, rtol=1e-12)
 
 
-def test_scipy_returns_a_non_solution_that_our_checks_catch():
+def test_a_plausible_non_solution_is_caught_by_our_checks():
+    # A candidate P that a solver could plausibly hand back for Table 1: the stabilising LQR solution of
+    # the neighbouring admissible problem (Q = +2 I), in closed form for the double integrator
+    # A'P + PA + c P e2 e2' P + 2 I = 0 with c < 0: p12 = sqrt(-2/c), p22 = sqrt(-2 (2 p12) / c),
+    # p11 = -c p12 p22.  (Older scipy releases returned such an indefinite non-solution for Table 1 without
+    # error; scipy 1.17 raises instead.  Neither behaviour is relied on here.)
     prob = _table1_like()
-    c = prob.M[1, 1]
-    P_scipy = sla.solve_continuous_are(A2, B2, prob.Q, np.array([[-1.0 / c]]))  # no error raised
-    res = np.linalg.norm(riccati_residual(prob.A, prob.M, prob.Q, P_scipy))
-    assert 20 < res < 35  # about 27: not a solution
-    assert np.linalg.eigvalsh(P_scipy).min() < 0  # and indefinite
+    c = float(prob.M[1, 1])
+    assert c < 0
+    p12 = np.sqrt(-2.0 / c)
+    p22 = np.sqrt(-4.0 * p12 / c)
+    P = np.array([[-c * p12 * p22, p12], [p12, p22]])
+    # it solves the admissible equation (our residual helper against the closed form) ...
+    assert np.linalg.norm(riccati_residual(prob.A, prob.M, 2 * np.eye(2), P)) < 1e-10
+    # ... and not Table 1's: the residual there is exactly -4 I, which our checks must see
+    np.testing.assert_allclose(riccati_residual(prob.A, prob.M, prob.Q, P), -4 * np.eye(2), atol=1e-10)
+    from idkit.certification.exact import riccati_certificate
+
+    cert = riccati_certificate(prob.A, prob.M, prob.Q, P)
+    assert cert["shifted_inequality"]["Q_minus_rI_positive_definite"] is False
     s = solve_riccati(prob)
     assert not s.exists and s.P is None
     assert "imaginary axis" in s.reason
