@@ -16,10 +16,12 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import subprocess
 import threading
 from typing import Any, Iterator
 
-__all__ = ["Deferred", "deferred_interrupts", "stop_processes"]
+__all__ = ["Deferred", "deferred_interrupts", "stop_processes", "run_child_group", "kill_child_groups",
+           "die_on_sigterm"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -89,3 +91,55 @@ def stop_processes(procs: list[Any], timeout: float = 3.0) -> None:
                 p.join(timeout)
         except (OSError, ValueError, AssertionError):
             pass
+
+
+# process groups of the children started by run_child_group and still running (compilers: cc -> cc1, as, ld)
+_LIVE_GROUPS: set[int] = set()
+
+
+def kill_child_groups() -> None:
+    """SIGKILL every process group started by :func:`run_child_group` that is still running."""
+    for pgid in list(_LIVE_GROUPS):
+        with contextlib.suppress(OSError):
+            os.killpg(pgid, signal.SIGKILL)
+        _LIVE_GROUPS.discard(pgid)
+
+
+def run_child_group(argv: list[str], *, cwd: str | os.PathLike[str], env: dict[str, str]
+                    ) -> subprocess.CompletedProcess[str]:
+    """Run ``argv`` in a process group of its own and end the whole group with the caller.
+
+    A compiler driver (``cc``) starts ``cc1``, ``as`` and ``ld`` as its own children: killing only the
+    driver, as :func:`subprocess.run` does on an exception, leaves them running after idkit has exited.
+    Here any exception while waiting (Ctrl-C, SIGTERM turned into
+    :class:`~idkit.errors.Terminated`) kills the group first; a forked worker that dies on SIGTERM
+    does the same through :func:`die_on_sigterm`.
+
+    Returns
+    -------
+    subprocess.CompletedProcess
+        With text ``stdout`` and ``stderr``.
+    """
+    proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+    _LIVE_GROUPS.add(proc.pid)  # start_new_session: the child's pid is its group's id
+    try:
+        out, err = proc.communicate()
+    except BaseException:
+        kill_child_groups()
+        with contextlib.suppress(Exception):
+            proc.wait(timeout=5)
+        raise
+    finally:
+        _LIVE_GROUPS.discard(proc.pid)
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
+def _exit_on_sigterm(signum: int, frame: Any) -> None:
+    kill_child_groups()
+    os._exit(128 + signum)
+
+
+def die_on_sigterm() -> None:
+    """In a forked worker: on SIGTERM end the child groups of :func:`run_child_group`, then exit at once."""
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)

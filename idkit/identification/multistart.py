@@ -34,7 +34,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from idkit.interrupts import deferred_interrupts, stop_processes
+from idkit.interrupts import deferred_interrupts, die_on_sigterm, stop_processes
 
 __all__ = ["sobol_starts", "run_starts", "same_minimum", "default_workers"]
 
@@ -98,7 +98,7 @@ def sobol_starts(theta0: np.ndarray, lb: np.ndarray, ub: np.ndarray, count: int,
 
 def _worker_init() -> None:
     """Forked workers die on SIGTERM (the CLI's parent turns SIGTERM into an exception; a worker must not)."""
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    die_on_sigterm()  # ends a compiler it started (its own process group) before exiting
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent stops the workers
 
 

@@ -21,7 +21,6 @@ import hashlib
 import os
 import shutil
 import stat
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,6 +29,8 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
+
+from idkit.interrupts import run_child_group
 
 __all__ = ["compiler_available", "cache_dir", "compiled", "ParallelMap", "parallel_map", "cached_library_from_sources",
            "discard_cached"]
@@ -247,8 +248,8 @@ def _cached_library(fn: ca.Function, tag: str, flags: tuple[str, ...], *, header
         if _blocked(lib):
             return None, False
         out = Path(tmp, "lib.so")
-        proc = subprocess.run([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"], cwd=tmp,
-                              capture_output=True, text=True, env=_compiler_env(tmp))
+        proc = run_child_group([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"], cwd=tmp,
+                               env=_compiler_env(tmp))
         if proc.returncode != 0:
             return None, False
         if not _store_or_none(out, lib):
@@ -433,8 +434,8 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
         sources = write_sources(Path(tmp))
         out = Path(tmp, "lib.so")
         for extra in ((optional_flags, ()) if optional_flags else ((),)):
-            proc = subprocess.run([cc, *flags, *extra, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"],
-                                  cwd=tmp, capture_output=True, text=True, env=_compiler_env(tmp))
+            proc = run_child_group([cc, *flags, *extra, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"],
+                                   cwd=tmp, env=_compiler_env(tmp))
             if proc.returncode == 0:
                 break
         else:
