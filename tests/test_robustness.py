@@ -379,17 +379,22 @@ def test_design_ranges_at_their_boundaries():
 
 
 # ---------------------------------------------------------------- SIGTERM during the multi-start pool
-@pytest.mark.parametrize("delay", [0.0, 0.7, 2.0])
-def test_sigterm_during_multistart_pool_exits_143_and_leaves_no_process(delay):
+@pytest.mark.parametrize("delay,cache", [(0.0, "cold"), (0.7, "cold"), (2.0, "cold"), (0.7, "as found")])
+def test_sigterm_during_multistart_pool_exits_143_and_leaves_no_process(delay, cache, tmp_path_factory):
     """SIGTERM at a few offsets after the multi-start's workers appear: exit 143 within 10 s, no process left.
 
     The pool's wait is polled with a timeout and the signal is deferred, so it is never raised inside the
-    pool's Condition.wait (which once left the parent and both workers asleep for good, issue 12).
+    pool's Condition.wait (which once left the parent and both workers asleep for good, issue 12).  With a cold
+    compile cache the workers are compiling when the signal comes: the compiler (cc and its cc1, as, ld)
+    must end with idkit too; with the cache as the environment has it (usually warm) they are fitting.
     """
     psutil = pytest.importorskip("psutil")
+    env = dict(os.environ)
+    if cache == "cold":
+        env["IDKIT_CACHE"] = str(tmp_path_factory.mktemp("cold_cache"))
     cmd = [str(ROOT / ".venv/bin/idkit"), "identify", "--model", "ehs_pump", "--data",
            str(ROOT / "data/ehs_random.csv"), "--starts", "6", "--workers", "2"]
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     proc = psutil.Process(p.pid)
     kids: list = []
     t0 = time.time()
@@ -663,7 +668,7 @@ def test_predict_checks_the_result_fields(tmp_path, capsys, edit, column, words)
     assert idkit_main(["predict", "--model", plant, "--params", str(res), "--data",
                        str(ROOT / "data" / "dc_motor_val.csv")]) == 2
     err = [ln for ln in capsys.readouterr().err.strip().splitlines() if not ln.startswith("idkit: loading")]
-    assert len(err) == 1 and f"column '{column}'" in err[0] and words in err[0], err
+    assert len(err) == 1 and f"key '{column}'" in err[0] and words in err[0], err  # a JSON key, not a column
 
 
 @pytest.mark.parametrize("key, value", [("gains.k1", -3), ("gains.k2", 0), ("gains.gamma", -1),
