@@ -8,11 +8,13 @@ outputs were made (AST hash, docstrings and comments excluded).  When this fails
 ``.venv/bin/python scripts/make_notebooks.py``.
 
 Execution check (default run, about 50 s for the six): every notebook is executed again and its
-text outputs are compared with the stored ones, numbers rounded to 3 significant digits.
+text outputs are compared with the stored ones: words exactly, numbers to 0.5 % (two numbers both below
+1e-12 in magnitude, round-off such as a residual of 3e-15, count as equal).
 """
 from __future__ import annotations
 
 import importlib.util
+import math
 import re
 from pathlib import Path
 
@@ -100,13 +102,46 @@ def test_source_hash_ignores_docstrings_and_comments(tmp_path):
 
 
 _NUM = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+# numbers below this in magnitude are round-off (residuals of 1e-15 and the like): equal to each other
+_ROUNDOFF = 1e-12
 
 
 def _rounded(text: str) -> str:
-    def r(m: re.Match) -> str:
-        v = float(m.group(0))
-        return f"{v:.3g}"
-    return _NUM.sub(r, re.sub(r"\s+", " ", text)).strip()
+    """Whitespace folded; every number replaced by a placeholder (the numbers are compared by _numbers)."""
+    return _NUM.sub("#", re.sub(r"\s+", " ", text)).strip()
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(m) for m in _NUM.findall(text)]
+
+
+def _same_number(a: float, b: float) -> bool:
+    if abs(a) < _ROUNDOFF and abs(b) < _ROUNDOFF:
+        return True
+    return math.isclose(a, b, rel_tol=5e-3, abs_tol=0.0)
+
+
+def _same_outputs(new: list[str], old: list[str]) -> list[str]:
+    """Differences between two notebooks' output texts: words exactly, numbers to 0.5 % (round-off equal)."""
+    if len(new) != len(old):
+        return [f"{len(new)} outputs against {len(old)} stored"]
+    problems = []
+    for k, (a, b) in enumerate(zip(new, old)):
+        if _rounded(a) != _rounded(b):
+            problems.append(f"output {k}: text differs:\n{a[:300]}\n--- stored ---\n{b[:300]}")
+            continue
+        bad = [(x, y) for x, y in zip(_numbers(a), _numbers(b)) if not _same_number(x, y)]
+        if bad:
+            problems.append(f"output {k}: numbers differ (new, stored): {bad[:5]}")
+    return problems
+
+
+def test_output_comparison_tolerates_round_off_only():
+    assert not _same_outputs(["residual 2.88e-15, P > 0"], ["residual 3.95e-15, P > 0"])
+    assert not _same_outputs(["rmse 0.14431 m"], ["rmse 0.1443 m"])
+    assert _same_outputs(["rmse 0.1443 m"], ["rmse 0.0269 m"])
+    assert _same_outputs(["residual 2.9e-9"], ["residual 3.9e-9"])
+    assert _same_outputs(["certified"], ["refuted"])
 
 
 def _texts(nb) -> list[str]:
@@ -116,7 +151,7 @@ def _texts(nb) -> list[str]:
             for o in c.outputs:
                 t = o.get("text") or o.get("data", {}).get("text/plain", "")
                 if t and "Figure size" not in t and "<IPython" not in t:
-                    out.append(_rounded(_REPO_PATH.sub("<repo>/", t.replace(str(ROOT), "<repo>"))))
+                    out.append(_REPO_PATH.sub("<repo>/", t.replace(str(ROOT), "<repo>")))
     return out
 
 
@@ -136,4 +171,5 @@ def test_notebook_reexecutes_to_its_stored_outputs(name):  # ~50 s for all six: 
     pytest.importorskip("nbclient")
     nb = MK.build(name)
     MK.execute(nb)
-    assert _texts(nb) == _texts(_stored(name))
+    problems = _same_outputs(_texts(nb), _texts(_stored(name)))
+    assert not problems, "\n".join(problems)
