@@ -97,6 +97,10 @@ class Run:
     constraints: tuple[Constraint, ...] = ()
     record_every: int = 1
 
+    def __repr__(self) -> str:  # short: no CasADi expressions (notebooks, error messages)
+        return (f"Run({self.label!r}: {self.plant.name} with {self.controller.name}, {self.t_final:g} s at "
+                f"dt {self.dt:g} s, errors [{', '.join(self.errors)}])")
+
 
 SCENARIOS: dict[str, str] = {
     "sun2018_blf": "idkit.scenarios.sun2018",
@@ -203,7 +207,8 @@ def design_from_data(data: dict[str, Any], file: str | None = None) -> tuple[Mod
     """Validate parsed design data: ``(scenario module, design)``.
 
     Relative paths are resolved (:func:`resolve_design_paths`); the
-    ``scenario`` key is dropped when the schema has no such field.
+    ``scenario`` key is dropped when the schema has no such field, and so is the
+    ``[tune]`` table of ``idkit tune`` (:mod:`idkit.tuning.spec`).
 
     Parameters
     ----------
@@ -226,6 +231,8 @@ def design_from_data(data: dict[str, Any], file: str | None = None) -> tuple[Mod
     data = resolve_design_paths(data, file)
     mod = load_scenario(data["scenario"], file=file)
     fields = {f.name for f in dataclasses.fields(mod.Design)}
+    if "tune" not in fields:  # the [tune] table is read by idkit tune (idkit/tuning/spec.py), not by the scenario
+        data = {k: v for k, v in data.items() if k != "tune"}
     body = data if "scenario" in fields else {k: v for k, v in data.items() if k != "scenario"}
     if "design_file" in fields and file:  # a scenario that names its design file in later messages
         body = dict(body, design_file=str(Path(file).resolve()))
