@@ -123,6 +123,8 @@ class Prediction:
         Fit per output.
     x0 : ndarray
         Initial state used.
+    units : dict
+        ``{output: unit}`` as the model declares them (axis labels of :meth:`plot`).
     """
 
     time: np.ndarray
@@ -131,6 +133,20 @@ class Prediction:
     rmse: dict[str, float]
     nrmse_percent: dict[str, float]
     x0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    units: dict[str, str] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        return short_repr("Prediction", [f"{len(self.time)} samples over {t_end:g} s"] +
+                          [f"{n} NRMSE {v:.3g} %" for n, v in self.nrmse_percent.items()])
+
+    def _repr_html_(self) -> str:
+        """The summary and the first rows of measured and predicted outputs, for Jupyter."""
+        from idkit.reporting.display import result_html
+
+        return result_html("Prediction", self.summary(), self.to_pandas(), "figure: .plot(), .plot_residuals()")
 
     def summary(self) -> str:
         """One line per output: RMSE and NRMSE."""
@@ -146,20 +162,36 @@ class Prediction:
             cols[f"{n}_predicted"] = self.predicted[n]
         return pd.DataFrame(cols, index=pd.Index(self.time, name="t"))
 
-    def plot(self) -> Any:
-        """Measured against predicted, one axis per output; returns the matplotlib Figure."""
-        from matplotlib.figure import Figure
+    def plot(self, noise_std: Mapping[str, float] | None = None, errors: bool = True, title: str = "") -> Any:
+        """Measured against predicted per output, with units, each error on an axis of its own; returns the Figure.
 
-        fig = Figure(figsize=(7, 2.2 * max(1, len(self.measured))))
-        for i, n in enumerate(self.measured):
-            ax = fig.add_subplot(len(self.measured), 1, i + 1)
-            ax.plot(self.time, self.measured[n], lw=0.8, label="measured")
-            ax.plot(self.time, self.predicted[n], lw=0.8, label=f"predicted (NRMSE {self.nrmse_percent[n]:.3g} %)")
-            ax.set_ylabel(n)
-            ax.legend(fontsize=8)
-        fig.axes[-1].set_xlabel("t [s]")
-        fig.tight_layout()
-        return fig
+        Parameters
+        ----------
+        noise_std : mapping, optional
+            Noise standard deviation per output (e.g. ``result.info["noise_std"]``), named in the legend.
+        errors : bool
+            Draw the error (measured - predicted) below each output.
+        title : str
+            Figure title.
+        """
+        from idkit.reporting.study_plots import plot_fit
+
+        return plot_fit(self.time, self.measured, self.predicted, units=self.units, noise_std=noise_std,
+                        nrmse=self.nrmse_percent, errors=errors,
+                        title=title or "Prediction: measured outputs and the model simulated with the estimates")
+
+    def plot_residuals(self, analysis: Mapping[str, Any] | None = None) -> Any:
+        """The errors over time and their autocorrelation with the 99 % band of white noise; returns the Figure.
+
+        Parameters
+        ----------
+        analysis : mapping, optional
+            ``{output: analysis}`` of ``result.json`` (``residuals.datasets[i].outputs``) to draw its
+            whiteness test; without it the autocorrelation is computed from these errors.
+        """
+        from idkit.reporting.study_plots import plot_residuals
+
+        return plot_residuals(self.time, self.measured, self.predicted, units=self.units, analysis=analysis)
 
 
 def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | None = None,
@@ -210,7 +242,11 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
             rmse[n] = float(np.sqrt(np.mean((y - Y[:, j]) ** 2)))
             sd = float(np.std(y))
             nrmse[n] = float(100 * rmse[n] / sd) if sd > 0 else math.nan
-    return Prediction(np.asarray(ds.time, float)[: Y.shape[0]], meas, pred, rmse, nrmse, np.asarray(x0, float))
+    from idkit.reporting.units import model_units
+
+    mu = model_units(m)
+    return Prediction(np.asarray(ds.time, float)[: Y.shape[0]], meas, pred, rmse, nrmse, np.asarray(x0, float),
+                      {n: mu[n] for n in meas if mu.get(n)})
 
 
 @dataclass(frozen=True)
@@ -232,6 +268,41 @@ class Certificate:
     def verdict(self) -> str:
         """``certified``, ``refuted`` or ``inconclusive``."""
         return str(self.data["verdict"])
+
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        conds = self.data.get("conditions") or []
+        held = sum(1 for c in conds if c.get("holds") is True)
+        box = (self.data.get("gain_set") or {}).get("box")
+        return short_repr("Certificate", [repr(self.data.get("design")), self.verdict,
+                                          f"{held} of {len(conds)} conditions proved",
+                                          box and f"gain box over {', '.join(box)}", self.path])
+
+    def _repr_html_(self) -> str:
+        """The summary and the conditions table, for Jupyter."""
+        from idkit.reporting.display import result_html
+
+        return result_html(f"Certificate: {self.data.get('design')} ({self.verdict})", self.summary(),
+                           self.conditions_table(), "gain box: .box_table(); figure: .plot()")
+
+    def conditions_table(self) -> Any:
+        """The scalar conditions: id, expression, margin at the design point, rigorous verdict (a DataFrame)."""
+        from idkit.reporting.tables import conditions_table
+
+        return conditions_table(self.data)
+
+    def box_table(self, units: Mapping[str, str] | None = None) -> Any:
+        """The certified gain box: gain, unit, lower, upper, design value (a DataFrame; empty without a box).
+
+        Parameters
+        ----------
+        units : mapping, optional
+            ``{gain: unit}`` (e.g. ``{g.name: g.unit for g in run.controller.gains}``).
+        """
+        from idkit.reporting.tables import box_table
+
+        return box_table(self.data, units)
 
     def summary(self) -> str:
         """The same report as ``idkit certify`` prints."""
@@ -461,6 +532,27 @@ class Simulations(list):
     Each ``SimulationResult`` has ``.metrics``, ``.to_pandas()`` and ``.plot()``.
     """
 
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        labels = [r.label for r, _ in self]
+        shown = ", ".join(labels[:6]) + (f", ... ({len(labels)} in all)" if len(labels) > 6 else "")
+        return short_repr("Simulations", [f"{len(self)} run{'' if len(self) == 1 else 's'}"
+                                          + (f": {shown}" if shown else "")])
+
+    def _repr_html_(self) -> str:
+        """The summary and the metrics table with units, for Jupyter."""
+        from idkit.reporting.display import result_html
+
+        return result_html(f"Simulations: {len(self)} runs", self.summary(),
+                           self.metrics_table() if self else None, "figure: .plot(names); one run: sims[i][1]")
+
+    def metrics_table(self) -> Any:
+        """Tracking RMSE, max error after the transient, control energy, violations per run, units in the columns."""
+        from idkit.reporting.tables import metrics_table
+
+        return metrics_table({r.label: s for r, s in self}, runs={r.label: r for r, _ in self})
+
     def summary(self) -> str:
         """One line per run: tracking RMSE, constraints violated, divergence."""
         lines = []
@@ -490,33 +582,23 @@ class Simulations(list):
             rows.append(row)
         return pd.DataFrame(rows).set_index("run")
 
-    def plot(self, names: Sequence[str] | None = None) -> Any:
-        """Signals of every run overlaid (default: the first run's tracking errors); returns the Figure.
+    def plot(self, names: Sequence[str] | None = None, title: str = "") -> Any:
+        """Signals of every run overlaid, one axis each, with units and limits; returns the Figure.
 
         Parameters
         ----------
         names : sequence of str, optional
-            Columns of ``SimulationResult.to_pandas()`` to draw, one axis each.
+            Columns of ``SimulationResult.to_pandas()`` to draw (default: the first run's tracking errors).
+        title : str
+            Figure title (default: the names and the runs).
         """
-        from matplotlib.figure import Figure
+        from idkit.reporting.plots import plot_compare
 
         if not self:
             raise DataError("no runs to plot")
         first = self[0][1].to_pandas()
         names = list(names) if names else [n for n in (self[0][0].errors or {}) if n in first] or [first.columns[0]]
-        fig = Figure(figsize=(8, 2.3 * len(names)))
-        for i, n in enumerate(names):
-            ax = fig.add_subplot(len(names), 1, i + 1)
-            for run, res in self:
-                d = res.to_pandas()
-                if n in d:
-                    ax.plot(d.index, d[n], lw=0.8, label=run.label if len(self) <= 6 else None)
-            ax.set_ylabel(n)
-            if len(self) <= 6:
-                ax.legend(fontsize=8)
-        fig.axes[-1].set_xlabel("t [s]")
-        fig.tight_layout()
-        return fig
+        return plot_compare(list(self), names, title=title)
 
 
 def simulate(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),

@@ -80,6 +80,10 @@ class Controller:
     signals: Mapping[str, ca.SX] = field(default_factory=dict)
     description: str = ""
 
+    def __repr__(self) -> str:  # short: no CasADi expressions (notebooks, error messages)
+        return (f"Controller({self.name!r} for {self.plant.name!r}: states [{', '.join(self.state_names)}], "
+                f"gains [{', '.join(self.gains.names)}])")
+
     @property
     def nxc(self) -> int:
         """Number of controller states."""

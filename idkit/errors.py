@@ -58,7 +58,7 @@ class DesignError(IdkitError):
 
 
 class DataError(IdkitError):
-    """A data log (CSV) or result file is malformed."""
+    """A data log (CSV) or result file is malformed (``column``/``row`` in a log, ``key`` in a JSON file)."""
 
     exit_code = 2
 
@@ -69,13 +69,17 @@ class DataError(IdkitError):
         file: str | None = None,
         column: str | None = None,
         row: int | None = None,
+        key: str | None = None,
     ) -> None:
         self.file = file
         self.column = column
         self.row = row
+        self.key = key  # a JSON key (result, certificate): named "key", a CSV column "column"
         parts = []
         if file:
             parts.append(f"file {file}")
+        if key:
+            parts.append(f"key '{key}'")
         if column:
             parts.append(f"column '{column}'")
         if row is not None:

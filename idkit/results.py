@@ -19,7 +19,8 @@ from typing import Any, Mapping, Sequence
 
 from idkit.errors import DataError
 
-__all__ = ["ParameterEstimate", "IdentificationReport", "load_result", "report_from_json", "check_result_file"]
+__all__ = ["ParameterEstimate", "IdentificationReport", "load_result", "report_from_json", "check_result_file",
+           "build_options"]
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class IdentificationReport:
         why = self.rejection
         if why is not None and not allow_rejected:
             raise DataError(f"{why}; refusing to use it (pass --allow-rejected to use it anyway)",
-                            file=self.path, column="verdict")
+                            file=self.path, key="verdict")
 
     # -- numbers for the rest of idkit --------------------------------------------------------------
     @property
@@ -176,19 +177,19 @@ class IdentificationReport:
         """
         if self.model != model.name:
             raise DataError(f"this result is for model {self.model!r}, not {model.name!r}", file=self.path,
-                            column="model")
+                            key="model")
         for n in self.parameters:
             if n not in model.parameters:
                 raise DataError(f"parameter {n!r} is not a parameter of model {model.name}", file=self.path,
-                                column=n)
+                                key=n)
         missing = [n for n in model.parameters.names if n not in self.parameters]
         if missing:
             raise DataError(f"the result lacks parameter(s) {', '.join(missing)} of model {model.name} "
-                            f"(neither identified nor listed as fixed)", file=self.path, column="parameters")
+                            f"(neither identified nor listed as fixed)", file=self.path, key="parameters")
         nx = len(getattr(model, "state_names", ()) or ())
         if self.x0 and nx and len(self.x0) != nx:
             raise DataError(f"x0 has {len(self.x0)} entries, model {model.name} has {nx} states", file=self.path,
-                            column="x0")
+                            key="x0")
 
     def with_units(self, model: Any) -> "IdentificationReport":
         """A copy whose estimates carry the units declared in ``model``."""
@@ -226,6 +227,22 @@ class IdentificationReport:
     def __str__(self) -> str:
         return self.summary()
 
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        state = "accepted" if self.rejection is None else "rejected"
+        return short_repr("IdentificationReport", [repr(self.model), f"{len(self.free)} free of "
+                                                   f"{len(self.parameters)} parameters", state,
+                                                   self.path and f"from {self.path}"])
+
+    def _repr_html_(self) -> str:
+        """The summary and the estimates table, for Jupyter."""
+        from idkit.reporting.display import result_html
+
+        why = self.rejection
+        return result_html(f"IdentificationReport: {self.model}", self.summary(), self.to_pandas(),
+                           why or "accepted by identification's checks")
+
     def to_pandas(self) -> Any:
         """The estimates as a ``pandas.DataFrame`` indexed by parameter."""
         import pandas as pd
@@ -236,20 +253,29 @@ class IdentificationReport:
         return pd.DataFrame(rows).set_index("parameter")
 
     def plot(self, ax: Any = None) -> Any:
-        """Estimates of the free parameters with their 95 % intervals, relative to the estimate.
+        """Estimates of the free parameters with their 95 % intervals, each row in its own unit.
 
         Parameters
         ----------
         ax : matplotlib Axes, optional
-            Where to draw (default: a new figure).
+            Draw the intervals there instead, relative to each estimate in % (one axis for all).
 
         Returns
         -------
-        matplotlib Axes
+        matplotlib.figure.Figure
+            The figure drawn on (that of ``ax`` when given).
         """
-        from matplotlib.figure import Figure
-
         if ax is None:
+            from idkit.reporting.study_plots import plot_identified
+
+            doc = {"model": self.model, "parameters": {
+                n: {"value": p.value, "ci95": list(p.ci95) if p.ci95 else None, "fixed": p.fixed, "unit": p.unit}
+                for n, p in self.parameters.items()}}
+            fig = plot_identified(doc)
+            if fig is not None:
+                return fig
+            from matplotlib.figure import Figure
+
             ax = Figure(figsize=(6, 3)).add_subplot(111)
         names = [n for n in self.free if self.parameters[n].value]
         rel_lo, rel_hi = [], []
@@ -262,8 +288,8 @@ class IdentificationReport:
         ax.axhline(0.0, color="0.7", lw=0.8)
         ax.set_xticks(range(len(names)), names)
         ax.set_ylabel("95 % interval [% of estimate]")
-        ax.set_title(f"{self.model}: identified parameters")
-        return ax
+        ax.set_title(f"{self.model}: identified parameters" + ("" if names else " (none with an interval)"))
+        return ax.figure
 
 
 def _finite_or_none(x: Any) -> float | None:
@@ -295,37 +321,37 @@ def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> Identif
         raise DataError("not an identification result (expected a JSON object)", file=path)
     model = doc.get("model")
     if not isinstance(model, str):
-        raise DataError("no 'model' name (not an identification result)", file=path, column="model")
+        raise DataError("no 'model' name (not an identification result)", file=path, key="model")
     params = doc.get("parameters")
     if not isinstance(params, Mapping) or not params:
-        raise DataError("no 'parameters' table", file=path, column="parameters")
+        raise DataError("no 'parameters' table", file=path, key="parameters")
     out: dict[str, ParameterEstimate] = {}
     for n, e in params.items():
         if not isinstance(e, Mapping):
-            raise DataError("parameter entry is not a table", file=path, column=str(n))
+            raise DataError("parameter entry is not a table", file=path, key=str(n))
         v = _finite_or_none(e.get("value"))
         if v is None:
-            raise DataError("value missing or not a finite number", file=path, column=str(n))
+            raise DataError("value missing or not a finite number", file=path, key=str(n))
         ci = e.get("ci95")
         civ = None
         if ci is not None:
             if not (isinstance(ci, (list, tuple)) and len(ci) == 2):
-                raise DataError("ci95 must be [lo, hi]", file=path, column=str(n))
+                raise DataError("ci95 must be [lo, hi]", file=path, key=str(n))
             lo, hi = _finite_or_none(ci[0]), _finite_or_none(ci[1])
             if lo is None or hi is None or not lo <= v <= hi:
-                raise DataError(f"bad 95 % interval {list(ci)} for value {v}", file=path, column=str(n))
+                raise DataError(f"bad 95 % interval {list(ci)} for value {v}", file=path, key=str(n))
             civ = (lo, hi)
         fixed = e.get("fixed", False)
         if not isinstance(fixed, bool):  # "no" would read as true (issue 12)
-            raise DataError(f"'fixed' must be true or false, got {fixed!r}"[:120], file=path, column=f"{n}.fixed")
+            raise DataError(f"'fixed' must be true or false, got {fixed!r}"[:120], file=path, key=f"{n}.fixed")
         std = e.get("std")
         if std is not None and (_finite_or_none(std) is None or std < 0):
             raise DataError(f"'std' must be a non-negative number or null, got {std!r}"[:120], file=path,
-                            column=f"{n}.std")
+                            key=f"{n}.std")
         out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(std), civ, fixed)
     x0 = doc.get("x0")
     if x0 is not None and not (isinstance(x0, list) and all(_finite_or_none(x) is not None for x in x0)):
-        raise DataError(f"'x0' must be a list of finite numbers, got {x0!r}"[:120], file=path, column="x0")
+        raise DataError(f"'x0' must be a list of finite numbers, got {x0!r}"[:120], file=path, key="x0")
     return IdentificationReport(model, out, dict(doc.get("fit") or {}), dict(doc.get("solver") or {}),
                                 dict(doc.get("identifiability") or {}), list(doc.get("x0") or []),
                                 dict(doc.get("info") or {}), path,
@@ -342,7 +368,8 @@ def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
     model : Model, str or Path, optional
         When given, the result is checked against it (:meth:`IdentificationReport.check_model`)
         and its units are attached; a string or path is resolved as ``--model`` is (a built-in
-        name, an entry point, or a plant file ``path/to/plant.py[:factory]``).
+        name, an entry point, or a plant file ``path/to/plant.py[:factory]``) and built with the
+        result's own build options (``info.options``, e.g. ``input="u"``).
 
     Raises
     ------
@@ -351,11 +378,8 @@ def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
     TypeError
         ``model`` is neither a Model nor a name/path.
     """
-    if isinstance(model, (str, Path)):
-        from idkit.models import resolve_model
-
-        model = resolve_model(str(model))
-    elif model is not None and not (hasattr(model, "name") and hasattr(model, "parameters")):
+    if model is not None and not isinstance(model, (str, Path)) and not (hasattr(model, "name")
+                                                                         and hasattr(model, "parameters")):
         raise TypeError(f"load_result: model must be an idkit Model, a model name or a plant file path, "
                         f"not {type(model).__name__}")
     from idkit.jsonio import read_json
@@ -363,10 +387,36 @@ def load_result(path: str | Path, model: Any = None) -> IdentificationReport:
     p = str(path)
     doc = read_json(p, what="identification result")
     rep = report_from_json(doc, p)
+    if isinstance(model, (str, Path)):
+        from idkit.models import resolve_model
+
+        model = resolve_model(str(model), build_options(rep))
     if model is not None:
         rep.check_model(model)
         rep = rep.with_units(model)
     return rep
+
+
+def build_options(report: IdentificationReport) -> dict[str, Any]:
+    """The model build options a result was identified with (``info.options``; ``{}`` when none).
+
+    Parameters
+    ----------
+    report : IdentificationReport
+        The result.
+
+    Raises
+    ------
+    DataError
+        ``info.options`` is present but not a table.
+    """
+    opts = report.info.get("options")
+    if opts is None:
+        return {}
+    if not isinstance(opts, Mapping):
+        raise DataError(f"'info.options' must be a table of build options, got {opts!r}"[:120], file=report.path,
+                        key="info.options")
+    return dict(opts)
 
 
 def check_result_file(path: str | Path, allow_rejected: bool = False) -> str | None:

@@ -70,7 +70,7 @@ def plot_identified(identification: Mapping[str, Any], units: Mapping[str, str] 
 
 def plot_fit(time: np.ndarray, measured: Mapping[str, np.ndarray], predicted: Mapping[str, np.ndarray], *,
              units: Mapping[str, str] | None = None, noise_std: Mapping[str, float] | None = None,
-             nrmse: Mapping[str, float] | None = None, title: str = "") -> Any:
+             nrmse: Mapping[str, float] | None = None, title: str = "", errors: bool = False) -> Any:
     """Measured outputs against the model simulated with the estimates, one panel per output.
 
     Parameters
@@ -87,15 +87,21 @@ def plot_fit(time: np.ndarray, measured: Mapping[str, np.ndarray], predicted: Ma
         NRMSE [%] per output (named in the legend).
     title : str
         Figure title.
+    errors : bool
+        Also draw each output's error (measured - simulated) on an axis of its own below it
+        (its scale is that of the error, not of the signal).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
     names = list(measured)
-    fig = new_figure(9.5, 1.0 + 2.0 * len(names))
-    axes = fig.subplots(len(names), 1, squeeze=False, sharex=True)[:, 0]
-    for ax, n in zip(axes, names):
+    rows = 2 * len(names) if errors else len(names)
+    fig = new_figure(9.5, 1.0 + (1.6 if errors else 2.0) * rows)
+    axes = fig.subplots(rows, 1, squeeze=False, sharex=True,
+                        gridspec_kw={"height_ratios": [2, 1] * len(names)} if errors else None)[:, 0]
+    for k, n in enumerate(names):
+        ax = axes[2 * k] if errors else axes[k]
         unit = _u(units, n)
         ax.plot(time, measured[n], color="0.55", lw=0.6, label="measured")
         ax.plot(time, predicted[n], color="C1", lw=1.0, label="simulated with the estimates")
@@ -110,6 +116,14 @@ def plot_fit(time: np.ndarray, measured: Mapping[str, np.ndarray], predicted: Ma
         ax.set_ylabel(label(n, unit))
         ax.grid(True, alpha=0.3)
         legend_outside(ax)
+        if errors:
+            axe = axes[2 * k + 1]
+            axe.plot(time, np.asarray(measured[n], float) - np.asarray(predicted[n], float), color="C3", lw=0.6,
+                     label="measured - simulated")
+            axe.axhline(0.0, color="0.5", lw=0.6)
+            axe.set_ylabel(label(f"error {n}", unit))
+            axe.grid(True, alpha=0.3)
+            legend_outside(axe)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title or "Identification: measured outputs and the model simulated with the estimates", fontsize=10)
     return fig

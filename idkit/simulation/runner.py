@@ -128,7 +128,7 @@ class SimulationResult:
         names : sequence of str, optional
             What to draw (default: the states).
         ax : matplotlib Axes, optional
-            Draw the curves on it and return it.  Without it a Figure with one
+            Draw the curves on it (its Figure is returned).  Without it a Figure with one
             panel per unit is returned (:func:`idkit.reporting.plots.plot_result`).
         run : Run, optional
             The run of this result: units, plant states, limits and transient.
@@ -143,7 +143,36 @@ class SimulationResult:
         ax.set_xlabel("t [s]")
         ax.legend(loc="best", fontsize=8)
         ax.grid(True, alpha=0.3)
-        return ax
+        return ax.figure
+
+    def summary(self) -> str:
+        """One line: samples, horizon, whether finite and reliable, tracking RMSE, violated constraints."""
+        m = self.metrics
+        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        head = f"run {self.label}: {len(self.time)} samples over {t_end:g} s"
+        if not m.get("finite", True):
+            return f"{head}; DIVERGED at t = {m.get('diverged_at_s')} s"
+        errs = ", ".join(f"{k} RMSE {v:.4g}" for k, v in (m.get("tracking_rmse") or {}).items() if v is not None)
+        viol = [c["name"] for c in m.get("constraints", []) if c.get("violated")]
+        rel = "" if m.get("integration_reliable", True) else "; integration NOT reliable"
+        return f"{head}; {errs or 'no tracking error'}; constraints violated: {', '.join(viol) or 'none'}{rel}"
+
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        m = self.metrics
+        state = "diverged" if not m.get("finite", True) else (
+            "constraint violated" if any(c.get("violated") for c in m.get("constraints", [])) else "")
+        return short_repr("SimulationResult", [repr(self.label), f"{len(self.time)} samples over {t_end:g} s",
+                                               f"{len(self.state_names)} states", state])
+
+    def _repr_html_(self) -> str:
+        """The summary and the first rows of the trajectory, for Jupyter."""
+        from idkit.reporting.display import result_html
+
+        return result_html(f"SimulationResult: {self.label}", self.summary(), self.to_pandas(),
+                           "trajectory: .to_pandas(); figure: .plot()")
 
 
 def write_csv(path: str | Path, names: Sequence[str], columns: Sequence[np.ndarray]) -> None:
@@ -573,6 +602,7 @@ def simulate_samples(
     gains: Mapping[str, Sequence[float]] | None = None,
     compile: bool | None = None,
     threads: int = 2,
+    n: int | None = None,
 ) -> dict[str, Any]:
     """Run one closed loop over many parameter/gain samples; metrics only.
 
@@ -587,6 +617,9 @@ def simulate_samples(
     threads : int
         Threads over the samples (compiled C with OpenMP; the virtual machine
         runs the samples one after another).
+    n : int, optional
+        Number of samples when no array is given (every sample at the run's values); with
+        arrays it must equal their length.
 
     Returns
     -------
@@ -611,7 +644,9 @@ def simulate_samples(
     lens = {len(v) for v in list(params.values()) + list(gains.values())}
     if len(lens) > 1:
         raise DesignError("all sample arrays must have the same length")
-    ns = lens.pop() if lens else 1
+    ns = lens.pop() if lens else (1 if n is None else int(n))
+    if n is not None and ns != n:
+        raise DesignError(f"run {run.label}: n = {n} samples but sample arrays of length {ns}")
     if ns < 1:
         empty = sorted(k for k, v in {**params, **gains}.items() if len(v) == 0)
         raise DesignError(f"run {run.label}: zero samples (empty sample arrays: {', '.join(empty)})")
