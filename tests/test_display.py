@@ -121,3 +121,40 @@ def test_simulations_and_result_reprs_are_short_and_plot_figures():
     fig = sims.plot(["x1", "e"])
     assert [ax.get_ylabel().split(" ")[0] for ax in fig.axes[:2]] == ["x1", "e"]
     assert fig.axes[1].get_xlabel() == "t [s]"
+
+
+def test_cli_predict_png_is_the_pipeline_figure(tmp_path, monkeypatch, capsys):
+    """idkit predict's PNG: output axis with its unit, the error on an axis of its own, legends outside."""
+    from idkit.cli.main import main as idkit_main
+    from idkit.identification import fitplots
+
+    drawn = []
+    real_save = fitplots._save
+    monkeypatch.setattr(fitplots, "_save", lambda fig, path: (drawn.append(fig), real_save(fig, path))[1])
+    res = _piezo_result(tmp_path)
+    out = tmp_path / "pred.json"
+    assert idkit_main(["predict", "--model", "piezo_boucwen", "--params", str(res), "--data",
+                       str(ROOT / "data" / "piezo_multisine.csv"), "--out", str(out)]) == 0
+    assert out.with_suffix(".png").stat().st_size > 0 and len(drawn) == 1
+    labels = [ax.get_ylabel() for ax in drawn[0].axes]
+    assert labels == ["x [m]", "error x [m]"]
+    err = drawn[0].axes[1].lines[0].get_ydata()
+    data = drawn[0].axes[0].lines
+    np.testing.assert_allclose(err, data[0].get_ydata() - data[1].get_ydata())
+    assert all(ax.get_legend().get_bbox_to_anchor().x0 >= ax.get_window_extent().x1 - 1 for ax in drawn[0].axes)
+
+
+def test_residual_figure_has_a_cross_correlation_column_per_input():
+    from idkit.reporting.study_plots import plot_residuals
+
+    t = np.linspace(0.0, 1.0, 200)
+    rng = np.random.default_rng(1)
+    meas = {"y1": rng.normal(size=200), "y2": rng.normal(size=200)}
+    pred = {"y1": np.zeros(200), "y2": np.zeros(200)}
+    xc = {"lags": list(range(-3, 4)), "values": [0.01] * 7, "bound99": 0.18}
+    ana = {n: {"cross_correlation": {"u1": xc, "u2": xc}} for n in meas}
+    fig = plot_residuals(t, meas, pred, units={"y1": "m", "y2": "V"}, analysis=ana, cross=True)
+    assert len(fig.axes) == 2 * (2 + 2)
+    assert fig.axes[0].get_ylabel() == "residual y1 [m]" and fig.axes[4].get_ylabel() == "residual y2 [V]"
+    assert "with u2" in fig.axes[3].get_title()
+    assert len(plot_residuals(t, meas, pred, analysis=ana).axes) == 4  # without cross: residual and autocorrelation

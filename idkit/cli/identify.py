@@ -501,20 +501,6 @@ def predict_main(argv: Sequence[str]) -> int:
 
 
 def _plot(png: str, data: Dataset, model, Y: np.ndarray) -> None:
-    import matplotlib
+    from idkit.identification.fitplots import plot_prediction  # the pipeline's figure (units, error axis)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = [n for n in model.output_names if n in data.outputs]
-    fig, axes = plt.subplots(len(names), 1, figsize=(8, 2.4 * len(names)), sharex=True, squeeze=False)
-    for ax, n in zip(axes[:, 0], names):
-        j = model.output_names.index(n)
-        ax.plot(data.time, data.outputs[n], lw=0.8, label=f"{n} measured")
-        ax.plot(data.time, Y[:, j], lw=0.8, ls="--", label=f"{n} simulated")
-        ax.plot(data.time, data.outputs[n] - Y[:, j], lw=0.6, label="error")
-        ax.legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.tight_layout()
-    write_atomic(png, lambda tmp: fig.savefig(tmp, format="png", dpi=90), binary="path")
-    plt.close(fig)
+    plot_prediction(png, model, data, Y)

@@ -1,7 +1,9 @@
-"""Plots of an identification result: measured against simulated outputs, and the residual analysis.
+"""Plots of an identification result written by the CLI: measured against simulated outputs, the residual analysis.
 
-Drawn with :class:`matplotlib.figure.Figure` objects (never pyplot: the
-caller's backend is left alone) and written atomically as PNG files.
+The figures are those of the pipeline's report (:mod:`idkit.reporting.study_plots`: axis labels
+with units, legends outside the data, each error on an axis of its own), drawn on bare
+:class:`matplotlib.figure.Figure` objects (never pyplot: the caller's backend is left alone) and
+written atomically as PNG files.
 """
 from __future__ import annotations
 
@@ -16,16 +18,17 @@ from idkit.identification.openloop import OpenLoop
 from idkit.jsonio import file_mode
 from idkit.model import Model
 
-__all__ = ["plot_fit"]
+__all__ = ["plot_fit", "plot_prediction"]
 
 
-def _save(fig: Any, path: Path) -> None:
+def _save(fig: Any, path: Path) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
     os.fchmod(fd, file_mode())  # 0644 with the usual umask, like the JSON (mkstemp makes 0600)
     os.close(fd)
     try:
         fig.savefig(tmp, format="png", dpi=90)
         os.replace(tmp, path)
+        return path
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -34,6 +37,10 @@ def _save(fig: Any, path: Path) -> None:
 
 def plot_fit(model: Model, datasets: Sequence[Any], result: Any, out_dir: str | Path) -> list[Path]:
     """Write ``compare_<k>.png`` and ``residuals_<k>.png`` for each log ``k`` (1-based).
+
+    ``compare``: each measured output against the model simulated with the estimates, the error on
+    an axis of its own below it; ``residuals``: the residuals, their autocorrelation and their
+    cross-correlation with each input, with the 99 % bands of white noise.
 
     Parameters
     ----------
@@ -51,56 +58,67 @@ def plot_fit(model: Model, datasets: Sequence[Any], result: Any, out_dir: str | 
     list of Path
         Files written.
     """
-    from matplotlib.figure import Figure
+    from idkit.reporting.study_plots import plot_fit as draw_fit
+    from idkit.reporting.study_plots import plot_residuals
+    from idkit.reporting.units import model_units
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    units = model_units(model)
+    noise = result.info.get("noise_std") if isinstance(result.info.get("noise_std"), dict) else None
     files: list[Path] = []
     subs = result.info.get("substeps_per_log", [result.info.get("substeps", 1)] * len(datasets))
     for k, d in enumerate(datasets):
         row = result.initial_states[k]
         x0 = np.array([row["states"][s]["value"] for s in model.state_names])
         Y = OpenLoop(model, d.time, d.inputs, d.hold, int(subs[k])).outputs(result.values, x0)
-        names = [n for n in model.output_names if n in d.outputs]
+        measured, simulated = _outputs(model, d, Y)
         ana = result.residuals.get("datasets", [{}] * len(datasets))[k].get("outputs", {})
-        fig = Figure(figsize=(8, 2.4 * len(names)))
-        axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
-        for ax, n in zip(axes, names):
-            j = model.output_names.index(n)
-            fitp = ana.get(n, {}).get("fit_percent", float("nan"))
-            ax.plot(d.time, d.outputs[n], lw=0.7, label=f"{n} measured")
-            ax.plot(d.time, Y[:, j], lw=0.8, ls="--", label=f"{n} simulated (fit {fitp:.1f} %)")
-            ax.legend(loc="upper right", fontsize=7)
-        axes[-1].set_xlabel("t [s]")
-        fig.suptitle(f"{model.name}: {d.path}", fontsize=9)
-        fig.tight_layout()
-        p = out / f"compare_{k + 1}.png"
-        _save(fig, p)
-        files.append(p)
-        ncol = 2 + max(1, len(model.input_names))
-        fig = Figure(figsize=(3.2 * ncol, 2.4 * len(names)))
-        axes = fig.subplots(len(names), ncol, squeeze=False)
-        for i, n in enumerate(names):
-            j = model.output_names.index(n)
-            e = d.outputs[n] - Y[:, j]
-            axes[i, 0].plot(d.time, e, lw=0.5)
-            axes[i, 0].set_title(f"residual {n}", fontsize=8)
-            a = ana.get(n)
-            if a:
-                ac = a["autocorrelation"]
-                axes[i, 1].stem(ac["lags"], ac["values"], basefmt=" ")
-                for sgn in (1, -1):
-                    axes[i, 1].axhline(sgn * ac["bound99"], color="r", ls=":", lw=0.8)
-                w = a["whiteness"]
-                axes[i, 1].set_title(f"autocorrelation (Ljung-Box p = {w['p_value']:.2g})", fontsize=8)
-                for c, un in enumerate(model.input_names):
-                    xc = a["cross_correlation"][un]
-                    axes[i, 2 + c].stem(xc["lags"], xc["values"], basefmt=" ")
-                    for sgn in (1, -1):
-                        axes[i, 2 + c].axhline(sgn * xc["bound99"], color="r", ls=":", lw=0.8)
-                    axes[i, 2 + c].set_title(f"cross-correlation with {un}", fontsize=8)
-        fig.tight_layout()
-        p = out / f"residuals_{k + 1}.png"
-        _save(fig, p)
-        files.append(p)
+        fits = {n: ana[n]["fit_percent"] for n in measured if "fit_percent" in (ana.get(n) or {})}
+        fig = draw_fit(np.asarray(d.time, float), measured, simulated, units=units, noise_std=noise, errors=True,
+                       title=f"{model.name}: {d.path}: measured and simulated with the estimates"
+                             + (" (fit " + ", ".join(f"{n} {v:.1f} %" for n, v in fits.items()) + ")" if fits else ""))
+        files.append(_save(fig, out / f"compare_{k + 1}.png"))
+        fig = plot_residuals(np.asarray(d.time, float), measured, simulated, units=units, analysis=ana, cross=True,
+                             title=f"{model.name}: {d.path}: residuals, their autocorrelation and cross-correlations")
+        files.append(_save(fig, out / f"residuals_{k + 1}.png"))
     return files
+
+
+def _outputs(model: Model, d: Any, Y: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``{output: measured}``, ``{output: simulated}`` of the outputs the log measures."""
+    names = [n for n in model.output_names if n in d.outputs]
+    n = Y.shape[0]
+    return ({k: np.asarray(d.outputs[k], float)[:n] for k in names},
+            {k: Y[:, model.output_names.index(k)] for k in names})
+
+
+def plot_prediction(png: str | Path, model: Model, d: Any, Y: np.ndarray, nrmse: dict[str, float] | None = None
+                    ) -> Path:
+    """Write ``idkit predict``'s PNG: measured against predicted per output, the error on its own axis.
+
+    Parameters
+    ----------
+    png : str or Path
+        The file (written atomically).
+    model : Model
+        The plant.
+    d : Dataset
+        The log.
+    Y : ndarray
+        Predicted outputs, one column per model output.
+    nrmse : dict, optional
+        NRMSE [%] per output, named in the legend.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from idkit.reporting.study_plots import plot_fit as draw_fit
+    from idkit.reporting.units import model_units
+
+    measured, predicted = _outputs(model, d, Y)
+    fig = draw_fit(np.asarray(d.time, float)[: Y.shape[0]], measured, predicted, units=model_units(model),
+                   nrmse=nrmse, errors=True, title=f"{model.name}: prediction on {d.path}")
+    return _save(fig, Path(png))

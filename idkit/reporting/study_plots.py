@@ -130,7 +130,8 @@ def plot_fit(time: np.ndarray, measured: Mapping[str, np.ndarray], predicted: Ma
 
 
 def plot_residuals(time: np.ndarray, measured: Mapping[str, np.ndarray], predicted: Mapping[str, np.ndarray], *,
-                   units: Mapping[str, str] | None = None, analysis: Mapping[str, Any] | None = None) -> Any:
+                   units: Mapping[str, str] | None = None, analysis: Mapping[str, Any] | None = None,
+                   cross: bool = False, title: str = "") -> Any:
     """Residuals (measured - simulated) over time and their autocorrelation with the 99 % whiteness band.
 
     Parameters
@@ -145,14 +146,21 @@ def plot_residuals(time: np.ndarray, measured: Mapping[str, np.ndarray], predict
         ``output -> residual analysis`` of ``result.json`` (``residuals.datasets[i].outputs``):
         its ``autocorrelation`` (lags, values, bound99) and ``whiteness`` are drawn;
         without it the autocorrelation is computed here with the band 2.58/sqrt(N).
+    cross : bool
+        Also draw the analysis' cross-correlation of each residual with each input (one column per
+        input, with its 99 % band): a model that leaves input-driven behaviour unexplained shows there.
+    title : str
+        Figure title.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
     names = list(measured)
-    fig = new_figure(10.0, 1.0 + 2.0 * len(names))
-    axes = fig.subplots(len(names), 2, squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
+    inputs = _cross_inputs(analysis, names) if cross else []
+    ncol = 2 + len(inputs)
+    fig = new_figure(10.0 + 3.0 * len(inputs), 1.0 + 2.0 * len(names))
+    axes = fig.subplots(len(names), ncol, squeeze=False, gridspec_kw={"width_ratios": [2.2] + [1] * (ncol - 1)})
     for i, n in enumerate(names):
         unit = _u(units, n)
         r = np.asarray(measured[n], float) - np.asarray(predicted[n], float)
@@ -184,9 +192,38 @@ def plot_residuals(time: np.ndarray, measured: Mapping[str, np.ndarray], predict
         ax2.grid(True, alpha=0.3)
         if i == 0:
             ax2.legend(fontsize=7, loc="upper right")
+        for c, un in enumerate(inputs):
+            _draw_cross(axes[i, 2 + c], ((a.get("cross_correlation") or {}).get(un) or {}), n, un)
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Identification residuals: measured minus simulated, and their autocorrelation", fontsize=10)
+    fig.suptitle(title or "Identification residuals: measured minus simulated, and their autocorrelation",
+                 fontsize=10)
     return fig
+
+
+def _cross_inputs(analysis: Mapping[str, Any] | None, names: Sequence[str]) -> list[str]:
+    """Inputs with a cross-correlation in the analysis of any of ``names``, in first-seen order."""
+    seen: list[str] = []
+    for n in names:
+        for un in ((analysis or {}).get(n) or {}).get("cross_correlation") or {}:
+            if un not in seen:
+                seen.append(un)
+    return seen
+
+
+def _draw_cross(ax: Any, xc: Mapping[str, Any], output: str, inp: str) -> None:
+    """One cross-correlation panel: stems over the lags, the 99 % band shaded."""
+    if not xc:
+        ax.set_axis_off()
+        return
+    lags, vals, band = np.asarray(xc["lags"]), np.asarray(xc["values"]), float(xc["bound99"])
+    ax.vlines(lags, 0, vals, color="C0", lw=1.0)
+    ax.axhspan(-band, band, color="tab:green", alpha=0.15)
+    ax.set_title(f"cross-correlation of the residual of {output} with {inp}", fontsize=8)
+    ax.set_xlabel("lag [samples]")
+    lim = data_limits(list(vals), include=[-band, band], pad=0.2)
+    if lim:
+        ax.set_ylim(*lim)
+    ax.grid(True, alpha=0.3)
 
 
 def plot_nominal(nominal: Any, run: Any, references: Sequence[str], units: Mapping[str, str]) -> Any:
