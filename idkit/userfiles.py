@@ -28,7 +28,7 @@ from typing import Any, Callable, Mapping
 from idkit.errors import DesignError, IdkitError
 
 __all__ = ["UserFileError", "looks_like_path", "split_spec", "resolve_path", "load_module", "call_factory",
-           "build_user_model", "check_model"]
+           "build_user_model", "check_model", "referenced_files"]
 
 _CACHE: dict[tuple[str, int, int], ModuleType] = {}
 
@@ -62,6 +62,46 @@ def looks_like_path(text: str) -> bool:
     """
     path, _ = split_spec(text)
     return path.endswith(".py") or "/" in path or "\\" in path
+
+
+def referenced_files(data: Any, base: str | Path | None = None) -> list[str]:
+    """Every existing file a design or pipeline names: plant and scenario files, CSV references, result files.
+
+    Each string value anywhere in ``data`` (tables and lists, walked recursively) that names a
+    file (``path/to/plant.py:factory`` counts as ``path/to/plant.py``; a relative path is taken
+    against ``base``, default the working directory) is listed, so an output folder can refuse to
+    replace it (see :func:`idkit.jsonio.check_not_an_input`).
+
+    Parameters
+    ----------
+    data : Any
+        Parsed TOML (a dict), ideally after the paths were resolved.
+    base : str or Path, optional
+        Folder relative paths are taken against.
+
+    Returns
+    -------
+    list of str
+        The files, in the order found, without repeats.
+    """
+    out: list[str] = []
+    stack = [data]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, dict):
+            stack.extend(reversed(list(node.values())))
+        elif isinstance(node, (list, tuple)):
+            stack.extend(reversed(list(node)))
+        elif isinstance(node, str) and 0 < len(node) < 4096 and "\0" not in node:
+            path = Path(split_spec(node)[0]).expanduser()
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            try:
+                if path.is_file() and str(path) not in out:
+                    out.append(str(path))
+            except (OSError, ValueError):
+                continue
+    return out
 
 
 def split_spec(text: str, default: str = "build") -> tuple[str, str]:

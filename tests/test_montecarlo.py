@@ -186,8 +186,8 @@ def test_montecarlo_command(tmp_path):
     out = tmp_path / "mc"
     argv = ["montecarlo", SUN, "--samples", "12", "--seed", "5", "--vary", "plant.theta1=normal:0.1:0.02",
             "--vary", "gains.k1=uniform:1.5:2.5", "--t-final", "1.0", "--bound", "e=0.2",
-            "--rmse-bound", "e=0.15", "--chunk", "5", "--no-progress", "--out", str(out)]
-    assert main(argv) == 0
+            "--rmse-bound", "e=0.15", "--chunk", "5", "--no-progress", "--no-plots", "--out", str(out)]
+    assert main(argv) == 1  # x2 exceeds its limit and the bounds are missed: exit 1, as idkit simulate (issue 21)
     rows = list(csv.DictReader(open(out / "samples.csv")))
     summ = json.loads((out / "summary.json").read_text())
     assert len(rows) == 12 and summ["samples"] == 12 and summ["chunks"] == 3 and summ["wall_s"] > 0

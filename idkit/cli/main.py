@@ -11,13 +11,14 @@ both after the same clean-up: SIGTERM is turned into
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib
 import signal
 import sys
 from typing import Any, Iterator
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "main", "OneLineParser"]
 
 # command -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -32,6 +33,19 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "describe": ("idkit.cli.describe", "describe_main", "show a model's states, inputs, delays and parameters"),
     "linearize": ("idkit.cli.linearize", "linearize_main", "write a model's A, B, C, D at an operating point (JSON)"),
 }
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An :class:`argparse.ArgumentParser` whose usage errors are one line (exit 2), like every other bad input.
+
+    ``error`` raises :class:`~idkit.errors.DesignError` naming the command; the dispatcher prints it as
+    ``idkit COMMAND: error: ...`` (``--help`` still prints the full help and exits 0).
+    """
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        from idkit.errors import DesignError
+
+        raise DesignError(f"{' '.join(message.split())} (see {self.prog} --help)")
 
 
 def _usage() -> str:

@@ -21,7 +21,7 @@ import os
 import time
 from typing import Any
 
-__all__ = ["main", "parse_bounds"]
+__all__ = ["main", "parse_bounds", "failures", "ENVELOPE_SAMPLES"]
 
 
 def parse_bounds(items: list[str], option: str) -> dict[str, float]:
@@ -78,14 +78,22 @@ def _add_units(doc: dict[str, Any], run: Any) -> None:
     doc["units"] = {"wall_s": "s", "compile_s": "s", "t_final": "s", "dt": "s"}
 
 
-def main(argv: list[str]) -> int:
-    """Run the command; returns the exit code."""
-    ap = argparse.ArgumentParser(
+#: Samples re-simulated with their trajectories for mc_envelope.png (plus the worst of each constraint).
+ENVELOPE_SAMPLES = 12
+
+
+def _parser() -> Any:
+    from idkit.cli.main import OneLineParser
+
+    ap = OneLineParser(
         prog="idkit montecarlo", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Run one closed loop of a design file over N sampled parameters and gains: DIR/summary.json\n"
-                    "(quantiles of every metric with units, pass rates) and DIR/samples.csv (one row per sample).",
-        epilog="example:\n  idkit montecarlo design/sun2018_blf.toml --samples 200 --seed 1 --out out/mc \\\n"
-               "      --vary plant.theta1=uniform:0.05:0.15 --gains sun2018_blf.cert.json")
+                    "(quantiles of every metric with units, pass rates), DIR/samples.csv (one row per sample) and\n"
+                    "PNG plots.  Exit code 1 when a sample diverges, violates a constraint or misses a --bound /\n"
+                    "--rmse-bound (as idkit simulate), 0 only when every sample passes.",
+        epilog="example:\n  idkit certify design/li2020_piezo_sf.toml --out li2020_sf.cert.json\n"
+               "  idkit montecarlo design/li2020_piezo_sf.toml --samples 200 --seed 1 --out out/mc \\\n"
+               "      --vary plant.D=uniform:0.1:0.2 --gains li2020_sf.cert.json")
     ap.add_argument("design", help="design file (TOML)")
     ap.add_argument("--samples", type=int, required=True, metavar="N", help="number of samples (required)")
     ap.add_argument("--seed", type=int, required=True, metavar="S", help="seed of the sample draws (required)")
@@ -109,55 +117,133 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1, metavar="N",
                     help="threads per call (default: all cores)")
     ap.add_argument("--no-compile", action="store_true", help="run in CasADi's virtual machine (default: compiled C)")
+    ap.add_argument("--no-plots", action="store_true",
+                    help="skip the PNG plots (default: mc_tracking, mc_constraints, mc_gains, mc_envelope)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: shown)")
     ap.add_argument("--force", action="store_true",
                     help="replace an existing non-empty --out folder whole (default: refused)")
     ap.add_argument("--max-memory", default=None, metavar="SIZE",
                     help="memory budget of the request (4G, 500M; default: half the RAM); exit code 4 when over")
-    args = ap.parse_args(argv)
+    return ap
 
+
+def _check_args(args: Any) -> None:
     from idkit.errors import DesignError
-    from idkit.jsonio import check_output_dir, read_json, staged_directory, write_json_atomic
-    from idkit.simulation.budget import check_budget, parse_size
-    from idkit.simulation.montecarlo import (RunSpec, check_seed, draw_varied, estimate_montecarlo, parse_vary,
-                                             run_dask, run_local, summarize, write_samples_csv)
+    from idkit.simulation.montecarlo import check_seed
 
     check_seed(args.seed, option="--seed")
-    budget = parse_size(args.max_memory) if args.max_memory is not None else None
     if args.samples < 1:
         raise DesignError(f"--samples must be at least 1, got {args.samples}")
     if args.chunk is not None and args.chunk < 1:
         raise DesignError(f"--chunk must be at least 1, got {args.chunk}")
     if args.threads < 1:
         raise DesignError(f"--threads must be at least 1, got {args.threads}")
+    if args.t_final is not None and not (math.isfinite(args.t_final) and args.t_final > 0):
+        raise DesignError(f"--t-final {args.t_final}: must be a positive finite number of seconds")
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise DesignError("--scheduler '': empty address (give tcp://host:port, or leave the option out to run "
+                          "on this machine)")
+
+
+def _gain_box(args: Any) -> dict[str, Any]:
+    """The verified gain box of ``--gains`` (checked exactly as simulate --gains checks it)."""
+    from idkit.cli.simulate import check_gains_certificate
+    from idkit.errors import DataError
+    from idkit.scenario import load_design
+
+    # the design loaded as simulate loads it: the certificate must verify for this design and hold a verified
+    # gain box (exit 2 otherwise), before anything runs
+    mod, design = load_design(args.design, list(args.set))
+    cert = check_gains_certificate(args.gains, mod, design)
+    try:
+        box = dict(cert["gain_set"]["box"] or {})
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DataError(f"not a certificate with gain_set.box ({exc})", file=args.gains) from None
+    for n, iv in box.items():
+        if not (isinstance(iv, list) and len(iv) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in iv)
+                and iv[0] <= iv[1]):
+            raise DataError("needs [lo, hi] with finite numbers lo <= hi", file=args.gains,
+                            column=f"gain_set.box.{n}")
+    if not box:
+        raise DataError("the certificate has no verified gain box to sample", file=args.gains, column="gain_set.box")
+    return box
+
+
+def failures(summary: dict[str, Any]) -> list[str]:
+    """What makes a Monte Carlo fail (exit code 1): diverged samples, unmet constraints and bounds.
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`idkit.simulation.montecarlo.summarize` output.
+
+    Returns
+    -------
+    list of str
+        One phrase per failure (empty when every sample passes).
+    """
+    out = []
+    n = summary["n"]
+    if summary["finite"] < 1:
+        out.append(f"{round((1 - summary['finite']) * n)} of {n} samples diverged")
+    for key, what in (("constraints", "{k} <= {lim:g}"), ("tracking", "max|{k}| <= {lim:g}"),
+                      ("rmse", "rmse {k} <= {lim:g}")):
+        for k, v in summary[key].items():
+            if v["fraction_met"] < 1:
+                lim = v.get("limit", v.get("bound"))
+                out.append(f"{round((1 - v['fraction_met']) * n)} of {n} samples miss "
+                           + what.format(k=k, lim=lim))
+    return out
+
+
+def _envelope_indices(summary_metrics: dict[str, Any], n: int) -> list[int]:
+    """The first samples drawn (a random subset) and the worst sample of each constraint."""
+    import numpy as np
+
+    idx = list(range(min(n, ENVELOPE_SAMPLES)))
+    for x in summary_metrics.get("constraint_max", {}).values():
+        y = np.where(np.isfinite(x), x, -np.inf)
+        if y.size and np.isfinite(y).any():
+            idx.append(int(np.argmax(y)))
+    return sorted(set(idx))
+
+
+def _plots(tmp: Any, run: Any, samples: Any, res: Any, summ: dict[str, Any], box: dict[str, Any],
+           compile_opt: bool | None) -> None:
+    """The pipeline's histograms and gain scatter, and the envelope of re-simulated samples."""
+    from idkit.reporting.mc_envelope import plot_mc_envelope
+    from idkit.reporting.report import figures
+    from idkit.simulation.runner import simulate_run
+
+    figures(tmp, mc_metrics=res.metrics, samples=samples, summary=summ, run=run, gain_box=box or None)
+    center = simulate_run(run, compile=compile_opt)
+    again = [simulate_run(samples.run_of(run, i), compile=compile_opt)
+             for i in _envelope_indices(res.metrics, samples.n)]
+    plot_mc_envelope(center, again, tmp / "mc_envelope.png", run=run, limits=res.metrics.get("limits"),
+                     n_total=samples.n)
+
+
+def main(argv: list[str]) -> int:
+    """Run the command; returns the exit code."""
+    args = _parser().parse_args(argv)
+
+    from idkit.errors import DesignError
+    from idkit.jsonio import check_output_dir, staged_directory, write_json_atomic
+    from idkit.simulation.budget import check_budget, parse_size
+    from idkit.userfiles import referenced_files
+    from idkit.simulation.montecarlo import (RunSpec, draw_varied, estimate_montecarlo, parse_vary, run_dask,
+                                             run_local, summarize, write_samples_csv)
+
+    _check_args(args)
+    budget = parse_size(args.max_memory) if args.max_memory is not None else None
     vary = [parse_vary(v) for v in args.vary]
     bounds = parse_bounds(args.bound, "--bound")
     rmse_bounds = parse_bounds(args.rmse_bound, "--rmse-bound")
-    check_output_dir(args.out, force=args.force, inputs=[args.design, args.gains])  # before any work
-    box: dict[str, Any] = {}
     spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
-    if args.gains:
-        from idkit.cli.simulate import check_gains_certificate
-        from idkit.errors import DataError
-        from idkit.scenario import load_design
-
-        # exactly the check of simulate --gains (the design loaded as simulate loads it), before anything
-        # runs: the certificate must verify for this design and hold a verified gain box (exit 2 otherwise)
-        mod, design = load_design(args.design, list(args.set))
-        cert = check_gains_certificate(args.gains, mod, design)
-        try:
-            box = dict(cert["gain_set"]["box"] or {})
-        except (KeyError, TypeError, ValueError) as exc:
-            raise DataError(f"not a certificate with gain_set.box ({exc})", file=args.gains) from None
-        for n, iv in box.items():
-            if not (isinstance(iv, list) and len(iv) == 2
-                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in iv)
-                    and iv[0] <= iv[1]):
-                raise DataError("needs [lo, hi] with finite numbers lo <= hi", file=args.gains,
-                                column=f"gain_set.box.{n}")
-        if not box:
-            raise DataError("the certificate has no verified gain box to sample", file=args.gains,
-                            column="gain_set.box")
+    inputs = [args.design, args.gains, *referenced_files(spec.design_data, os.path.dirname(args.design))]
+    check_output_dir(args.out, force=args.force, inputs=inputs)  # before any work
+    box = _gain_box(args) if args.gains else {}
     run = spec.build()
     errors = set(run.errors)
     for opt, bd in (("--bound", bounds), ("--rmse-bound", rmse_bounds)):
@@ -178,6 +264,29 @@ def main(argv: list[str]) -> int:
                         threads=args.threads)
     wall = time.perf_counter() - t0
     summ = summarize(res, tracking_bounds=bounds, rmse_bounds=rmse_bounds)
+    doc = _summary_doc(args, run, samples, vary, mapping, box, res, wall, summ)
+    failed = failures(summ)
+    doc["all_pass"], doc["failures"] = not failed, failed
+    with staged_directory(args.out, ".idkit-mc-", force=args.force, inputs=inputs) as tmp:
+        write_json_atomic(tmp / "summary.json", doc, indent=2)
+        write_samples_csv(tmp / "samples.csv", samples, res.metrics)
+        if not args.no_plots:
+            _plots(tmp, run, samples, res, summ, box, compile_opt)
+    line = f"{samples.n} samples of {run.label} in {wall:.2f} s ({res.backend}); finite {summ['finite']:.1%}"
+    line += "".join(f"; {k} <= {v['limit']:g} met {v['fraction_met']:.1%}" for k, v in summ["constraints"].items())
+    line += "".join(f"; max|{k}| <= {v['bound']:g} met {v['fraction_met']:.1%}" for k, v in summ["tracking"].items())
+    line += "".join(f"; rmse {k} <= {v['bound']:g} met {v['fraction_met']:.1%}" for k, v in summ["rmse"].items())
+    print(line)
+    print(f"wrote {args.out}/summary.json and {args.out}/samples.csv" + ("" if args.no_plots else " and plots"))
+    if failed:
+        print(f"FAILED: {'; '.join(failed)}")
+        return 1
+    return 0
+
+
+def _summary_doc(args: Any, run: Any, samples: Any, vary: list[Any], mapping: dict[str, str], box: dict[str, Any],
+                 res: Any, wall: float, summ: dict[str, Any]) -> dict[str, Any]:
+    """The content of summary.json (with units)."""
     doc = {
         "design": os.path.abspath(args.design), "overrides": args.set, "run": run.label,
         "t_final": run.t_final, "dt": run.dt, "samples": samples.n, "seed": args.seed,
@@ -190,13 +299,4 @@ def main(argv: list[str]) -> int:
         "rmse_bounds": summ["rmse"], "quantiles": summ["quantiles"],
     }
     _add_units(doc, run)
-    with staged_directory(args.out, ".idkit-mc-", force=args.force, inputs=[args.design, args.gains]) as tmp:
-        write_json_atomic(tmp / "summary.json", doc, indent=2)
-        write_samples_csv(tmp / "samples.csv", samples, res.metrics)
-    line = f"{samples.n} samples of {run.label} in {wall:.2f} s ({res.backend}); finite {summ['finite']:.1%}"
-    line += "".join(f"; {k} <= {v['limit']:g} met {v['fraction_met']:.1%}" for k, v in summ["constraints"].items())
-    line += "".join(f"; max|{k}| <= {v['bound']:g} met {v['fraction_met']:.1%}" for k, v in summ["tracking"].items())
-    line += "".join(f"; rmse {k} <= {v['bound']:g} met {v['fraction_met']:.1%}" for k, v in summ["rmse"].items())
-    print(line)
-    print(f"wrote {args.out}/summary.json and {args.out}/samples.csv")
-    return 0
+    return doc

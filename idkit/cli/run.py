@@ -17,19 +17,14 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
-from idkit.errors import DesignError
+from idkit.cli.main import OneLineParser
 
 __all__ = ["main"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise DesignError(f"{self.prog}: {message}")
-
-
 def main(argv: Sequence[str]) -> int:
     """Run the command; returns the exit code."""
-    ap = _Parser(prog="idkit run", formatter_class=argparse.RawDescriptionHelpFormatter,
+    ap = OneLineParser(prog="idkit run", formatter_class=argparse.RawDescriptionHelpFormatter,
                  description="Run an identify -> certify -> simulate (-> Monte Carlo) pipeline file; every stage\n"
                              "writes into --out, and a report (Markdown and HTML) ties them together.",
                  epilog="example:\n  idkit run design/pipeline_ehs.toml --out out/ehs --samples 100")

@@ -254,7 +254,9 @@ def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max
 
 def main(argv: list[str]) -> int:
     """Run the command; returns the exit code."""
-    ap = argparse.ArgumentParser(
+    from idkit.cli.main import OneLineParser
+
+    ap = OneLineParser(
         prog="idkit simulate", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Simulate a design file's closed loops: DIR/metrics.json (one entry per run, units beside\n"
                     "the metrics), DIR/trajectory*.csv and PNG plots.  Exit code 1 when a run is numerically\n"

@@ -157,6 +157,12 @@ class RunSpec:
                                   file=self.file)
             run = match[0]
         if self.t_final is not None:
+            if not (isinstance(self.t_final, (int, float)) and math.isfinite(self.t_final) and self.t_final > 0):
+                raise DesignError(f"horizon t_final = {self.t_final!r} must be a positive finite number of seconds",
+                                  file=self.file, key="t_final")
+            if self.t_final / run.dt > 1e12:
+                raise DesignError(f"horizon {self.t_final:g} s is over 1e12 steps of dt = {run.dt:g} s",
+                                  file=self.file, key="t_final")
             n = int(round(self.t_final / run.dt))
             if n < 1 or abs(n * run.dt - self.t_final) > 1e-9 * max(1.0, self.t_final):
                 raise DesignError(f"horizon {self.t_final} is not a positive multiple of dt = {run.dt}",
@@ -294,6 +300,12 @@ class Samples:
     gains: Mapping[str, np.ndarray]
     seed: int | None = None
     rejected: int = 0
+
+    def run_of(self, run: Run, i: int) -> Run:
+        """``run`` with sample ``i``'s parameters and gains (to re-simulate one sample with its trajectory)."""
+        params = {**dict(run.params), **{k: float(v[i]) for k, v in self.params.items()}}
+        gains = {**dict(run.gains), **{k: float(v[i]) for k, v in self.gains.items()}}
+        return replace(run, label=f"{run.label}_sample{i}", params=params, gains=gains)
 
     def chunk(self, start: int, stop: int) -> "Samples":
         """Samples ``start:stop``."""
@@ -464,11 +476,11 @@ class MonteCarloResult:
 
 
 def _run_chunk(spec: RunSpec | Run, params: Mapping[str, np.ndarray], gains: Mapping[str, np.ndarray],
-               compile: bool | None, threads: int) -> dict[str, Any]:
+               compile: bool | None, threads: int, n: int | None = None) -> dict[str, Any]:
     from idkit.simulation.runner import simulate_samples
 
     run = spec.build() if isinstance(spec, RunSpec) else spec
-    return simulate_samples(run, params=params, gains=gains, compile=compile, threads=threads)
+    return simulate_samples(run, params=params, gains=gains, compile=compile, threads=threads, n=n)
 
 
 def _merge(parts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -563,7 +575,7 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
                 futs = {}
                 for i, (a, b) in enumerate(bounds):
                     ch = samples.chunk(a, b)
-                    futs[ex.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads)] = i
+                    futs[ex.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads, ch.n)] = i
                 waiting = set(futs)
                 while waiting and not intr.pending:
                     finished, waiting = wait(waiting, timeout=0.2, return_when=FIRST_COMPLETED)
@@ -581,7 +593,7 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
         run = spec.build() if isinstance(spec, RunSpec) else spec
         for i, (a, b) in enumerate(bounds):
             ch = samples.chunk(a, b)
-            parts[i] = _run_chunk(run, ch.params, ch.gains, compile, threads)
+            parts[i] = _run_chunk(run, ch.params, ch.gains, compile, threads, ch.n)
             bar.update(b - a)
         backend = "local"
     return MonteCarloResult(samples.n, _merge(parts), samples, time.perf_counter() - t0, len(bounds), backend)
@@ -654,7 +666,8 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
         index = {}
         for i, (a, b) in enumerate(bounds):
             ch = samples.chunk(a, b)
-            fut = client.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads, pure=False)
+            fut = client.submit(_run_chunk, spec, dict(ch.params), dict(ch.gains), compile, threads, ch.n,
+                                pure=False)
             futures.append(fut)
             index[fut.key] = i
         parts: list[Any] = [None] * len(bounds)
