@@ -94,12 +94,14 @@ import casadi as ca
 import numpy as np
 
 from idkit.errors import DataError, SolverError, UnidentifiableError
-from idkit.identification import estimator as _est
-from idkit.identification.estimator import Dataset, IdentificationResult, estimate_noise, identifiability
+from idkit.identification.arguments import check_noise, nonfinite_start_message, per_log, resolve_free_fixed
+from idkit.identification.dataset import Dataset, estimate_noise
+from idkit.identification.identifiability import identifiability, unidentifiable_message
 from idkit.identification.initial import InitialState, initial_bounds, measured_states, resolve_initial_state
 from idkit.identification.lm import active_set, colscale
 from idkit.identification.openloop import OpenLoop, choose_substeps
 from idkit.identification.problem import ExperimentProblem, StackedProblem, parameter_bounds
+from idkit.identification.result import FitState, IdentificationResult, build_result
 from idkit.model import Model
 from idkit.simulation.compile import cached_library_from_sources
 
@@ -299,14 +301,9 @@ def identify_multiple_shooting(
     m = model.without_delays()
     nx = m.nx
     start_d = dict(start or {})
-    free_l, fixed_d = _est.resolve_free_fixed(model, free, dict(fixed or {}), start_d)
+    free_l, fixed_d = resolve_free_fixed(model, free, dict(fixed or {}), start_d)
     nf = len(free_l)
-    noise = dict(noise or {})
-    for k, v in noise.items():
-        if k not in model.output_names:
-            raise DataError(f"--noise {k}: model {model.name} has no output {k!r}")
-        if not (math.isfinite(v) and v > 0):
-            raise DataError(f"--noise {k}={v}: must be positive")
+    noise = check_noise(model, noise)
     if initial_states is not None:
         inits = list(initial_states)
         if len(inits) != len(datasets) or not all(isinstance(i, InitialState) for i in inits):
@@ -314,7 +311,7 @@ def identify_multiple_shooting(
     else:
         inits = [resolve_initial_state(model, d.outputs, values=v, fit_x0=fit_x0, fix=fix_x0, free=free_x0,
                                        where=d.path)
-                 for d, v in zip(datasets, _est._per_log(x0, len(datasets), "x0"))]
+                 for d, v in zip(datasets, per_log(x0, len(datasets), "x0"))]
     p_start = table.vector({**fixed_d, **start_d})
     lo0, hi0 = initial_bounds(model, p_start)
     subs = [int(substeps) if substeps is not None else
@@ -335,10 +332,10 @@ def identify_multiple_shooting(
     theta_ss = prob.theta0(start_d)
     r, J = prob.eval(theta_ss, True)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
-        raise DataError(_est._nonfinite_start_message(model, free_l, p_start, inits))
+        raise DataError(nonfinite_start_message(model, free_l, p_start, inits))
     ident = identifiability(J, free_l, nf)
     if ident["unidentifiable"] and not allow_unidentifiable:
-        raise UnidentifiableError(_est._unidentifiable_message(model, ident, sorted({n for q in measured for n in q})),
+        raise UnidentifiableError(unidentifiable_message(model, ident, sorted({n for q in measured for n in q})),
                                   ident["unidentifiable"])
     t_check = _time.perf_counter()
 
@@ -584,8 +581,8 @@ def identify_multiple_shooting(
           "runs": [{"start": 0, "cost": float(r @ r) if np.all(np.isfinite(r)) else None, "status": status,
                     "iterations": int(iters), "same_minimum": True}]}
     # the LM estimator's result builder: covariance, intervals, initial states, residual analysis, verdict
-    result = _est._result(model, datasets, prob, theta, info, free_l, ident, measured, sig0, sig, subs, inits, ms,
-                          iters, t_start, t_check, fit_x0, allow_unidentifiable, noise)
+    result = build_result(FitState(model, datasets, prob, theta, info, free_l, ident, measured, sig0, sig, subs,
+                                   inits, ms, iters, t_start, t_check, fit_x0, allow_unidentifiable, noise))
     reasons = [x for x in result.verdict.get("reasons", []) if not x.startswith("not stationary (solver status")]
     reasons = ms_reasons + reasons
     result.verdict["accepted"] = not reasons
