@@ -6,7 +6,11 @@ The public API is imported lazily (``import idkit`` stays fast):
 * :func:`identify`, :func:`predict`: grey-box identification from a CSV log;
 * :func:`certify`, :func:`verify`: a design's gain conditions and its certificate;
 * :func:`simulate`: a design's closed loops;
-* :func:`load_design`, :func:`load_result`: a validated design file, an identification result.
+* :func:`load_design`, :func:`load_result`: a validated design file, an identification result;
+* :func:`montecarlo`: a closed loop over sampled parameters and gains; :func:`run_pipeline`: a
+  pipeline file (identify -> certify -> simulate -> report);
+* :func:`get_model` (a declared plant), :func:`trim` (an operating point), :func:`plot_gain_slices`
+  (slices of a design's condition set).
 """
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ from typing import Any
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "ModelBuilder", "identify", "predict", "certify", "verify", "simulate", "load_design",
-           "load_result"]
+           "load_result", "montecarlo", "run_pipeline", "get_model", "trim", "plot_gain_slices"]
 
 _LAZY: dict[str, tuple[str, str]] = {
     "ModelBuilder": ("idkit.model", "ModelBuilder"),
@@ -26,6 +30,11 @@ _LAZY: dict[str, tuple[str, str]] = {
     "simulate": ("idkit.api", "simulate"),
     "load_design": ("idkit.scenario", "load_design"),
     "load_result": ("idkit.results", "load_result"),
+    "montecarlo": ("idkit.studies", "montecarlo"),
+    "run_pipeline": ("idkit.pipeline", "run_pipeline"),
+    "get_model": ("idkit.models", "get_model"),
+    "trim": ("idkit.controllers.library", "trim"),
+    "plot_gain_slices": ("idkit.reporting.slices", "plot_gain_slices"),
 }
 
 _SUBPACKAGES = frozenset({"models", "controllers", "scenarios", "identification", "certification",
