@@ -306,9 +306,9 @@ class Certificate:
 
     def summary(self) -> str:
         """The same report as ``idkit certify`` prints."""
-        from idkit.cli.certify import _summary
+        from idkit.certification.summary import certificate_summary
 
-        return _summary(self.data, self.path or "(not written)")
+        return certificate_summary(self.data, self.path or "(not written)")
 
     def to_pandas(self) -> Any:
         """One row per condition and per Riccati/Lyapunov equation, with its verdict."""
@@ -433,7 +433,7 @@ def certify(design: str | Path, *, params: str | Path | None = None, overrides: 
         Use a result that identification rejected (refused otherwise, :class:`DataError`).
     """
     from idkit.certification.certify import certify as _certify
-    from idkit.cli.certify import load_identified, problem_from_design
+    from idkit.certification.fromdesign import load_identified, problem_from_design
     from idkit.results import check_result_file
 
     design = str(design)
@@ -441,7 +441,8 @@ def certify(design: str | Path, *, params: str | Path | None = None, overrides: 
         check_result_file(params, allow_rejected)
     sets = design_sets(design, overrides, params, allow_rejected)
     identified = load_identified(params) if params is not None else None
-    _, problem = problem_from_design(design, sets, identified)
+    _, problem = problem_from_design(design, sets, identified,
+                                     file_overrides=design_sets(design, [], params, allow_rejected))
     cert = _certify(problem, box=box, lmi=lmi)
     if out is not None:
         from idkit.jsonio import write_json_atomic
@@ -458,11 +459,11 @@ def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Pat
     ``params``: with it, the identification result the certificate was made with (``--params``;
     applied to the design as ``certify`` did); ``allow_rejected``: it was made with ``--allow-rejected``.
     """
-    from idkit.certification.certify import verify_certificate
+    from idkit.certification.verify import verify_certificate
     from idkit.jsonio import read_json
 
     if params is not None and design is None:
-        from idkit.cli.certify import PARAMS_NEEDS_DESIGN
+        from idkit.certification.fromdesign import PARAMS_NEEDS_DESIGN
 
         raise DataError(PARAMS_NEEDS_DESIGN)
     user = None
@@ -473,7 +474,7 @@ def verify(cert: str | Path | Mapping[str, Any] | Certificate, design: str | Pat
         user = load_design(str(design), sets)
     kw: dict[str, Any] = {"user_design": user}
     if design is not None:
-        from idkit.cli.certify import load_identified
+        from idkit.certification.fromdesign import load_identified
 
         kw["identified"] = load_identified(params) if params is not None else None
     if isinstance(cert, Certificate):

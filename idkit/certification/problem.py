@@ -33,11 +33,16 @@ class Origin:
         rebuilds the same design.
     identified : mapping or None
         Identified parameter ranges ``{name: [lo, hi]}`` passed to ``certification``.
+    deviations : mapping or None
+        ``{"design_file", "changes"}``: every value of ``design`` that differs from the named design
+        file (:func:`idkit.certification.sources.design_deviations`); None when the problem was not
+        read from a design file.
     """
 
     scenario: str
     design: Mapping[str, Any]
     identified: Mapping[str, tuple[float, float]] | None = None
+    deviations: Mapping[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,10 @@ class CertificationProblem:
     extra : mapping
         JSON-ready figures to include in the certificate (e.g. the largest
         admissible beta of 000).
+    assumptions : list of str
+        What the conditions assume rather than prove (an a-priori value of an unknown constant,
+        a parameter range taken from the paper), each sentence saying how to certify without it;
+        stated beside the verdict.
     origin : Origin or None
         The scenario, design and identified ranges the problem was built from
         (set by :func:`records_origin`); without it a certificate cannot be re-derived.
@@ -102,6 +111,7 @@ class CertificationProblem:
     riccati: list[RiccatiProblem] = field(default_factory=list)
     findings: list[str] = field(default_factory=list)
     extra: Mapping[str, Any] = field(default_factory=dict)
+    assumptions: list[str] = field(default_factory=list)
     origin: Origin | None = None
 
 

@@ -41,11 +41,14 @@ import re
 from fractions import Fraction
 from typing import Any, Mapping
 
+from idkit.certification.fromdesign import effective_identified
+from idkit.certification.sources import check_deviations, user_file_hashes, user_file_paths
 from idkit.errors import DataError, DesignError
 
 __all__ = ["verify_certificate", "check_structure", "parse_rational", "user_files", "user_file_paths",
            "user_file_hashes", "MAX_NESTING",
-           "MAX_RATIONAL_DIGITS", "MAX_EXPONENT", "MAX_PIECES", "RTOL_CLAIM", "RTOL_DIAGNOSTIC", "CERT_FIELDS", "effective_identified"]
+           "MAX_RATIONAL_DIGITS", "MAX_EXPONENT", "MAX_PIECES", "RTOL_CLAIM", "RTOL_DIAGNOSTIC", "CERT_FIELDS", "effective_identified",
+           "PLOT_NAME"]
 
 #: Deepest nesting of JSON containers accepted in a certificate.
 MAX_NESTING = 32
@@ -64,7 +67,7 @@ RTOL_DIAGNOSTIC = 1e-6
 #: Fields a version-2 certificate may hold (anything else is refused).
 CERT_FIELDS = ("version", "idkit_version", "design", "scenario", "design_data", "plant_parameters", "identified",
                "verdict", "point", "conditions", "riccati", "gain_set", "findings", "extra", "plots", "integrity",
-               "user_file_sha256")
+               "user_file_sha256", "deviations", "assumptions")
 _NOT_GIVEN: Any = object()
 _MAX_STRING = 100_000
 _MAX_NODES = 5_000_000
@@ -239,70 +242,6 @@ def _identified(x: Any, source: str | None) -> dict[str, tuple[float, float]] | 
     return out
 
 
-_PATH_KEYS = ("model", "params", "file", "scenario", "path")
-
-
-def user_file_paths(data: Any) -> list[tuple[str, str]]:
-    """``(where, value)`` of every user file an embedded design names (``where`` as ``design_data.plant.model``).
-
-    A generic plant model that is not built in, and every string value that looks like a path
-    (``.py``, a path separator) under a key that names a file; ``design_file`` (for messages only,
-    never read) is left out.
-
-    Parameters
-    ----------
-    data : object
-        The embedded design (``design_data``).
-    """
-    from idkit.models import MODELS
-    from idkit.userfiles import looks_like_path
-
-    out: list[tuple[str, str]] = []
-    stack: list[tuple[Any, str]] = [(data, "design_data")]
-    while stack:
-        v, where = stack.pop()
-        if isinstance(v, dict):
-            stack.extend((x, f"{where}.{k}") for k, x in v.items())
-        elif isinstance(v, list):
-            stack.extend((x, f"{where}[{i}]") for i, x in enumerate(v))
-        elif isinstance(v, str) and v:
-            key = where.rsplit(".", 1)[-1]
-            if key == "design_file":  # the certifying design file's name, for messages only (never read)
-                continue
-            code = where == "design_data.plant.model" and v not in MODELS
-            if code or (key in _PATH_KEYS and (looks_like_path(v) or v.endswith((".py", ".json", ".csv", ".toml")))) \
-                    or v.strip().endswith(".py") or ".py:" in v:
-                out.append((where, v))
-    return sorted(out)
-
-
-def user_file_hashes(data: Any) -> dict[str, str]:
-    """``where -> sha256`` of the bytes of each user file the design names (:func:`user_file_paths`) that exists.
-
-    Recorded by ``certify`` (``user_file_sha256``): a design copied or moved elsewhere is compared
-    by these contents, not by its absolute paths.
-
-    Parameters
-    ----------
-    data : object
-        The embedded design (``design_data``).
-    """
-    import hashlib
-    from pathlib import Path
-
-    from idkit.userfiles import split_spec
-
-    out: dict[str, str] = {}
-    for where, v in user_file_paths(data):
-        path = Path(split_spec(v)[0])
-        try:
-            if path.is_file():
-                out[where] = hashlib.sha256(path.read_bytes()).hexdigest()
-        except OSError:
-            continue
-    return out
-
-
 def user_files(cert: Mapping[str, Any]) -> list[str]:
     """The user files (code or data) a certificate's embedded design names, as ``"where = value"``.
 
@@ -411,47 +350,6 @@ def _rebuild(cert: Mapping[str, Any], source: str | None, user: tuple[Any, Any] 
     except DesignError as exc:
         raise DataError(f"the embedded design does not validate: {exc}", file=source) from None
     return mod, design, problem
-
-
-def _fingerprint(problem: Any) -> Any:
-    from idkit.jsonio import to_jsonable
-
-    return to_jsonable({"point": dict(problem.point), "extra": dict(problem.extra), "findings": list(problem.findings),
-                        "riccati": [[rp.A, rp.M, rp.Q] for rp in problem.riccati],
-                        "limits": dict(problem.box_limits)})
-
-
-def effective_identified(mod: Any, design: Any, identified: Mapping[str, Any] | None) -> dict[str, Any] | None:
-    """The identified ranges that change the scenario's problem (the others are dropped).
-
-    ``idkit certify --params`` keeps only these in the certificate; ``idkit verify`` refuses a
-    certificate whose ``identified`` names any other (a range without effect claims nothing).
-
-    Parameters
-    ----------
-    mod : module
-        The scenario module.
-    design : object
-        The validated design.
-    identified : mapping or None
-        ``{name: (lo, hi)}``.
-
-    Returns
-    -------
-    dict or None
-        The entries whose removal changes the problem (None when there are none).
-    """
-    if not identified:
-        return None
-    if len(identified) > 64:
-        raise DataError(f"{len(identified)} identified parameters (at most 64 are checked for their effect)")
-    base = _fingerprint(mod.certification(design, identified=dict(identified)))
-    keep = {}
-    for k in identified:
-        rest = {q: v for q, v in identified.items() if q != k}
-        if _fingerprint(mod.certification(design, identified=rest or None)) != base:
-            keep[k] = identified[k]
-    return keep or None
 
 
 def _check_identified_keys(mod: Any, design: Any, problem: Any, ident: Mapping[str, Any] | None,
@@ -564,6 +462,10 @@ def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None
         s = by_id.get(c.id)
         if s is None:
             continue
+        lo_s, hi_s = s.get("lower"), s.get("upper")
+        if isinstance(lo_s, (int, float)) and isinstance(hi_s, (int, float)) and not lo_s <= hi_s:
+            # each bound alone may sit within RTOL_CLAIM of the recomputed one, but not crossed
+            problems.append(f"condition {c.id}: stored enclosure [{lo_s!r}, {hi_s!r}] has lower > upper")
         if s.get("holds") is not r.holds:
             problems.append(f"condition {c.id}: stored holds = {s.get('holds')!r} but re-evaluation at the design point "
                             f"gives {r.holds!r} (enclosure [{r.lower:.6g}, {r.upper:.6g}])")
@@ -580,7 +482,7 @@ def _verify_conditions(cert: Mapping[str, Any], problem: Any, source: str | None
 
 
 def _verify_riccati(cert: Mapping[str, Any], problem: Any, source: str | None) -> tuple[list[str], list[Any]]:
-    from idkit.certification.certify import _riccati_entry, _riccati_status, exact_relative_residual, riccati_data
+    from idkit.certification.claims import exact_relative_residual, riccati_data, riccati_entry, riccati_status
     from idkit.certification.exact import fmpq_matrix, riccati_certificate
     from idkit.errors import CertificateError
     from idkit.jsonio import to_jsonable
@@ -596,9 +498,9 @@ def _verify_riccati(cert: Mapping[str, Any], problem: Any, source: str | None) -
         e = by_eq.get(rp.equation)
         # every stored field is recomputed: the float solve (and the LMI when stored) again, the exact
         # certificate from the stored rational P against the design's own A, M, Q
-        fresh = to_jsonable(_riccati_entry(rp, lmi=isinstance(e, dict) and "lmi" in e))
+        fresh = to_jsonable(riccati_entry(rp, lmi=isinstance(e, dict) and "lmi" in e))
         if e is None:
-            statuses.append(_riccati_status(fresh)[0])
+            statuses.append(riccati_status(fresh)[0])
             continue
         Aq, Mq, Qq = riccati_data(rp)
         n = Aq.nrows()
@@ -656,7 +558,7 @@ def _verify_riccati(cert: Mapping[str, Any], problem: Any, source: str | None) -
                 problems.append(f"{rp.equation}: stored {d!r} is not what solving the design's equation again gives "
                                 f"({'float diagnostics' if rel == RTOL_DIAGNOSTIC else 'claims'} compared to "
                                 f"{rel:g} relative)")
-        statuses.append(_riccati_status(expected)[0])
+        statuses.append(riccati_status(expected)[0])
     return problems, statuses
 
 
@@ -665,7 +567,7 @@ _GS_FIELDS = ("gains", "box", "box_exact", "verified", "reason", "split_order", 
 
 
 def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_hold: bool) -> list[str]:
-    from idkit.certification.certify import (BOX_METHOD, BOX_NOTE, NO_BOX_FAILING, NO_BOX_FOUND, _eval_box,
+    from idkit.certification.boxes import (BOX_METHOD, BOX_NOTE, NO_BOX_FAILING, NO_BOX_FOUND, eval_box,
                                              box_leaves, proved_reason, verify_box)
     from idkit.certification.conditions import exact_point
 
@@ -779,7 +681,7 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_h
     base = exact_point(problem.point)
     for lf, p in zip(leaves, paths):
         sub = box_leaves(bx, gains, p)
-        state, worst, wid = _eval_box(problem.conditions, problem.point, sub, base)
+        state, worst, wid = eval_box(problem.conditions, problem.point, sub, base)
         if state is not True:
             problems.append(f"gain_set: condition {wid} is not proved on piece {p!r} "
                             f"({'violated at a point of it' if state is False else 'inconclusive'}; recomputed)")
@@ -801,7 +703,7 @@ def _rederive_faces(faces: list[Any], problem: Any, bx: Mapping[str, tuple[Fract
 
     A face's ``beyond`` is where the search stopped; it is not taken from the record itself.
     """
-    from idkit.certification.certify import box_faces, find_box
+    from idkit.certification.boxes import box_faces, find_box
     from idkit.jsonio import to_jsonable
 
     point = dict(problem.point)
@@ -830,7 +732,7 @@ def _canon(x: Any) -> str:
 def _verify_faces(gs: Mapping[str, Any], problem: Any, bx: Mapping[str, tuple[Fraction, Fraction]],
                   gains: list[str], base: Any, source: str | None) -> list[str]:
     """Each face: present once, its ``beyond`` outward, and the claim about the box with that face moved re-proved."""
-    from idkit.certification.certify import (FACE_DEPTH, FACE_KINDS, FACE_LEAVES, box_leaves, face_box, face_note,
+    from idkit.certification.boxes import (FACE_DEPTH, FACE_KINDS, FACE_LEAVES, box_leaves, face_box, face_note,
                                              face_target, verify_box)
     from idkit.certification.conditions import check_box
 
@@ -956,7 +858,7 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
         that does not validate, or a design naming user files (:func:`user_files`) without the
         user's own equal design file (exit code 2).
     """
-    from idkit.certification.certify import CERT_VERSION, _idkit_version, canonical_hash, certificate_findings
+    from idkit.certification.claims import CERT_VERSION, verdict_of
     from idkit.jsonio import to_jsonable
 
     if not isinstance(cert, dict):
@@ -978,31 +880,86 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
         raise DataError(f"not verified: its design names user files ({'; '.join(names[:2])}); idkit verify runs no "
                         f"code and reads no file a certificate names: give your own design file with --design FILE",
                         file=source)
-    problems: list[str] = []
     ident_raw = cert.get("identified")
     _identified(ident_raw, source)
     if design_data is not None:
-        # compare before anything is built or imported: design_file (for messages) left out, user files by
-        # the content hash recorded at certification (a copied or moved design still compares equal)
-        mine, theirs, changed = _by_content(cert["design_data"], design_data, _stored_hashes(cert, source))
-        if changed:
-            return changed
-        if not _same(theirs, mine):
-            return [f"the embedded design differs from the given design file (first difference at "
-                    f"'{_first_difference(_same_form(mine), _same_form(theirs))}')"]
-        if user_design is not None and cert.get("scenario") != getattr(user_design[0], "NAME", None):
-            return [f"scenario {cert.get('scenario')!r} is not the given design file's "
-                    f"{getattr(user_design[0], 'NAME', None)!r}"]
-        if identified is not _NOT_GIVEN and identified and user_design is not None:
-            # the user's ranges as certify keeps them (those that change the user's own problem)
-            identified = effective_identified(user_design[0], user_design[1], identified)
-        given = None if identified is _NOT_GIVEN or identified is None else \
-            {k: [float(lo), float(hi)] for k, (lo, hi) in dict(identified).items()}
-        if not _same(given, ident_raw):
-            return [f"the certificate used identified ranges {sorted(ident_raw or {})} but "
-                    f"{'none were given (--params)' if given is None else 'the given ones are ' + str(sorted(given))}"
-                    f"{'' if given is None or sorted(given) != sorted(ident_raw or {}) else ' with other values'}: it "
-                    f"does not equal the given design"]
+        differ = _against_given_design(cert, design_data, identified, user_design, source)
+        if differ:
+            return differ
+    problems = _check_fields(cert, source)
+    verdict = _get(cert, "verdict", str, "", source)
+    mod, design, problem = _rebuild(cert, source, user_design if names else None)
+    ident = _identified(ident_raw, source)
+    _check_identified_keys(mod, design, problem, ident, source)
+    if ident and notes is not None and (identified is _NOT_GIVEN or identified is None):  # not the given --params
+        notes.append(f"the problem used identified ranges embedded in the certificate for {', '.join(sorted(ident))} "
+                     f"(not the design file's values)")
+    problems += _check_origin(cert, problem, source, notes)
+    p1, holds, _ = _verify_conditions(cert, problem, source)
+    p2, statuses = _verify_riccati(cert, problem, source)
+    problems += p1 + p2
+    problems += _verify_box(cert, problem, source, all(h is True for h in holds))
+    if not problems:
+        problems += _check_findings(cert, problem)
+    expected = verdict_of(list(holds) + list(statuses))
+    if verdict != expected:
+        problems.append(f"verdict {verdict!r} does not follow from the recomputed claims ({expected!r})")
+    return problems
+
+
+def _against_given_design(cert: Mapping[str, Any], design_data: Mapping[str, Any], identified: Any,
+                          user_design: tuple[Any, Any] | None, source: str | None) -> list[str]:
+    """Compare the embedded design (and identified ranges) with the user's, before anything is built.
+
+    ``design_file`` (for messages) is left out, user files are compared by the content hash recorded
+    at certification (a copied or moved design still compares equal).  Every differing value is
+    named.
+    """
+    from idkit.certification.sources import design_deviations
+
+    mine, theirs, changed = _by_content(cert["design_data"], design_data, _stored_hashes(cert, source))
+    if changed:
+        return changed
+    if not _same(theirs, mine):
+        devs = design_deviations(_same_form(theirs), _same_form(mine), "the given design file")["changes"]
+        listed = "; ".join(f"{d['key']} = {_short(d['certified'])} (given design file: {_short(d['design_file'])})"
+                           for d in devs[:20])
+        more = f"; and {len(devs) - 20} more" if len(devs) > 20 else ""
+        return [f"the embedded design differs from the given design file in {len(devs)} value"
+                f"{'' if len(devs) == 1 else 's'}: {listed or _first_difference(_same_form(mine), _same_form(theirs))}"
+                f"{more}"]
+    if user_design is not None and cert.get("scenario") != getattr(user_design[0], "NAME", None):
+        return [f"scenario {cert.get('scenario')!r} is not the given design file's "
+                f"{getattr(user_design[0], 'NAME', None)!r}"]
+    ident_raw = cert.get("identified")
+    if identified is not _NOT_GIVEN and identified and user_design is not None:
+        # the user's ranges as certify keeps them (those that change the user's own problem)
+        identified = effective_identified(user_design[0], user_design[1], identified)
+    given = None if identified is _NOT_GIVEN or identified is None else \
+        {k: [float(lo), float(hi)] for k, (lo, hi) in dict(identified).items()}
+    if not _same(given, ident_raw):
+        return [f"the certificate used identified ranges {sorted(ident_raw or {})} but "
+                f"{'none were given (--params)' if given is None else 'the given ones are ' + str(sorted(given))}"
+                f"{'' if given is None or sorted(given) != sorted(ident_raw or {}) else ' with other values'}: it "
+                f"does not equal the given design"]
+    return []
+
+
+def _short(v: Any) -> str:
+    """A stored value for a message: ``repr`` (control characters escaped), cut to 60 characters."""
+    t = "(not set)" if v is None else repr(v)
+    return t if len(t) <= 60 else t[:57] + "..."
+
+
+#: What a ``plots`` entry may be: the bare name of a PNG that ``certify --plots`` writes.
+PLOT_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]{0,199}\.png", re.ASCII)
+
+
+def _check_fields(cert: Mapping[str, Any], source: str | None) -> list[str]:
+    """Fields idkit does not write, the content hash, and the types of ``design``, ``plots``, ``assumptions``."""
+    from idkit.certification.claims import canonical_hash
+
+    problems: list[str] = []
     unknown = sorted(set(cert) - set(CERT_FIELDS))
     if unknown:
         problems.append(f"fields idkit does not write: {unknown[:5]}")
@@ -1010,27 +967,33 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
     if not isinstance(integ, dict) or integ.get("sha256") != canonical_hash(cert) or \
             integ.get("scope") != "canonical JSON of every other field" or len(integ) != 2:
         problems.append("content hash does not match (the certificate was modified)")
-    verdict = _get(cert, "verdict", str, "", source)
     _get(cert, "design", str, "", source)
     plots = cert.get("plots")
     if plots is not None and not (isinstance(plots, list) and all(isinstance(x, str) for x in plots)):
         raise _bad("field 'plots' must be a list of file names", source)
-    user = user_design if names else None
-    if names and user is None:
-        # design_data given and equal (same absolute paths): the files are the ones the user's design names
-        pass
-    mod, design, problem = _rebuild(cert, source, user)
-    ident = _identified(ident_raw, source)
-    _check_identified_keys(mod, design, problem, ident, source)
-    if ident and notes is not None and (identified is _NOT_GIVEN or identified is None):  # not the given --params
-        notes.append(f"the problem used identified ranges embedded in the certificate for {', '.join(sorted(ident))} "
-                     f"(not the design file's values)")
+    for x in plots or []:
+        if not PLOT_NAME.fullmatch(x) or ".." in x:
+            raise _bad(f"plots entry {x[:60]!r} is not the bare name of a PNG (no folder, no '..', no absolute "
+                       f"path): idkit certify writes only names", source)
+    asm = cert.get("assumptions")
+    if asm is not None and not (isinstance(asm, list) and all(isinstance(x, str) for x in asm)):
+        raise _bad("field 'assumptions' must be a list of sentences", source)
+    return problems
+
+
+def _check_origin(cert: Mapping[str, Any], problem: Any, source: str | None, notes: list[str] | None) -> list[str]:
+    """The version note, deviations, plant table, design name, scenario, point, assumptions and ``extra``."""
+    from idkit.certification.claims import idkit_version
+    from idkit.jsonio import to_jsonable
+
+    problems: list[str] = []
     iv = cert.get("idkit_version")
     if not isinstance(iv, str):
         raise _bad("field 'idkit_version' must be text", source)
-    if iv != _idkit_version() and notes is not None:
-        notes.append(f"made by idkit {iv[:40]}, re-verified by idkit {_idkit_version()}")
+    if iv != idkit_version() and notes is not None:
+        notes.append(f"made by idkit {iv[:40]}, re-verified by idkit {idkit_version()}")
     dd = cert["design_data"]
+    problems += check_deviations(cert.get("deviations"), dd, source)
     if not _same(cert.get("plant_parameters"), dd.get("plant") if isinstance(dd, dict) else None):
         problems.append("plant_parameters are not the embedded design's plant table")
     if cert["design"] != problem.design:
@@ -1039,30 +1002,38 @@ def verify_certificate(cert: Any, *, design_data: Mapping[str, Any] | None = Non
         problems.append(f"scenario {cert.get('scenario')!r} is not the rebuilt problem's {problem.origin.scenario!r}")
     if not _same(cert.get("point"), {k: (v if isinstance(v, str) else float(v)) for k, v in problem.point.items()}):
         problems.append("the stored design point is not the one the embedded design gives")
+    if cert.get("assumptions") != list(problem.assumptions):
+        problems.append("the stored assumptions are not the ones the scenario states for this design")
     d = _close(to_jsonable(cert.get("extra")), to_jsonable(dict(problem.extra)), RTOL_CLAIM, "extra")
     if d is not None:
         problems.append(f"stored {d!r} is not what the rebuilt problem gives")
-    p1, holds, fresh_conds = _verify_conditions(cert, problem, source)
-    p2, statuses = _verify_riccati(cert, problem, source)
-    problems += p1 + p2
-    problems += _verify_box(cert, problem, source, all(h is True for h in holds))
-    if not problems:
-        # the findings are a function of the (now re-checked) entries and the scenario's own sentences
-        want = certificate_findings(cert["conditions"], cert["riccati"], cert["gain_set"], list(problem.findings))
-        got = cert.get("findings")
-        if got != to_jsonable(want):
-            k = next((i for i, (a, b) in enumerate(zip(got or [], want)) if a != b), min(len(got or []), len(want)))
-            problems.append(f"findings differ from the sentences recomputed from the certificate (at findings[{k}])")
-    states = list(holds) + list(statuses)
-    if any(s is False for s in states):
-        expected = "refuted"
-    elif states and all(s is True for s in states):
-        expected = "certified"
-    else:
-        expected = "inconclusive"
-    if verdict != expected:
-        problems.append(f"verdict {verdict!r} does not follow from the recomputed claims ({expected!r})")
+    problems += _ordered_pairs(cert.get("extra"), "extra")
     return problems
+
+
+def _ordered_pairs(x: Any, where: str) -> list[str]:
+    """Stored enclosures ``[lower, upper]`` (keys ending in ``_ball``) with lower > upper."""
+    out: list[str] = []
+    if isinstance(x, dict):
+        for k, v in x.items():
+            if k.endswith("_ball") and isinstance(v, list) and len(v) == 2 and all(
+                    isinstance(t, (int, float)) and not isinstance(t, bool) for t in v) and not v[0] <= v[1]:
+                out.append(f"{where}.{k}: stored lower end {v[0]!r} above the upper end {v[1]!r}")
+            out += _ordered_pairs(v, f"{where}.{k}")
+    return out
+
+
+def _check_findings(cert: Mapping[str, Any], problem: Any) -> list[str]:
+    """The findings are a function of the (re-checked) entries and the scenario's own sentences."""
+    from idkit.certification.claims import certificate_findings
+    from idkit.jsonio import to_jsonable
+
+    want = certificate_findings(cert["conditions"], cert["riccati"], cert["gain_set"], list(problem.findings))
+    got = cert.get("findings")
+    if got != to_jsonable(want):
+        k = next((i for i, (a, b) in enumerate(zip(got or [], want)) if a != b), min(len(got or []), len(want)))
+        return [f"findings differ from the sentences recomputed from the certificate (at findings[{k}])"]
+    return []
 
 
 def _same_form(x: Any) -> Any:

@@ -16,88 +16,21 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-from idkit.errors import CertificateError, DataError, DesignError
+from idkit.certification.fromdesign import (PARAMS_NEEDS_DESIGN, design_data_from_file, load_identified,
+                                            problem_from_design)
+from idkit.certification.summary import assumption_lines, certificate_summary, deviation_lines, printable, verdict_line
+from idkit.errors import DataError, DesignError
 from idkit.jsonio import check_output_file, read_json, write_json_atomic
 
+# load_identified, problem_from_design, design_data_from_file live in idkit.certification.fromdesign (the API
+# uses them too and must not import the CLI); they stay importable from here
 __all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic", "problem_from_design",
-           "design_data_from_file"]
-
-#: The error of ``idkit verify --params`` (and :func:`idkit.verify`) without a design file.
-PARAMS_NEEDS_DESIGN = "--params needs --design (they are compared together with the certificate)"
+           "design_data_from_file", "PARAMS_NEEDS_DESIGN"]
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         raise DesignError(f"{self.prog}: {message}")
-
-
-def load_identified(path: str | Path) -> dict[str, tuple[float, float]]:
-    """Read an identification result's 95 % intervals: ``{name: (lo, hi)}``.
-
-    The file holds ``{"parameters": {name: {"value", "std", "ci95": [lo, hi], "fixed"}}}``;
-    a fixed parameter (or one without ``ci95``) gives the degenerate interval ``(value, value)``.
-    """
-    p = str(path)
-    data = read_json(p, what="result file")
-    params = data.get("parameters") if isinstance(data, dict) else None
-    if not isinstance(params, dict) or not params:
-        raise DataError("no 'parameters' table", file=p, column="parameters")
-    out: dict[str, tuple[float, float]] = {}
-    for name, entry in params.items():
-        if not isinstance(entry, dict):
-            raise DataError("parameter entry is not a table", file=p, column=name)
-        ci = entry.get("ci95")
-        try:
-            if ci is None or entry.get("fixed"):
-                v = float(entry["value"])
-                lo, hi = v, v
-            else:
-                lo, hi = float(ci[0]), float(ci[1])
-        except (KeyError, TypeError, ValueError, IndexError, OverflowError):
-            raise DataError("needs 'value' or 'ci95': [lo, hi]", file=p, column=name) from None
-        if any(isinstance(v, bool) for v in ([entry.get("value")] + (ci if isinstance(ci, list) else []))):
-            raise DataError("needs numbers, not true/false", file=p, column=name)
-        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-            raise DataError(f"bad interval [{lo}, {hi}]", file=p, column=name)
-        out[name] = (lo, hi)
-    return out
-
-
-def problem_from_design(path: str, overrides: list[str], identified: Mapping[str, tuple[float, float]] | None):
-    """Read and validate a design file and return ``(scenario_name, CertificationProblem)``.
-
-    Parameters
-    ----------
-    path : str
-        The design file (TOML); its ``scenario`` key selects the scenario module.
-    overrides : list of str
-        ``table.key=value`` overrides applied before validation (``--set``).
-    identified : mapping or None
-        Identified parameter intervals ``{name: (lo, hi)}`` (:func:`load_identified`),
-        passed to the scenario's ``certification``; only those that change the problem are kept
-        (:func:`idkit.certification.verify.effective_identified`).
-
-    Returns
-    -------
-    (str, CertificationProblem)
-
-    Raises
-    ------
-    DesignError
-        Bad design file, unknown scenario, or a scenario without ``certification``.
-    """
-    from idkit.design import apply_overrides, read_toml
-    from idkit.scenario import design_from_data
-
-    from idkit.certification.verify import effective_identified
-
-    data = apply_overrides(read_toml(path), overrides, file=path)
-    mod, design = design_from_data(data, path)
-    name = mod.NAME
-    if not hasattr(mod, "certification"):
-        raise DesignError(f"scenario {name!r} has no certification conditions", file=path, key="scenario")
-    # only the identified ranges that change the problem are used (and embedded in the certificate)
-    return name, mod.certification(design, identified=effective_identified(mod, design, identified))
 
 
 def _check_result_model(design: str, sets: list[str], params: str) -> None:
@@ -118,32 +51,6 @@ def _check_result_model(design: str, sets: list[str], params: str) -> None:
     runs = list(mod.runs(d)) if hasattr(mod, "runs") else []
     if runs:
         load_result(params).check_model(runs[0].plant)
-
-
-def _summary(cert: Mapping[str, Any], out: str | None) -> str:
-    lines = [f"design {cert['design']}: {cert['verdict'].upper()}"]
-    for c in cert["conditions"]:
-        mark = {True: "ok  ", False: "FAIL", None: "??  "}[c["holds"]]
-        val = c["value"]
-        lines.append(f"  [{mark}] {c['id']}: {c['expression']}  (margin {val:.6g})" if isinstance(val, float)
-                     else f"  [{mark}] {c['id']}: {c['expression']}")
-    for r in cert["riccati"]:
-        res = r.get("residual")
-        lines.append(f"  riccati {r['equation']}: exists={r['solution_exists']} P>0={r['positive_definite']} "
-                     f"stabilizing={r['stabilizing']} residual={res if res is None else format(res, '.3g')}")
-    gs = cert["gain_set"]
-    if gs.get("box"):
-        box = ", ".join(f"{g} in [{lo:.6g}, {hi:.6g}]" for g, (lo, hi) in gs["box"].items())
-        lines.append(f"  gain box ({'verified' if gs['verified'] else 'NOT verified'}): {box}")
-        for f in gs.get("faces") or []:
-            lines.append(f"    {f['gain']} {f['side']} face: {f['bound_by']}"
-                         + (f" {f['condition']}" if f.get("condition") else "") + f" ({f.get('note', '')})")
-    elif gs.get("reason"):
-        lines.append(f"  gain box: none ({gs['reason']})")
-    for f in cert["findings"][:12]:
-        lines.append(f"  - {f}")
-    lines.append(f"  certificate written to {out}" if out else "  certificate not written (give --out FILE.cert.json)")
-    return "\n".join(lines)
 
 
 def certify_main(argv: list[str]) -> int:
@@ -196,14 +103,16 @@ def certify_main(argv: list[str]) -> int:
     sets = design_sets(args.design, args.sets, args.params, args.allow_rejected)
     if args.params:  # refuse a result for another model
         _check_result_model(args.design, sets, args.params)
-    _, problem = problem_from_design(args.design, sets, identified)
+    # every value that differs from the design file (the --set items) is recorded and printed
+    _, problem = problem_from_design(args.design, sets, identified,
+                                     file_overrides=design_sets(args.design, [], args.params, args.allow_rejected))
     out = args.out
     cert = certify(problem, box=not args.no_box, lmi=not args.no_lmi, plot_dir=args.plots)
     if out is not None:
         write_json_atomic(out, cert)
     if rejected is not None:
-        print(f"WARNING: --allow-rejected: {args.params} {rejected}")
-    print(_summary(cert, out))
+        print(printable(f"WARNING: --allow-rejected: {args.params} {rejected}"))
+    print(certificate_summary(cert, out))
     return 0 if cert["verdict"] == "certified" else 1
 
 
@@ -254,31 +163,35 @@ def verify_main(argv: list[str]) -> int:
         raise DataError(f"malformed certificate ({type(exc).__name__}: {' '.join(str(exc).split())[:100]})",
                         file=args.cert) from None
     if problems:
-        print(f"{args.cert}: certificate does NOT verify:")
+        print(f"{printable(args.cert)}: certificate does NOT verify:")
         for p in problems:
-            print(f"  - {p}")
+            print(f"  - {printable(p)}")
         return 1
-    print(f"{args.cert}: certificate verifies (design {cert.get('design')}, verdict {cert.get('verdict')}; "
-          f"re-derived from the embedded design{' = ' + args.design if args.design else ''}"
-          f"{' with ' + args.params if args.params else ''})")
+    for line in _verified_lines(cert, args.cert, args.design, args.params):
+        print(line)
     for n in notes:
-        print(f"  note: {n}")
+        print(f"  note: {printable(n)}")
     return 0
 
 
-def design_data_from_file(path: str, overrides: list[str] | None = None) -> dict[str, Any]:
-    """The canonical data of a validated design file (what a certificate embeds as ``design_data``).
+def _verified_lines(cert: Mapping[str, Any], path: str, design: str | None, params: str | None) -> list[str]:
+    """What ``idkit verify`` prints for a certificate that verifies: the verdict line, deviations, assumptions.
 
-    Parameters
-    ----------
-    path : str
-        The design file (TOML).
-    overrides : list of str, optional
-        ``table.key=value`` overrides (``--set``).
+    With ``--design FILE`` the embedded design equals FILE (checked), so the verdict is for FILE; without
+    it, the deviations are those certify recorded against the file it read (not compared here).
     """
-    from idkit.design import design_to_dict
-    from idkit.jsonio import to_jsonable
-    from idkit.scenario import load_design
-
-    _, design = load_design(path, list(overrides or []))
-    return to_jsonable(design_to_dict(design))
+    shown = dict(cert)
+    recorded = cert.get("deviations")
+    if design is not None:
+        shown["deviations"] = {"design_file": design, "changes": []}
+    lines = [verdict_line(shown, prefix=f"{printable(path)}: certificate verifies: ")]
+    lines += deviation_lines(shown) + assumption_lines(shown)
+    lines.append(f"  re-derived from the embedded design{' = ' + printable(design) if design else ''}"
+                 f"{' with ' + printable(params) if params else ''}")
+    if design is None and isinstance(recorded, Mapping):
+        lines.append(f"  the design file's values are as certify recorded them; give --design "
+                     f"{printable(recorded.get('design_file'))} to compare with the file itself")
+    elif design is not None and isinstance(recorded, Mapping) and recorded.get("changes"):
+        lines.append(f"  note: certify recorded {len(recorded['changes'])} value(s) differing from "
+                     f"{printable(recorded.get('design_file'))}; the embedded design equals {printable(design)}")
+    return lines

@@ -1,0 +1,151 @@
+"""The text ``idkit certify`` and ``idkit verify`` print for a certificate, every string escaped.
+
+A certificate is a file: anything in it (an ``idkit_version``, a condition id, a finding, a file
+name) may hold a newline, an ANSI escape or a bidirectional override meant to forge a line of
+output.  :func:`printable` escapes them; :func:`certificate_summary` and :func:`verdict_line` use
+it for every string they take from a certificate.  The verdict line says what was proved: for the
+named design file, or "for a modified design" (each deviation listed, :func:`deviation_lines`), and
+under which assumptions (:func:`assumption_lines`).
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+__all__ = ["printable", "verdict_line", "deviation_lines", "assumption_lines", "certificate_summary",
+           "MODIFIED"]
+
+#: The words of a verdict line for a design that differs from its named design file.
+MODIFIED = "for a modified design"
+
+
+def printable(text: Any) -> str:
+    """``str(text)`` with every non-printable character (control, format, line/paragraph separator) escaped.
+
+    Parameters
+    ----------
+    text : any
+        What to print.
+
+    Returns
+    -------
+    str
+        One line: a newline becomes ``\\n``, ESC ``\\x1b``, U+202E ``\\u202e``.
+    """
+    s = str(text)
+    if s.isprintable():
+        return s
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
+
+
+def _value(v: Any) -> str:
+    return "(not set)" if v is None else printable(repr(v) if isinstance(v, str) else v)
+
+
+def _changes(cert: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    dev = cert.get("deviations")
+    return list(dev.get("changes") or []) if isinstance(dev, Mapping) else []
+
+
+def deviation_lines(cert: Mapping[str, Any], indent: str = "  ") -> list[str]:
+    """One line per value of the certified design that differs from its named design file.
+
+    Parameters
+    ----------
+    cert : mapping
+        The certificate.
+    indent : str
+        Prefix of each line.
+    """
+    dev = cert.get("deviations")
+    if not isinstance(dev, Mapping):
+        return []
+    name = printable(dev.get("design_file"))
+    return [f"{indent}modified: {printable(c.get('key'))} = {_value(c.get('certified'))} "
+            f"({name}: {_value(c.get('design_file'))})" for c in _changes(cert) if isinstance(c, Mapping)]
+
+
+def assumption_lines(cert: Mapping[str, Any], indent: str = "  ") -> list[str]:
+    """One line per assumption the certificate rests on (``assumptions``).
+
+    Parameters
+    ----------
+    cert : mapping
+        The certificate.
+    indent : str
+        Prefix of each line.
+    """
+    return [f"{indent}assumes: {printable(a)}" for a in cert.get("assumptions") or []]
+
+
+def verdict_line(cert: Mapping[str, Any], prefix: str = "") -> str:
+    """``design X (FILE): CERTIFIED [for a modified design (n changes ...)] [under n assumptions ...]``.
+
+    Parameters
+    ----------
+    cert : mapping
+        The certificate.
+    prefix : str
+        Text before the line (e.g. ``"cert.json: certificate verifies: "``).
+    """
+    dev = cert.get("deviations")
+    where = f" ({printable(dev.get('design_file'))})" if isinstance(dev, Mapping) else ""
+    line = f"{prefix}design {printable(cert.get('design'))}{where}: {printable(cert.get('verdict')).upper()}"
+    n = len(_changes(cert))
+    if n:
+        line += f" {MODIFIED} ({n} value{'' if n == 1 else 's'} differ{'s' if n == 1 else ''} from the design file, "
+        line += "listed as 'modified:')"
+    elif not isinstance(dev, Mapping):
+        line += " (not compared with a design file: none was recorded)"
+    k = len(cert.get("assumptions") or [])
+    if k:
+        line += f" under {k} assumption{'' if k == 1 else 's'}: " + "; ".join(
+            printable(a) for a in cert.get("assumptions") or [])
+    return line
+
+
+def _condition_lines(cert: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for c in cert["conditions"]:
+        mark = {True: "ok  ", False: "FAIL", None: "??  "}[c["holds"]]
+        val = c["value"]
+        head = f"  [{mark}] {printable(c['id'])}: {printable(c['expression'])}"
+        lines.append(f"{head}  (margin {val:.6g})" if isinstance(val, float) else head)
+    for r in cert["riccati"]:
+        res = r.get("residual")
+        lines.append(f"  riccati {printable(r['equation'])}: exists={r['solution_exists']} "
+                     f"P>0={r['positive_definite']} stabilizing={r['stabilizing']} "
+                     f"residual={res if res is None else format(res, '.3g')}")
+    return lines
+
+
+def _box_lines(cert: Mapping[str, Any]) -> list[str]:
+    gs = cert["gain_set"]
+    lines = []
+    if gs.get("box"):
+        box = ", ".join(f"{printable(g)} in [{lo:.6g}, {hi:.6g}]" for g, (lo, hi) in gs["box"].items())
+        lines.append(f"  gain box ({'verified' if gs['verified'] else 'NOT verified'}): {box}")
+        for f in gs.get("faces") or []:
+            lines.append(f"    {printable(f['gain'])} {printable(f['side'])} face: {printable(f['bound_by'])}"
+                         + (f" {printable(f['condition'])}" if f.get("condition") else "")
+                         + f" ({printable(f.get('note', ''))})")
+    elif gs.get("reason"):
+        lines.append(f"  gain box: none ({printable(gs['reason'])})")
+    return lines
+
+
+def certificate_summary(cert: Mapping[str, Any], out: str | None) -> str:
+    """What ``idkit certify`` prints: the verdict line, deviations, assumptions, claims, box, findings.
+
+    Parameters
+    ----------
+    cert : mapping
+        The certificate.
+    out : str or None
+        Where it was written (None: not written).
+    """
+    lines = [verdict_line(cert)] + deviation_lines(cert) + assumption_lines(cert)
+    lines += _condition_lines(cert) + _box_lines(cert)
+    lines += [f"  - {printable(f)}" for f in cert["findings"][:12]]
+    lines.append(f"  certificate written to {printable(out)}" if out else
+                 "  certificate not written (give --out FILE.cert.json)")
+    return "\n".join(lines)
