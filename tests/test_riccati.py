@@ -57,14 +57,14 @@ def test_no_real_solution_imaginary_axis():
 def test_a_plausible_non_solution_is_caught_by_our_checks():
     # A candidate P that a solver could plausibly hand back for Table 1: the stabilising LQR solution of
     # the neighbouring admissible problem (Q = +2 I), in closed form for the double integrator
-    # A'P + PA + c P e2 e2' P + 2 I = 0 with c < 0: p12 = sqrt(-2/c), p22 = sqrt(-2 (2 p12) / c),
-    # p11 = -c p12 p22.  (Older scipy releases returned such an indefinite non-solution for Table 1 without
+    # A'P + PA + c P e2 e2' P + 2 I = 0 with c < 0, entry by entry: c p12^2 + 2 = 0, p11 + c p12 p22 = 0,
+    # 2 p12 + c p22^2 + 2 = 0, so p12 = sqrt(-2/c), p22 = sqrt(-(2 p12 + 2)/c), p11 = -c p12 p22.  (Older scipy releases returned such an indefinite non-solution for Table 1 without
     # error; scipy 1.17 raises instead.  Neither behaviour is relied on here.)
     prob = _table1_like()
     c = float(prob.M[1, 1])
     assert c < 0
     p12 = np.sqrt(-2.0 / c)
-    p22 = np.sqrt(-4.0 * p12 / c)
+    p22 = np.sqrt(-(2.0 * p12 + 2.0) / c)
     P = np.array([[-c * p12 * p22, p12], [p12, p22]])
     # it solves the admissible equation (our residual helper against the closed form) ...
     assert np.linalg.norm(riccati_residual(prob.A, prob.M, 2 * np.eye(2), P)) < 1e-10
