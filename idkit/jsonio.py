@@ -15,6 +15,7 @@ folder or the complete new one, never a mix.  Outputs get mode ``0666 & ~umask``
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -260,6 +261,8 @@ def check_output_dir(path: str | Path | None, *, force: bool = False, option: st
     p = Path(path)
     _check_names(p, option)
     check_not_an_input(p, inputs, directory=True, option=option)
+    if p.parent.is_dir():  # a previous folder a killed --force left moved aside comes back first
+        _recover_stale(p.parent, ".idkit-", p.name)
     if p.exists() and not p.is_dir():
         raise OutputError("is an existing file (a folder is written here)", path=str(p), option=option)
     if p.is_dir() and any(p.iterdir()) and not force:
@@ -314,32 +317,123 @@ def write_text_atomic(path: str | Path, text: str) -> None:
         raise
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+#: Suffix of the lock file beside each staging folder (see :func:`staged_directory`).
+_LOCK_SUFFIX = ".lock"
+_RENAME_EXCHANGE = 2  # renameat2 flag (Linux): swap two paths atomically
 
 
-def _remove_stale(parent: Path, prefix: str, name: str) -> None:
-    """Remove staging folders of ``name`` left by processes that no longer run (killed with SIGKILL)."""
+def _owner_lock(path: Path, record: dict[str, Any]) -> int:
+    """Create ``path`` (exclusive) holding ``record`` as JSON and an exclusive ``flock``; the fd keeps the lock.
+
+    The kernel drops the lock when the owning process ends however it ends (SIGKILL too, in any PID
+    namespace), so a lock that can be taken belongs to nobody alive.
+    """
+    import fcntl
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600)
     try:
-        entries = list(parent.iterdir())
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.write(fd, json.dumps(record).encode())
+    except BaseException:
+        os.close(fd)
+        os.unlink(path)
+        raise
+    return fd
+
+
+def _abandoned(lock: Path) -> dict[str, Any] | None:
+    """The record of a lock file whose owner has ended (its lock can be taken), else None (alive, unreadable)."""
+    import fcntl
+
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return None  # its owner still runs
+        try:
+            rec = json.loads(os.read(fd, 65536).decode() or "{}")
+        except (OSError, ValueError):
+            return None
+        return rec if isinstance(rec, dict) else None
+    finally:
+        os.close(fd)
+
+
+def _recover_stale(parent: Path, prefix: str, name: str) -> None:
+    """Undo what processes killed while staging ``parent/name`` left (SIGKILL, power loss).
+
+    Each staging folder has a lock file beside it naming the output; only folders whose lock
+    can be taken (their owner has ended) are touched, so a live run's staging folder is never
+    removed, whatever its name or PID.  A previous folder moved aside by a run killed before the
+    new one was renamed in is renamed back into place when ``name`` is missing; anything else
+    the dead run left is removed.
+    """
+    try:
+        locks = [e for e in parent.iterdir() if e.name.startswith(prefix) and e.name.endswith(_LOCK_SUFFIX)]
     except OSError:
         return
-    for e in entries:
-        n = e.name
-        if not n.startswith(f"{prefix}{name}.") or not e.is_dir():
+    for lock in locks:
+        rec = _abandoned(lock)
+        if rec is None or rec.get("out") != name:
             continue
-        try:
-            pid = int(n[len(prefix) + len(name) + 1:].split(".")[0])
-        except ValueError:
-            continue
-        if pid != os.getpid() and not _pid_alive(pid):
-            shutil.rmtree(e, ignore_errors=True)
+        dest = parent / name
+        aside = parent / str(rec["aside"]) if rec.get("aside") else None
+        if aside is not None and aside.is_dir() and not os.path.lexists(dest):
+            with contextlib.suppress(OSError):
+                os.rename(aside, dest)  # the previous folder comes back
+        for d in (parent / str(rec.get("stage", "")), aside):
+            if d is not None and d != parent and d.name.startswith(prefix) and d.is_dir():
+                shutil.rmtree(d, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            lock.unlink()
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one atomic step (Linux ``renameat2``); False where that is not supported."""
+    import ctypes
+
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd = -100
+    if fn(at_fdcwd, os.fsencode(str(a)), at_fdcwd, os.fsencode(str(b)), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):  # this file system cannot exchange
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _put_in_place(tmp: Path, dest: Path, lock_fd: int, record: dict[str, Any]) -> Path | None:
+    """Rename ``tmp`` to ``dest``; an existing ``dest`` is swapped out atomically and returned (to be removed).
+
+    Where the file system cannot exchange, ``dest`` is first moved aside to a name recorded in the
+    lock file, so a crash between the two renames is undone by the next run (the previous folder
+    renamed back), never lost.
+    """
+    if not dest.exists():
+        os.replace(tmp, dest)
+        return None
+    if _exchange(tmp, dest):
+        return tmp  # now holds the previous folder
+    aside = dest.parent / f"{record['stage']}.old"
+    record["aside"] = aside.name
+    os.ftruncate(lock_fd, 0)
+    os.pwrite(lock_fd, json.dumps(record).encode(), 0)
+    os.fsync(lock_fd)  # the name is on disk before the folder moves there
+    os.replace(dest, aside)
+    try:
+        os.replace(tmp, dest)
+    except BaseException:
+        if not dest.exists():
+            os.replace(aside, dest)
+        raise
+    return aside
 
 
 @contextlib.contextmanager
@@ -352,14 +446,20 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
     the block: an existing folder is never merged into.  An existing
     non-empty ``out`` is refused unless ``force``, which replaces it whole (the
     old folder is moved aside and removed after the new one is in place).
-    Staging folders left by a killed process are removed on the next run.
+    The swap is crash-safe: an existing ``out`` is exchanged with the new folder in one atomic
+    step (``renameat2``), or, where the file system cannot, moved aside under a name recorded
+    in the staging lock file, so after a SIGKILL at any point ``out`` holds the old or the new
+    folder, and the next run renames a moved-aside previous folder back.  What a killed process
+    left (its staging folder) is removed on the next run; a live process's staging folder never
+    is: each has a lock file beside it whose ``flock`` the kernel drops only when its owner ends.
 
     Parameters
     ----------
     out : str or Path
         Destination folder (missing parents are created).
     prefix : str
-        Prefix of the staging folder's name (``<prefix><name>.<pid>.<random>``).
+        Prefix of the staging folder's name (``<prefix><name>.stage-<random>``, unique per call; its
+        owner is read from the lock file beside it, never from the name).
     force : bool
         Replace an existing non-empty ``out``.
     inputs : iterable of str or Path or None
@@ -373,9 +473,16 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
     inputs = list(inputs)
     dest = check_output_dir(out, force=force, inputs=inputs)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    _remove_stale(dest.parent, prefix, dest.name)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.{os.getpid()}.", dir=dest.parent))
-    old: Path | None = None
+    _recover_stale(dest.parent, ".idkit-", dest.name)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.stage-", dir=dest.parent))
+    record: dict[str, Any] = {"out": dest.name, "stage": tmp.name, "pid": os.getpid()}
+    lock = tmp.with_name(tmp.name + _LOCK_SUFFIX)
+    try:
+        lock_fd = _owner_lock(lock, record)
+    except BaseException:
+        os.rmdir(tmp)
+        raise
+    replaced: Path | None = None
     try:
         yield tmp
         mode, dmode = file_mode(), file_mode(directory=True)
@@ -384,18 +491,15 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
             os.chmod(f, dmode if f.is_dir() else mode)
         if dest.exists():
             check_output_dir(dest, force=force, inputs=inputs)  # something may have appeared while the work ran
-            old = Path(tempfile.mkdtemp(prefix=f"{prefix}{dest.name}.{os.getpid()}.old.", dir=dest.parent))
-            os.replace(dest, old / "previous")
         try:
-            os.replace(tmp, dest)
-        except BaseException as exc:
-            if old is not None and not dest.exists():
-                os.replace(old / "previous", dest)
-            if isinstance(exc, OSError):  # another run put a folder there meanwhile
-                raise OutputError(f"could not be put in place ({exc.strerror}): another run wrote it meanwhile; "
-                                  "nothing written", path=str(dest)) from None
-            raise
+            replaced = _put_in_place(tmp, dest, lock_fd, record)
+        except OSError as exc:  # another run put a folder there meanwhile, or the disk refused
+            raise OutputError(f"could not be put in place ({exc.strerror}); nothing replaced",
+                              path=str(dest)) from None
     finally:
+        if replaced is not None:
+            shutil.rmtree(replaced, ignore_errors=True)
         shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        os.close(lock_fd)

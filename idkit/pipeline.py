@@ -180,6 +180,46 @@ class PipelineResult:
     montecarlo: dict[str, Any]
     timings: dict[str, float]
 
+    @property
+    def identified(self) -> Any:
+        """The identification as an :class:`~idkit.results.IdentificationReport` (``.to_pandas()``, ``.plot()``)."""
+        from idkit.results import report_from_json
+
+        return report_from_json(self.identification, str(self.out / "identification.json"))
+
+    @property
+    def cert(self) -> Any:
+        """The certificate as a :class:`~idkit.api.Certificate` (``.conditions_table()``, ``.box_table()``, ``.plot()``)."""
+        from idkit.api import Certificate
+
+        return Certificate(self.certificate, str(self.out / "certificate.json"))
+
+    def summary(self) -> str:
+        """Where the report is, the certificate's verdict, the Monte Carlo pass rate and each step's time."""
+        mc = self.montecarlo or {}
+        lines = [f"pipeline in {self.out}: report {self.report.name}",
+                 f"  identification: {self.identified.rejection or 'accepted'}",
+                 f"  certificate: {self.certificate.get('verdict')}"]
+        summ = mc.get("summary") or {}
+        if mc.get("n") is not None:
+            lines.append(f"  monte carlo: {mc['n']} samples, finite {100 * float(summ.get('finite', 0.0)):.1f} %"
+                         + "".join(f"; {k} <= {v['limit']:g} met {100 * v['fraction_met']:.1f} %"
+                                   for k, v in (summ.get("constraints") or {}).items()))
+        lines.append("  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        return short_repr("PipelineResult", [str(self.out), f"certificate {self.certificate.get('verdict')}"])
+
+    def _repr_html_(self) -> str:
+        """The summary and the identified parameters, for Jupyter."""
+        from idkit.reporting.display import result_html
+
+        return result_html(f"PipelineResult: {self.out.name}", self.summary(), self.identified.to_pandas(),
+                           f"report: {self.report}")
+
 
 def _resolve(base: Path, p: str) -> str:
     q = Path(p)
@@ -316,6 +356,11 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
         raise DesignError("missing value", file=design_file, key="scenario")
     mod = load_scenario(name, file=design_file)
     parse_design(design_data, mod.Design, file=design_file)
+    # and every file the pipeline or its design names (a plant file, a CSV reference, a result file)
+    from idkit.userfiles import referenced_files
+
+    inputs += referenced_files(read_toml(path), base) + referenced_files(design_data, Path(design_file).parent)
+    check_output_dir(out, force=force, inputs=inputs)
     if not hasattr(mod, "certification"):
         raise DesignError(f"scenario {name!r} has no certification conditions", file=str(path), key="design.file")
 

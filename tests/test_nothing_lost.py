@@ -12,6 +12,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -118,3 +119,139 @@ def test_scheduler_empty_string_is_refused(tmp_path, capsys):
                      "--out", str(tmp_path / "mc")])
     lines = _err_lines(capsys)
     assert rc == 2 and len(lines) == 1 and "--scheduler" in lines[0]
+
+
+# ------------------------------------------------------------------------------ (a) staging folders
+_STAGE = r"""
+import os, signal, sys, time
+from pathlib import Path
+import idkit.jsonio as j
+out, mode = Path(sys.argv[1]), sys.argv[2]
+real_replace, real_exchange = os.replace, j._exchange
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+if mode == "kill-after-exchange":
+    j._exchange = lambda a, b: (real_exchange(a, b), die())
+elif mode == "kill-before-exchange":
+    j._exchange = lambda a, b: die()
+elif mode == "kill-between-renames":  # a file system without renameat2's exchange
+    j._exchange = lambda a, b: False
+    def replace(src, dst):
+        real_replace(src, dst)
+        if Path(src).name == out.name:
+            die()
+    os.replace = replace
+with j.staged_directory(out, ".idkit-run-", force=True) as tmp:
+    (tmp / "new.txt").write_text("new")
+    if mode == "hold":
+        Path(sys.argv[3]).write_text("staging")
+        time.sleep(60)
+    if mode == "kill-while-staging":
+        die()
+"""
+
+
+def _stage(out: Path, mode: str, *extra: str, wait: bool = True) -> subprocess.Popen:
+    p = subprocess.Popen([PY, "-c", _STAGE, str(out), mode, *extra], stderr=subprocess.PIPE, text=True)
+    if wait:
+        p.communicate(timeout=60)
+    return p
+
+
+def _study(path: Path) -> None:
+    path.mkdir()
+    (path / "old.txt").write_text("previous study")
+
+
+@pytest.mark.parametrize("mode, holds", [("kill-before-exchange", "old.txt"), ("kill-after-exchange", "new.txt"),
+                                         ("kill-between-renames", None), ("kill-while-staging", "old.txt")])
+def test_force_swap_survives_sigkill(tmp_path, mode, holds):
+    """SIGKILL at any point of --force: out holds the old or the new folder, or the next run puts the old back."""
+    from idkit.jsonio import check_output_dir
+
+    out = tmp_path / "study"
+    _study(out)
+    p = _stage(out, mode)
+    assert p.returncode == -9
+    if holds is not None:
+        assert sorted(x.name for x in out.iterdir()) == [holds]
+    else:
+        assert not out.exists()  # killed between the two renames: the previous study is aside...
+    with pytest.raises(Exception, match="not empty"):
+        check_output_dir(out)  # ... and the next command's first check renames it back
+    assert sorted(x.name for x in out.iterdir()) == [holds or "old.txt"]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["study"]  # the dead run's staging and lock removed
+
+
+def test_live_staging_folder_of_another_output_is_never_removed(tmp_path):
+    """`--out study` must not remove the live staging folder of `--out study.20261222` (PID parsed from the name)."""
+    from idkit.jsonio import staged_directory
+
+    flag = tmp_path / "flag"
+    holder = _stage(tmp_path / "study.20261222", "hold", str(flag), wait=False)
+    try:
+        t0 = time.time()
+        while not flag.exists() and time.time() - t0 < 60:
+            time.sleep(0.05)
+        live = [x for x in tmp_path.iterdir() if x.name.startswith(".idkit-run-study.20261222.")]
+        assert len(live) == 2  # the folder and its lock
+        for name in ("study", "study.20261222"):  # neither another output's nor the same output's live run
+            with staged_directory(tmp_path / name, ".idkit-run-", force=True) as tmp:
+                (tmp / "x").write_text("1")
+        assert all(x.exists() for x in live)
+    finally:
+        holder.kill()
+        holder.communicate(timeout=30)
+
+
+def test_two_staging_folders_of_one_process_have_distinct_names(tmp_path):
+    from idkit.jsonio import staged_directory
+
+    with staged_directory(tmp_path / "a", ".idkit-run-") as t1, staged_directory(tmp_path / "a2", ".idkit-run-") as t2:
+        assert t1 != t2 and t1.parent == t2.parent
+        (t1 / "f").write_text("1")
+        (t2 / "f").write_text("2")
+    assert (tmp_path / "a" / "f").read_text() == "1" and (tmp_path / "a2" / "f").read_text() == "2"
+
+
+# ------------------------------------------------------------------------------ (a) inputs never deleted
+MOTOR = ROOT / "examples" / "dc_motor"
+
+
+def _motor_setup(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """plants/ holds the plant file (and a study file); designs/ a design and a pipeline naming it."""
+    plants, designs = tmp_path / "plants", tmp_path / "designs"
+    plants.mkdir()
+    designs.mkdir()
+    shutil.copy(MOTOR / "dc_motor.py", plants / "dc_motor.py")
+    (plants / "notes.txt").write_text("keep")
+    text = (MOTOR / "motor_lqr.toml").read_text().replace('"dc_motor.py"', '"../plants/dc_motor.py"')
+    (designs / "motor.toml").write_text(text.replace('params = "result.json"', ""))
+    pipe = (MOTOR / "pipeline_motor.toml").read_text().replace('"dc_motor.py"', '"../plants/dc_motor.py"')
+    pipe = pipe.replace('"../../data/dc_motor_id.csv"', f'"{ROOT / "data" / "dc_motor_id.csv"}"')
+    (designs / "pipeline.toml").write_text(pipe.replace('"motor_lqr.toml"', '"motor.toml"'))
+    return plants, designs / "motor.toml", designs / "pipeline.toml"
+
+
+@pytest.mark.parametrize("command", ["simulate", "montecarlo", "run"])
+def test_force_never_replaces_a_folder_holding_a_file_the_design_names(tmp_path, capsys, command):
+    plants, design, pipeline = _motor_setup(tmp_path)
+    argv = {"simulate": ["simulate", str(design)],
+            "montecarlo": ["montecarlo", str(design), "--samples", "2", "--seed", "1"],
+            "run": ["run", str(pipeline)]}[command]
+    rc = idkit_main(argv + ["--out", str(plants), "--force"])
+    lines = _err_lines(capsys)
+    assert rc == 2 and len(lines) == 1 and "dc_motor.py" in lines[0] and "input" in lines[0], lines
+    assert sorted(p.name for p in plants.iterdir()) == ["dc_motor.py", "notes.txt"]
+
+
+def test_referenced_files_lists_every_file_a_design_names(tmp_path):
+    from idkit.userfiles import referenced_files
+
+    for name in ("plant.py", "result.json", "ref.csv"):
+        (tmp_path / name).write_text("x")
+    data = {"scenario": "generic", "plant": {"model": "plant.py:build", "params": "result.json"},
+            "reference": {"kind": "csv", "file": str(tmp_path / "ref.csv")}, "controller": {"kind": "pid"},
+            "list": ["plant.py", "missing.csv", 3.0]}
+    got = referenced_files(data, tmp_path)
+    assert sorted(Path(p).name for p in got) == ["plant.py", "ref.csv", "result.json"]

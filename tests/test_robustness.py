@@ -53,18 +53,21 @@ def _umask() -> int:
 
 
 def test_stale_staging_folders_of_killed_runs_are_removed(tmp_path):
+    # a run killed with SIGKILL while staging leaves its folder and lock; the next run removes both, while a
+    # folder named like an old-style staging folder of a dead PID is not removed on its name alone (issue 21:
+    # owners are read from the lock, tests/test_nothing_lost.py)
     from idkit.jsonio import staged_directory
 
-    dead = subprocess.run([PY, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    pid = int(dead.stdout)  # a process that has ended
-    stale = tmp_path / f".idkit-sim-out.{pid}.abc"
-    stale.mkdir()
-    (stale / "metrics.json").write_text('{"partial')
-    alive = tmp_path / f".idkit-sim-out.{os.getppid()}.xyz"  # a running process: left alone
-    alive.mkdir()
+    code = ("import os, signal, sys; from idkit.jsonio import staged_directory\n"
+            "with staged_directory(sys.argv[1], '.idkit-sim-') as t:\n"
+            "    (t / 'metrics.json').write_text('{\"partial')\n    os.kill(os.getpid(), signal.SIGKILL)\n")
+    killed = subprocess.run([PY, "-c", code, str(tmp_path / "out")], capture_output=True, text=True)
+    assert killed.returncode == -9 and len(list(tmp_path.glob(".idkit-sim-out.*"))) == 2
+    named = tmp_path / ".idkit-sim-out.99999999.abc"
+    named.mkdir()
     with staged_directory(tmp_path / "out", ".idkit-sim-") as tmp:
         (tmp / "x").write_text("1")
-    assert not stale.exists() and alive.exists() and (tmp_path / "out" / "x").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [named.name, "out"] and (tmp_path / "out" / "x").exists()
 
 
 def test_output_checks_before_work(tmp_path):

@@ -37,7 +37,7 @@ import numpy as np
 from idkit.errors import DataError
 from idkit.jsonio import staged_directory, write_json_atomic
 
-__all__ = ["main", "box_corner_runs", "check_gains_certificate", "refined_run"]
+__all__ = ["main", "box_corner_runs", "check_gains_certificate", "refined_run", "design_files"]
 
 
 def _outputs(result: Any) -> dict[str, np.ndarray]:
@@ -252,6 +252,22 @@ def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max
     return coarse, rec
 
 
+def design_files(design: str, overrides: list[str]) -> list[str]:
+    """The files a design file names (plant and scenario files, CSV references, result files), for ``--out`` checks.
+
+    Parameters
+    ----------
+    design : str
+        The design file.
+    overrides : list of str
+        Its ``--set`` overrides (they may name files too).
+    """
+    from idkit.design import apply_overrides, read_toml
+    from idkit.userfiles import referenced_files
+
+    return referenced_files(apply_overrides(read_toml(design), list(overrides), file=design), os.path.dirname(design))
+
+
 def main(argv: list[str]) -> int:
     """Run the command; returns the exit code."""
     from idkit.cli.main import OneLineParser
@@ -293,7 +309,9 @@ def main(argv: list[str]) -> int:
     from idkit.simulation.runner import simulate_run
 
     budget = parse_size(args.max_memory) if args.max_memory is not None else None
-    check_output_dir(args.out, force=args.force, inputs=[args.design, args.params, args.gains])  # before any work
+    # before any work; never over the design, --params, --gains or a file the design names (plant, CSV, result)
+    inputs = [args.design, args.params, args.gains, *design_files(args.design, args.set)]
+    check_output_dir(args.out, force=args.force, inputs=inputs)
     from idkit.api import design_sets, identified_runs
 
     rejected = None
@@ -348,7 +366,7 @@ def main(argv: list[str]) -> int:
             failed.append(run.label)
         print(f"{run.label:>14}: {errs}; constraints violated: {viol or 'none'}; {m['wall_s']:.2f} s")
     out = Path(args.out)
-    with staged_directory(out, ".idkit-sim-", force=args.force, inputs=[args.design, args.params, args.gains]) as tmp:
+    with staged_directory(out, ".idkit-sim-", force=args.force, inputs=inputs) as tmp:
         from idkit.reporting.units import metric_units, run_units
 
         for run, res in results:  # the units beside the metrics: group -> name -> unit (CSV columns stay plain)
