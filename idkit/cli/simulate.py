@@ -162,6 +162,33 @@ def _scalar_metrics(m: dict[str, Any]) -> dict[str, float]:
     return out
 
 
+def box_spread(results: list[tuple[Any, Any]]) -> dict[str, dict[str, Any]]:
+    """Spread of every reported figure over the runs at the gain box's corners, against the design point's run.
+
+    Parameters
+    ----------
+    results : list of (Run, SimulationResult)
+        The design point's run first, then the runs labelled ``*_corner<i>``.
+
+    Returns
+    -------
+    dict
+        ``figure -> {design, min, max, worst}`` (``worst``: the corner label with the largest value;
+        a corner that diverged counts as ``inf``), for every figure of :func:`_scalar_metrics`.
+    """
+    base = _scalar_metrics(results[0][1].metrics)
+    corners = [(r.label, res.metrics) for r, res in results if "_corner" in r.label]
+    out: dict[str, dict[str, Any]] = {}
+    for key, v0 in base.items():
+        vals = [(math.inf if not m.get("finite", True) else _scalar_metrics(m).get(key, math.nan), lab)
+                for lab, m in corners]
+        vals = [(v, lab) for v, lab in vals if not math.isnan(v)]
+        if vals:
+            out[key] = {"design": v0, "min": min(v for v, _ in vals), "max": max(v for v, _ in vals),
+                        "worst": max(vals)[1]}
+    return out
+
+
 def _agreement(coarse: Any, fine: Any) -> tuple[float, float, str]:
     """(worst relative difference of the outputs, of the reported metrics, and what it is)."""
     worst_o, what = 0.0, ""
@@ -365,6 +392,13 @@ def main(argv: list[str]) -> int:
         if viol or not m["integration_reliable"]:
             failed.append(run.label)
         print(f"{run.label:>14}: {errs}; constraints violated: {viol or 'none'}; {m['wall_s']:.2f} s")
+    spread = box_spread(results) if box_info is not None else {}
+    if spread:  # "certified" is about the conditions, not about how well the corners perform
+        print(f"performance over the certified box ({len(box_info['corners'])} corners; certified means the "
+              f"conditions hold there, not that it performs well):")
+        for key, sp in spread.items():
+            print(f"  {key}: design point {sp['design']:.4g}, corners {sp['min']:.4g} .. {sp['max']:.4g} "
+                  f"(worst {sp['worst']})")
     out = Path(args.out)
     with staged_directory(out, ".idkit-sim-", force=args.force, inputs=inputs) as tmp:
         from idkit.reporting.units import metric_units, run_units
@@ -385,6 +419,7 @@ def main(argv: list[str]) -> int:
             print(f"WARNING: --allow-rejected: {args.params} {rejected}")
         if box_info is not None:
             metrics["gain_box"] = box_info
+            metrics["gain_box"]["spread"] = spread
         write_json_atomic(tmp / "metrics.json", metrics, indent=2)
         for run, res in results:
             res.to_csv(tmp / f"trajectory_{run.label}.csv")
