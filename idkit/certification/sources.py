@@ -86,7 +86,7 @@ def user_file_hashes(data: Any) -> dict[str, str]:
 
 
 def flatten_design(data: Any, prefix: str = "") -> dict[str, Any]:
-    """``{"table.key": value}`` of canonical design data; lists and empty tables are values.
+    """``{"table.key": value}`` of canonical design data; lists are values, empty tables hold none.
 
     Parameters
     ----------
@@ -95,7 +95,7 @@ def flatten_design(data: Any, prefix: str = "") -> dict[str, Any]:
     prefix : str
         Key prefix (used by the recursion).
     """
-    if isinstance(data, Mapping) and data:
+    if isinstance(data, Mapping):
         out: dict[str, Any] = {}
         for k, v in data.items():
             out.update(flatten_design(v, f"{prefix}{k}."))

@@ -5,13 +5,13 @@ name) may hold a newline, an ANSI escape or a bidirectional override meant to fo
 output.  :func:`printable` escapes them; :func:`certificate_summary` and :func:`verdict_line` use
 it for every string they take from a certificate.  The verdict line says what was proved: for the
 named design file, or "for a modified design" (each deviation listed, :func:`deviation_lines`), and
-under which assumptions (:func:`assumption_lines`).
+under which assumptions (``assumptions``, stated on the verdict line itself).
 """
 from __future__ import annotations
 
 from typing import Any, Mapping
 
-__all__ = ["printable", "verdict_line", "deviation_lines", "assumption_lines", "certificate_summary",
+__all__ = ["printable", "verdict_line", "deviation_lines", "certificate_summary",
            "MODIFIED"]
 
 #: The words of a verdict line for a design that differs from its named design file.
@@ -62,19 +62,6 @@ def deviation_lines(cert: Mapping[str, Any], indent: str = "  ") -> list[str]:
     name = printable(dev.get("design_file"))
     return [f"{indent}modified: {printable(c.get('key'))} = {_value(c.get('certified'))} "
             f"({name}: {_value(c.get('design_file'))})" for c in _changes(cert) if isinstance(c, Mapping)]
-
-
-def assumption_lines(cert: Mapping[str, Any], indent: str = "  ") -> list[str]:
-    """One line per assumption the certificate rests on (``assumptions``).
-
-    Parameters
-    ----------
-    cert : mapping
-        The certificate.
-    indent : str
-        Prefix of each line.
-    """
-    return [f"{indent}assumes: {printable(a)}" for a in cert.get("assumptions") or []]
 
 
 def verdict_line(cert: Mapping[str, Any], prefix: str = "") -> str:
@@ -134,7 +121,7 @@ def _box_lines(cert: Mapping[str, Any]) -> list[str]:
 
 
 def certificate_summary(cert: Mapping[str, Any], out: str | None) -> str:
-    """What ``idkit certify`` prints: the verdict line, deviations, assumptions, claims, box, findings.
+    """What ``idkit certify`` prints: the verdict line (with the assumptions), deviations, claims, box, findings.
 
     Parameters
     ----------
@@ -143,7 +130,7 @@ def certificate_summary(cert: Mapping[str, Any], out: str | None) -> str:
     out : str or None
         Where it was written (None: not written).
     """
-    lines = [verdict_line(cert)] + deviation_lines(cert) + assumption_lines(cert)
+    lines = [verdict_line(cert)] + deviation_lines(cert)  # the assumptions are on the verdict line
     lines += _condition_lines(cert) + _box_lines(cert)
     lines += [f"  - {printable(f)}" for f in cert["findings"][:12]]
     lines.append(f"  certificate written to {printable(out)}" if out else

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from idkit.certification.fromdesign import (PARAMS_NEEDS_DESIGN, design_data_from_file, load_identified,
                                             problem_from_design)
-from idkit.certification.summary import assumption_lines, certificate_summary, deviation_lines, printable, verdict_line
+from idkit.certification.summary import certificate_summary, deviation_lines, printable, verdict_line
 from idkit.errors import DataError, DesignError
 from idkit.jsonio import check_output_file, read_json, write_json_atomic
 
@@ -185,7 +185,7 @@ def _verified_lines(cert: Mapping[str, Any], path: str, design: str | None, para
     if design is not None:
         shown["deviations"] = {"design_file": design, "changes": []}
     lines = [verdict_line(shown, prefix=f"{printable(path)}: certificate verifies: ")]
-    lines += deviation_lines(shown) + assumption_lines(shown)
+    lines += deviation_lines(shown)  # the assumptions are on the verdict line
     lines.append(f"  re-derived from the embedded design{' = ' + printable(design) if design else ''}"
                  f"{' with ' + printable(params) if params else ''}")
     if design is None and isinstance(recorded, Mapping):

@@ -68,7 +68,7 @@ from idkit.models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, friction_ta
 __all__ = [
     "ESTIMATES", "IBS_GAINS", "OBSERVER_GAINS", "PID_GAINS", "DBS_GAINS", "gamma_bound", "observer_equations",
     "ibs_controller", "pid_controller", "dbs_controller", "conditions", "bound_terms", "ObserverResult",
-    "run_observer_on_log", "read_log",
+    "run_observer_on_log", "read_log", "PROJECTED", "projection_point",
 ]
 
 #: Estimated quantities Xi_0..Xi_4 (Appendix C) with their model-parameter names
@@ -434,6 +434,10 @@ def conditions() -> list[Condition]:
     * ``working_range.volumes``: ``V10_lo - A1 d_f/2 > 0`` and
       ``V20_lo - A2 d_f/2 > 0`` (Assumption 1.e / eq. 10: chambers never
       empty; the bounds of :func:`bound_terms` rely on it).
+    * ``assumption.projection``: every plant parameter the adaptive laws (30)-(31) estimate lies in
+      the projection range of (31) (Table 3; ``Xi4 = 1/beta_e`` in ``[6.67e-10, 2e-8]``), the
+      paper's premise that the true parameters lie in the known set; margin
+      ``min_p min(p - lo, hi - p) / (hi - lo)`` over the plant's values ``plant_<p>``.
     """
     common = ("A1", "A2", "d_f", "K_dr", "v_max") + tuple(f"{n}_{e}" for n in _BOX for e in ("lo", "hi"))
 
@@ -457,6 +461,10 @@ def conditions() -> list[Condition]:
     def vol(v: Mapping[str, Any], ops: Ops) -> Any:
         return ops.min(v["V10_lo"] - v["A1"] * v["d_f"] / 2, v["V20_lo"] - v["A2"] * v["d_f"] / 2)
 
+    def projection(v: Mapping[str, Any], ops: Ops) -> Any:
+        return ops.min(*[ops.min(v[f"plant_{p}"] - v[f"{p}_t3_lo"], v[f"{p}_t3_hi"] - v[f"plant_{p}"])
+                         / (v[f"{p}_t3_hi"] - v[f"{p}_t3_lo"]) for p in PROJECTED])
+
     return [
         Condition("eq23.k3", "k3 > Delta_f4dot / (2 f3min)", k3, True,
                   "004 eq. (23) and Theorem 2 (k3_bar = k3 f3min - Delta_f4dot/2 > 0); bounds: bound_terms",
@@ -469,7 +477,32 @@ def conditions() -> list[Condition]:
                   ("k3l", "k3", "e3_inf") + common),
         Condition("working_range.volumes", "V10 - A1 d_f/2 > 0 and V20 - A2 d_f/2 > 0", vol, True,
                   "004 eq. (10), Assumption 1.e (f4 > 0)", ("V10_lo", "V20_lo", "A1", "A2", "d_f")),
+        Condition("assumption.projection", "each estimated plant parameter within its projection range of (31) "
+                  "(Table 3)", projection, False,
+                  "004 eqs. (30)-(31): the projection keeps each estimate in Table 3's range, and the proof of "
+                  "Theorem 2 needs the true value there too",
+                  tuple(f"plant_{p}" for p in PROJECTED) + tuple(f"{p}_t3_{e}" for p in PROJECTED
+                                                               for e in ("lo", "hi"))),
     ]
+
+
+#: Plant parameters the adaptive laws estimate (``beta_e`` through ``Xi4 = 1/beta_e``), in :data:`ESTIMATES` order.
+PROJECTED: tuple[str, ...] = tuple("beta_e" if k == "Xi4" else k for k in ESTIMATES)
+
+
+def projection_point(plant: Mapping[str, float]) -> dict[str, float]:
+    """The variables of ``assumption.projection``: ``plant_<p>`` and Table 3's ``<p>_t3_lo``, ``<p>_t3_hi``.
+
+    Parameters
+    ----------
+    plant : mapping
+        The plant's parameter values (every name of :data:`PROJECTED`).
+    """
+    out: dict[str, float] = {}
+    for p in PROJECTED:
+        lo, hi = TABLE3_RANGES[p]
+        out[f"plant_{p}"], out[f"{p}_t3_lo"], out[f"{p}_t3_hi"] = float(plant[p]), lo, hi
+    return out
 
 
 # ---------------------------------------------------------------------------- observer on a log

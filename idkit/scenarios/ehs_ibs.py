@@ -28,7 +28,7 @@ import casadi as ca
 from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.certification.conditions import FLOAT, check_point
 from idkit.controllers.ehs import (DBS_GAINS, ESTIMATES, IBS_GAINS, OBSERVER_GAINS, PID_GAINS, bound_terms, conditions,
-                               dbs_controller, ibs_controller, pid_controller)
+                               dbs_controller, ibs_controller, pid_controller, projection_point)
 from idkit.design import bounded, count, nonnegative, one_of, positive, step
 from idkit.errors import DesignError
 from idkit.models.ehs_pump import IDENTIFIED, TABLE2, TABLE3_RANGES, build as build_plant, friction_tanh
@@ -276,45 +276,99 @@ def _interval(v: Any) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def parameter_box(identified: Mapping[str, Any] | None = None) -> tuple[dict[str, tuple[float, float]], list[str]]:
-    """Parameter box for the conditions: Table 3, or identified ranges where given.
+def parameter_box(identified: Mapping[str, Any] | None = None, plant: Mapping[str, float] | None = None
+                  ) -> tuple[dict[str, tuple[float, float]], list[str]]:
+    """Parameter box for the conditions: Table 3, or identified ranges where given, holding the plant's values.
 
-    Returns the box ``{V10, V20, D1, beta_e: (lo, hi)}`` and notes on its source.
+    Parameters
+    ----------
+    identified : mapping, optional
+        Identified ranges ``{name: (lo, hi)}`` (or tables with ``ci95``/``range``).
+    plant : mapping, optional
+        The values the design's ``[plant]`` table sets; a value outside the box widens it to
+        include that value (the conditions must hold for the plant the design declares).
+
+    Returns
+    -------
+    (dict, list of str)
+        The box ``{V10, V20, D1, beta_e: (lo, hi)}`` and notes on its source.
     """
     box = {k: TABLE3_RANGES[k] for k in ("V10", "V20", "D1", "beta_e")}
     notes: list[str] = []
     if identified is None:
         notes.append("parameter box: Table 3 ranges (beta_e from Xi_4 = 1/beta_e in [6.67e-10, 2e-8])")
-        return box, notes
-    used = []
-    for k in box:
-        if k in identified:
-            lo, hi = _interval(identified[k])
-            if not 0 < lo <= hi:
-                raise DesignError(f"identified range of {k} must satisfy 0 < lo <= hi, got [{lo}, {hi}]")
-            box[k] = (lo, hi)
-            used.append(k)
-    rest = [k for k in box if k not in used]
-    notes.append(f"parameter box: identified ranges for {used or 'none'}"
-                 + (f"; Table 3 for {rest}" if rest else ""))
+    else:
+        used = []
+        for k in box:
+            if k in identified:
+                lo, hi = _interval(identified[k])
+                if not 0 < lo <= hi:
+                    raise DesignError(f"identified range of {k} must satisfy 0 < lo <= hi, got [{lo}, {hi}]")
+                box[k] = (lo, hi)
+                used.append(k)
+        rest = [k for k in box if k not in used]
+        notes.append(f"parameter box: identified ranges for {used or 'none'}"
+                     + (f"; Table 3 for {rest}" if rest else ""))
+    for k, v in (plant or {}).items():
+        if k in box and not box[k][0] <= v <= box[k][1]:
+            lo, hi = box[k]
+            box[k] = (min(lo, v), max(hi, v))
+            notes.append(f"parameter box: {k} widened from [{lo:.6g}, {hi:.6g}] to [{box[k][0]:.6g}, {box[k][1]:.6g}] "
+                         f"to hold the design's plant value {k} = {v:.6g}")
     return box, notes
+
+
+def _reference_peak_speed(design: Design, samples: int = 20001) -> float:
+    """``max |x_d'|`` of the design's reference sampled on ``[0, t_final]`` (a lower bound of the supremum)."""
+    import numpy as np
+
+    t = ca.SX.sym("t")
+    f = ca.Function("xd1", [t], [reference_derivatives(_reference(design), t, 1)[1]])
+    grid = np.linspace(0.0, design.simulation.t_final, samples)
+    return float(np.max(np.abs(np.asarray(f.map(samples)(grid)).ravel())))
+
+
+def _assumptions(design: Design, peak: float) -> tuple[list[str], list[str]]:
+    """The assumptions of 004's conditions for this design, and findings on them."""
+    c = design.certification
+    assumptions = [
+        f"|s|_inf = {c.s_inf:g} and |e3|_inf = {c.e3_inf:g} N in v2, v3 of (25) are assumed, not proved (the paper "
+        f"gives k2l, k3l only; --set certification.s_inf=..., certification.e3_inf=...)",
+        f"the motion stays in |x| <= d_f/2, |v| <= v_max = {c.v_max:g} m/s (the design's reference peaks at "
+        f"{peak:.4g} m/s, sampled)",
+    ]
+    findings = []
+    if c.v_max < peak:
+        findings.append(f"v_max = {c.v_max:g} m/s is below the peak speed {peak:.4g} m/s of the design's own reference "
+                        f"(sampled): the conditions do not cover the motion this design asks for")
+    return assumptions, findings
 
 
 @records_origin(NAME)
 def certification(design: Design, identified: Mapping[str, Any] | None = None) -> CertificationProblem:
-    """004's conditions (k3, l3, v2, v3, chamber volumes) over the working range and a parameter box."""
-    box, notes = parameter_box(identified)
+    """004's conditions (k3, l3, v2, v3, chamber volumes, projection ranges) over the working range and a box.
+
+    The conditions read the design's plant: Table 2 constants (``A1, A2, d_f, K_dr``) from ``[plant]``
+    when it sets them, the parameter box widened to hold every ``[plant]`` value of ``V10, V20, D1,
+    beta_e`` (:func:`parameter_box`), and ``assumption.projection`` checks every estimated plant
+    parameter against its projection range of (31).
+    """
+    box, notes = parameter_box(identified, design.plant)
     g, c = design.gains, design.certification
+    pv = dict(IDENTIFIED, **TABLE2)
+    pv.update(design.plant)
     point: dict[str, float] = {"k1": g.k1, "k2": g.k2, "k2l": g.k2l, "k3": g.k3, "k3l": g.k3l, "l3": g.l3,
-                               "A1": TABLE2["A1"], "A2": TABLE2["A2"], "d_f": TABLE2["d_f"], "K_dr": TABLE2["K_dr"],
-                               "v_max": c.v_max, "s_inf": c.s_inf, "e3_inf": c.e3_inf}
+                               "A1": pv["A1"], "A2": pv["A2"], "d_f": pv["d_f"], "K_dr": pv["K_dr"],
+                               "v_max": c.v_max, "s_inf": c.s_inf, "e3_inf": c.e3_inf, **projection_point(pv)}
     for k, (lo, hi) in box.items():
         point[f"{k}_lo"], point[f"{k}_hi"] = lo, hi
     t = bound_terms(point, FLOAT)
     k3min = t["Delta_f4dot"] / (2 * t["f3min"])
     l3min = t["Delta_f4dot"] / (2 * t["f4min"])
-    findings = notes + [
-        f"working range |x| <= d_f/2 = {TABLE2['d_f'] / 2:g} m, |v| <= v_max = {c.v_max:g} m/s "
+    peak = _reference_peak_speed(design)
+    assumptions, notes2 = _assumptions(design, peak)
+    findings = notes + notes2 + [
+        f"working range |x| <= d_f/2 = {pv['d_f'] / 2:g} m, |v| <= v_max = {c.v_max:g} m/s "
         "(Table 1: pump max flow 16 L/min over A2), parameters over the box",
         f"f3min = {t['f3min']:.4g}, f4min = {t['f4min']:.4g}, Delta_f4dot = {t['Delta_f4dot']:.4g}: "
         f"k3 must exceed {k3min:.4g} (design {g.k3:g}), l3 must exceed {l3min:.4g} (design {g.l3:g})",
@@ -327,7 +381,7 @@ def certification(design: Design, identified: Mapping[str, Any] | None = None) -
             findings.append(f"{cond.id} fails at the paper's numbers: margin {res.value:.4g}")
     return CertificationProblem(
         design=NAME, point=point, conditions=conditions(), box_gains=("k3", "l3"),
-        box_limits={"k3": (0.0, 10.0), "l3": (0.0, 1e4)}, findings=findings,
+        box_limits={"k3": (0.0, 10.0), "l3": (0.0, 1e4)}, findings=findings, assumptions=assumptions,
         extra={"k3_min": k3min, "l3_min": l3min, **{k: float(v) for k, v in t.items()},
-               "box": {k: list(v) for k, v in box.items()}},
+               "box": {k: list(v) for k, v in box.items()}, "reference_peak_speed_sampled": peak},
     )

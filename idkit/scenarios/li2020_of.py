@@ -15,6 +15,7 @@ is what ``sqrt(beta)`` has to bound.
 from __future__ import annotations
 
 import math
+from decimal import ROUND_CEILING, Decimal
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,7 +24,7 @@ from idkit.errors import DesignError
 from idkit.certification.problem import CertificationProblem, records_origin
 from idkit.certification.conditions import FLOAT
 from idkit.controllers.li2020 import largest_admissible, omega_radius, output_feedback, remark5_conditions
-from idkit.design import nonnegative, positive
+from idkit.design import nonnegative, one_of, positive
 from idkit.scenario import Run
 from idkit.scenarios.li2020_common import (Baselines, Initial, Pid, Plant, Reference, Simulation, Tde, check_box_gains,
                             plant_constants, reference_values, scheme_runs)
@@ -78,12 +79,17 @@ class Estimates:
 
 @dataclass(frozen=True)
 class Certification:
-    """Unknown constants of Remark 5 / (54), the certified-box search and the observer measurement."""
+    """Unknown constants of Remark 5 / (54), the certified-box search and the observer measurement.
+
+    ``beta_source``: ``"a_priori"`` certifies at ``beta`` (the design's estimate); ``"measured"`` at the
+    square of ``sup |x2_hat - x2|`` after the transient measured on the proposed run (needs ``measure``).
+    """
 
     beta: float = nonnegative(0.0095)
     B: float = nonnegative(0.01)
     box_gains: tuple[str, ...] = ("c1", "c21", "d1", "Kv1", "K1", "sigma_D", "sigma_F", "sigma_M", "sigma_B")
     measure: bool = True
+    beta_source: str = one_of("a_priori", "measured")
 
 
 @dataclass(frozen=True)
@@ -165,7 +171,12 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
     z1_0 = ini.x1 - ref["xd0"]
     z2_0 = ini.x2 - ref["xd1_0"] + design.gains.c1 * z1_0  # z2 = x2 - xd' - alpha1, alpha1 = -c1 z1
     gains_only = {k: v for k, v in g.items() if k not in ("mu1", "mu2", "u_max")}
-    point = {**gains_only, "beta": cert.beta, **plant_vals, "B": cert.B, "xd_sup": ref["xd_sup"],
+    if cert.beta_source == "measured" and not cert.measure:
+        raise DesignError("beta_source = \"measured\" needs measure = true (the observer error is measured on the "
+                          "proposed run)", key="certification.beta_source")
+    meas = _observer_error(design) if cert.measure else None
+    beta = _round_up(meas["beta_measured"]) if cert.beta_source == "measured" and meas is not None else cert.beta
+    point = {**gains_only, "beta": beta, **plant_vals, "B": cert.B, "xd_sup": ref["xd_sup"],
              "xdd_sup": ref["xdd_sup"], "z1_0": z1_0, "z2_0": z2_0, "xi1_0": est.xi1, "D_hat0": est.D_hat,
              "F_hat0": est.F_hat, "M_hat0": est.M_hat, "B_hat0": est.B_hat}
     conds = remark5_conditions()
@@ -190,7 +201,7 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
         f"eps l2 < {extra['eps_l2_max']:.6g}, l2 < {extra['l2_max']:.6g} at eps = {eps:g}."
         if adm["admissible"] else
         f"No beta >= 0 satisfies Remark 5 at these gains (failing: {', '.join(adm['failing'])}).",
-        f"kappa_1 = {om['kappa1']:.4g} and C_1 = {om['C1']:.4g} at beta = {cert.beta:g}, B = {cert.B:g} "
+        f"kappa_1 = {om['kappa1']:.4g} and C_1 = {om['C1']:.4g} at beta = {beta:.6g}, B = {cert.B:g} "
         f"(53)-(54); Omega of (55) has radius sqrt(Z) = {om['radius']:.4g} (V_2(0) = {om['V2_0']:.4g}; "
         f"limit of the comparison bound sqrt(2 C_1/kappa_1) = {om['radius_asymptotic']:.4g}), against "
         f"sup|x_d| = {ref['xd_sup']:g}.",
@@ -201,8 +212,7 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
         "has the wrong direction; the correct (B - B~)^2 >= B~^2/2 - B^2 keeps sigma_B > 1 but changes the "
         "B~ entry of kappa_1 to gamma_B1 (sigma_B - 1)/2 and the B^2 term of C_1 to (sigma_B - 1/2) B^2.",
     ]
-    if cert.measure:
-        meas = _observer_error(design)
+    if meas is not None:
         extra.update(meas)
         ok = adm["admissible"] and meas["beta_measured"] < adm["sup"]
         findings.append(
@@ -211,4 +221,30 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
             f"{'below' if ok else 'not below'} the largest admissible {adm['sup']:.4g}); over the whole run "
             f"{meas['x2_tilde_sup']:.4g}; sup|z1| after the transient {meas['z1_sup_after_transient']:.4g}.")
     return CertificationProblem(design=NAME, point=point, conditions=conds, box_gains=tuple(cert.box_gains),
-                                box_limits={k: (0.0, 1e3) for k in cert.box_gains}, findings=findings, extra=extra)
+                                box_limits={k: (0.0, 1e3) for k in cert.box_gains}, findings=findings, extra=extra,
+                                assumptions=[_beta_assumption(cert, beta, meas)])
+
+
+def _round_up(x: float, digits: int = 3) -> float:
+    """``x`` rounded up to ``digits`` significant decimal digits (a larger beta only tightens Remark 5).
+
+    The measured beta comes from a float simulation; rounding it up keeps the certified point the same
+    when a re-run differs in the last bits.
+    """
+    if not x > 0:
+        return 0.0
+    d = Decimal(repr(float(x)))
+    q = Decimal(1).scaleb(d.adjusted() - digits + 1)
+    return float((d / q).to_integral_value(rounding=ROUND_CEILING) * q)
+
+
+def _beta_assumption(cert: Certification, beta: float, meas: dict[str, float] | None) -> str:
+    """The sentence stating which ``beta = (eps l2)^2`` Remark 5 is checked at, and how to check the other."""
+    if cert.beta_source == "measured":
+        return (f"beta = (eps l2)^2 = {beta:g}: the square of sup|x2_hat - x2| after the transient measured on one "
+                f"simulated run ({meas['beta_measured']:.6g}, extra.beta_measured) rounded up to 3 digits, not a "
+                f"bound proved for every run")
+    seen = ("" if meas is None else f"; measured on the proposed run: {meas['beta_measured']:.4g}"
+            f"{' (above it)' if meas['beta_measured'] > beta else ''}")
+    return (f"beta = (eps l2)^2 = {beta:g} assumed a priori (certification.beta{seen}); certify at the measured "
+            f"value with --set certification.beta_source=measured")
