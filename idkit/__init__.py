@@ -19,7 +19,7 @@ from typing import Any
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "ModelBuilder", "identify", "predict", "certify", "verify", "simulate", "load_design",
-           "load_result", "montecarlo", "run_pipeline", "get_model", "trim", "plot_gain_slices"]
+           "load_result", "montecarlo", "run_pipeline", "get_model", "trim", "plot_gain_slices", "tune"]
 
 _LAZY: dict[str, tuple[str, str]] = {
     "ModelBuilder": ("idkit.model", "ModelBuilder"),
@@ -35,6 +35,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "get_model": ("idkit.models", "get_model"),
     "trim": ("idkit.controllers.library", "trim"),
     "plot_gain_slices": ("idkit.reporting.slices", "plot_gain_slices"),
+    "tune": ("idkit.api", "tune"),
 }
 
 _SUBPACKAGES = frozenset({"models", "controllers", "scenarios", "identification", "certification",

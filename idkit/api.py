@@ -23,7 +23,7 @@ from idkit.errors import DataError
 from idkit.results import IdentificationReport, load_result, report_from_json
 
 __all__ = ["identify", "predict", "certify", "verify", "simulate", "Prediction", "Certificate", "Simulations", "as_model",
-           "apply_result", "parameter_corner_runs", "design_sets", "identified_runs"]
+           "apply_result", "parameter_corner_runs", "design_sets", "identified_runs", "tune"]
 
 
 def as_model(model: Any, options: Mapping[str, Any] | None = None) -> Any:
@@ -676,3 +676,58 @@ def identified_runs(mod: Any, runs: list[Any], params: str | Path | None, *, cor
     if corners:
         runs = runs + parameter_corner_runs(runs[0], rep)
     return runs
+
+
+def tune(design: str | Path, *, params: str | Path | None = None, overrides: Sequence[str] = (),
+         method: str | None = None, seed: int | None = None, budget: float | None = None,
+         robustness: str | None = None, risk: str | None = None, max_evaluations: int | None = None,
+         out: str | Path | None = None, force: bool = False, plots: bool = True, allow_rejected: bool = False,
+         threads: int = 2, progress: Any = None) -> Any:
+    """Tune a design's free gains (``idkit tune``): the best certified gains over the identified parameters.
+
+    The design file's ``[tune]`` table names the free gains and their bounds, the objective terms
+    and weights, the robustness mode and the risk measure (:mod:`idkit.tuning.spec`); the keyword
+    options override it.  The result is certified like ``idkit certify`` and re-simulated from the
+    tuned design file.
+
+    Parameters
+    ----------
+    design : path
+        Design file (TOML) with a ``[tune]`` table.
+    params : path, optional
+        Identification result (95 % intervals and covariance; its values for the plant).
+    overrides : sequence of str
+        ``table.key=value`` items (``tune.*`` included).
+    method, seed, budget, robustness, risk, max_evaluations : optional
+        Override ``[tune]``'s values (``method``: auto, cmaes, gradient; ``budget`` in seconds).
+    out : path, optional
+        Write the output folder there (atomically; :mod:`idkit.tuning.output`).
+    force : bool
+        Replace an existing non-empty ``out``.
+    plots : bool
+        Write the PNG plots into ``out``.
+    allow_rejected : bool
+        Use a result that identification rejected.
+    threads : int
+        Simulator threads.
+    progress : callable, optional
+        Called with the search record after every batch.
+
+    Returns
+    -------
+    TuneResult
+        ``.gains``, ``.certified``, ``.feasible``, ``.status``, ``.summary()``, ``.to_pandas()``, ``.plot()``.
+    """
+    from idkit.tuning.tune import tune_design
+
+    if out is not None:
+        from idkit.jsonio import check_output_dir
+
+        check_output_dir(out, force=force, inputs=[design, params])  # before any work
+    options = {"method": method, "seed": seed, "budget": budget, "robustness": robustness, "risk": risk,
+               "max_evaluations": max_evaluations}
+    res = tune_design(str(design), params=None if params is None else str(params), overrides=overrides,
+                      options=options, allow_rejected=allow_rejected, threads=threads, progress=progress)
+    if out is not None:
+        res.write(out, force=force, plots=plots)
+    return res
