@@ -6,12 +6,35 @@ class naming the file.
 """
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 from typing import Type
 
 from idkit.errors import IdkitError
 
-__all__ = ["read_text_capped"]
+__all__ = ["read_text_capped", "refuse_special_file"]
+
+
+def refuse_special_file(path: str | Path, error: Type[IdkitError], what: str) -> None:
+    """Refuse a FIFO, device or socket (it could block forever or never end, e.g. a named pipe, ``/dev/zero``).
+
+    A missing file or a folder is left to the caller's own message.
+
+    Raises
+    ------
+    IdkitError
+        Of class ``error``, naming the file and what it is.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return
+    kind = ("a named pipe (FIFO)" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+    raise error(f"is {kind}, not a {what} (idkit reads regular files only)", file=str(path))
 
 
 def read_text_capped(path: str | Path, cap: int, error: Type[IdkitError], what: str) -> str:
@@ -34,6 +57,7 @@ def read_text_capped(path: str | Path, cap: int, error: Type[IdkitError], what: 
         Of class ``error``: missing, a directory, unreadable, too large, not UTF-8.
     """
     p = str(path)
+    refuse_special_file(p, error, what)
     try:
         with open(p, "rb") as fh:
             raw = fh.read(cap + 1)

@@ -154,6 +154,9 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
     p = str(path)
     if not p:
         raise DataError("empty file name (expected a CSV log)")
+    from idkit.textfiles import refuse_special_file
+
+    refuse_special_file(p, DataError, "CSV log")  # a FIFO would block, /dev/zero never end (issue 21)
     try:
         fh = open(p, newline="", encoding="utf-8-sig")
     except FileNotFoundError:
