@@ -548,6 +548,17 @@ class Simulations(list):
         return result_html(f"Simulations: {len(self)} runs", self.summary(),
                            self.metrics_table() if self else None, "figure: .plot(names); one run: sims[i][1]")
 
+    def select(self, match: Any) -> "Simulations":
+        """The runs whose label contains ``match`` (a str) or satisfies it (a callable on the label).
+
+        Parameters
+        ----------
+        match : str or callable
+            ``"_bump"`` keeps ``control1_bump``, ``passive_bump``, ...; ``lambda label: ...`` any rule.
+        """
+        keep = match if callable(match) else (lambda label: str(match) in label)
+        return Simulations((r, s) for r, s in self if keep(r.label))
+
     def metrics_table(self) -> Any:
         """Tracking RMSE, max error after the transient, control energy, violations per run, units in the columns."""
         from idkit.reporting.tables import metrics_table

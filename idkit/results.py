@@ -348,7 +348,9 @@ def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> Identif
         if std is not None and (_finite_or_none(std) is None or std < 0):
             raise DataError(f"'std' must be a non-negative number or null, got {std!r}"[:120], file=path,
                             key=f"{n}.std")
-        out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(std), civ, fixed)
+        unit = e.get("unit")  # written beside each entry by idkit identify (a model, when given, has the last word)
+        out[str(n)] = ParameterEstimate(str(n), v, _finite_or_none(std), civ, fixed,
+                                        unit[:40] if isinstance(unit, str) and unit.isprintable() else "")
     x0 = doc.get("x0")
     if x0 is not None and not (isinstance(x0, list) and all(_finite_or_none(x) is not None for x in x0)):
         raise DataError(f"'x0' must be a list of finite numbers, got {x0!r}"[:120], file=path, key="x0")

@@ -46,9 +46,6 @@ import pandas as pd
 from IPython.display import Image, display
 
 import idkit
-from idkit.reporting.plots import plot_compare, plot_result
-from idkit.reporting.units import run_units
-from idkit.reporting.tables import box_table, conditions_table, metrics_table
 
 ROOT = Path.cwd().parent if Path.cwd().name == "notebooks" else Path.cwd()
 DESIGN = ROOT / "design"
@@ -99,29 +96,28 @@ example and gains (Section 4) deliver that, and do the gains meet the theorem's 
   are measured on [5, 20] s."""),
         code(SETUP),
         md("## Results\n\n### Closed loop at the paper's gains"),
-        code('''(run, res), = idkit.simulate(DESIGN / "sun2018_blf.toml")
-metrics_table({run.label: res}, runs={run.label: run})'''),
+        code('''sims = idkit.simulate(DESIGN / "sun2018_blf.toml")
+(run, res), = sims
+sims.metrics_table()'''),
         code('''for c in res.metrics["constraints"]:
     print(f"|{c['name']}| <= {c['limit']}: max {c['max']:.4g} -> {'VIOLATED' if c['violated'] else 'met'}")'''),
-        code('''plot_result(res, ["y", "yr", "e"], run=run)'''),
+        code('''res.plot(["y", "yr", "e"], run=run)'''),
         md("""
 The plant states with the constraint |x_i| <= 1.5 (red dotted), the times x2 is over it shaded
 and overdrawn in red:"""),
-        code('''plot_result(res, run=run)'''),
+        code('''res.plot(run=run)'''),
         md("### Theorem 1's conditions"),
         code('''cert = idkit.certify(DESIGN / "sun2018_blf.toml")
 print("verdict:", cert.verdict)
 for f in cert.data["findings"][:6]:
     print("-", f)
-conditions_table(cert.data)'''),
+cert.conditions_table()'''),
         md("""
 A slice of the condition set over (k1, k2) with gamma at the design value: the colours name the
 conditions that fail in each region (floating point; the certificate above is the proof)."""),
-        code('''from idkit.reporting.slices import plot_gain_slices
-
-mod, design = idkit.load_design(DESIGN / "sun2018_blf.toml")
-for f in plot_gain_slices(mod.certification(design), cert.data["gain_set"].get("box"), OUT / "sun2018_slices",
-                          n_grid=60, max_pairs=1):
+        code('''problem = idkit.load_design(DESIGN / "sun2018_blf.toml").problem()
+for f in idkit.plot_gain_slices(problem, cert.data["gain_set"].get("box"), OUT / "sun2018_slices",
+                                n_grid=60, max_pairs=1):
     display(Image(filename=f))'''),
         md("""
 ### Would other gains keep the constraint?
@@ -129,18 +125,10 @@ for f in plot_gain_slices(mod.certification(design), cert.data["gain_set"].get("
 A sweep (this notebook's choice, not the paper's): 200 gain pairs (k1, k2) drawn uniformly in
 [0.5, 8]^2 (seed 2018), each closed loop run for the full 20 s; the requirement is the paper's
 |x_i| <= 1.5 and, for tracking, max |e| <= 0.1 after the transient (20 % of the amplitude)."""),
-        code('''from idkit.reporting.study_plots import plot_mc_gains, samples_meeting_bounds
-from idkit.simulation.montecarlo import RunSpec, draw_samples, run_local, summarize
-
-samples = draw_samples(200, 2018, None, {"k1": (0.5, 8.0), "k2": (0.5, 8.0)})
-mc = run_local(RunSpec.from_file(str(DESIGN / "sun2018_blf.toml")), samples, progress=False)
-summary = summarize(mc, tracking_bounds={"e": 0.1})
-print(f"finite runs: {100 * summary['finite']:.1f} %")
-for n, c in summary["constraints"].items():
-    print(f"|{n}| <= {c['limit']}: met by {100 * c['fraction_met']:.1f} % of the samples (worst {c['worst']:.3g})")
-for n, c in summary["tracking"].items():
-    print(f"max |{n}| after the transient <= {c['bound']}: met by {100 * c['fraction_met']:.1f} % (median {c['median']:.3g})")
-plot_mc_gains(samples, samples_meeting_bounds(mc.metrics, summary), None, run_units(run), {"k1": 2.0, "k2": 2.0})'''),
+        code('''mc = idkit.montecarlo(DESIGN / "sun2018_blf.toml", samples=200, seed=2018,
+                      gains={"k1": (0.5, 8.0), "k2": (0.5, 8.0)}, tracking_bounds={"e": 0.1}, progress=False)
+print(mc.summary())
+mc.plot()  # the paper's gains (k1 = k2 = 2) as a star'''),
         md("""
 ## Interpretation
 
@@ -195,17 +183,17 @@ the values of Table 1.  Are those equations solvable, and does the seat vibrate 
         code(SETUP),
         md("## Results\n\n### Closed loops, control 1"),
         code('''runs1 = idkit.simulate(DESIGN / "do2020_seat_control1.toml")
-metrics_table({r.label: s for r, s in runs1}, runs={r.label: r for r, s in runs1})'''),
+runs1.metrics_table()'''),
         code('''bump = {r.label: s for r, s in runs1 if r.label.endswith("_bump")}
 for label, s in bump.items():
     print(f"{label:>18}: seat RMS {s.metrics['tracking_rmse']['xs']:.4g} m")
-plot_compare([(r, s) for r, s in runs1 if r.label.endswith("_bump")], ["xs", "vs"],
-             title="Bump road: seat displacement and velocity, control 1 against the compared control and passive")'''),
+runs1.select("_bump").plot(["xs", "vs"],
+                           title="Bump road: seat displacement and velocity, control 1 against the compared control and passive")'''),
         md("### Control 2"),
         code('''runs2 = idkit.simulate(DESIGN / "do2020_seat_control2.toml")
-metrics_table({r.label: s for r, s in runs2}, runs={r.label: r for r, s in runs2})'''),
-        code('''plot_compare([(r, s) for r, s in runs2 if r.label.endswith("_step")], ["xs"],
-             title="Step road: seat displacement, control 2 against the compared control and passive")'''),
+runs2.metrics_table()'''),
+        code('''runs2.select("_step").plot(["xs"],
+                           title="Step road: seat displacement, control 2 against the compared control and passive")'''),
         md("### The Riccati-like equations (20) and (41)"),
         code('''for f in ("do2020_seat_control1.toml", "do2020_seat_control2.toml"):
     cert = idkit.certify(DESIGN / f, box=False)
@@ -265,36 +253,29 @@ plant be identified from a log, and do the paper's gains meet Remark 4 and track
                         fixed={"M": 1.0}, out=OUT / "piezo_result.json")
 print(result.summary())'''),
         md("Estimates with their 95 % intervals, each in its own unit:"),
-        code('''import json
-from idkit.reporting.study_plots import plot_fit, plot_identified, plot_residuals
-
-doc = json.loads((OUT / "piezo_result.json").read_text())
-plot_identified(doc, {n: p.unit for n, p in result.parameters.items()})'''),
+        code('''result.plot()'''),
         md("""
 The fit against the data: the model simulated with the estimates on the same voltage, and the
 residual with its autocorrelation (inside the green band: white, nothing left unexplained)."""),
-        code('''pred = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" / "piezo_multisine.csv")
-units = {"x": "m", "v": "m/s"}
-display(plot_fit(pred.time, pred.measured, pred.predicted, units=units, nrmse=pred.nrmse_percent,
-                 noise_std=doc["info"].get("noise_std")))
-plot_residuals(pred.time, pred.measured, pred.predicted, units=units,
-               analysis=(doc.get("residuals") or {}).get("datasets", [{}])[0].get("outputs"))'''),
+        code('''import json
+
+pred = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" / "piezo_multisine.csv")
+doc = json.loads((OUT / "piezo_result.json").read_text())  # the residual analysis of the fit
+display(pred.plot(noise_std=result.info.get("noise_std")))
+pred.plot_residuals(analysis=(doc.get("residuals") or {}).get("datasets", [{}])[0].get("outputs"))'''),
         md("### Closed loop at the paper's SF gains"),
         code('''runs = idkit.simulate(DESIGN / "li2020_piezo_sf.toml")
-metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),
+runs.metrics_table()'''),
         code('''run, res = runs[0]
-plot_result(res, ["x", "xd", "e", "u"], run=run)'''),
-        code('''plot_compare(runs, ["e"], title="Tracking error: the proposed SF controller against its comparators")'''),
+res.plot(["x", "xd", "e", "u"], run=run)'''),
+        code('''runs.plot(["e"], title="Tracking error: the proposed SF controller against its comparators")'''),
         md("### Remark 4 and the certified gain box"),
         code('''cert = idkit.certify(DESIGN / "li2020_piezo_sf.toml")
 print("verdict:", cert.verdict)
-display(conditions_table(cert.data))
-box_table(cert.data, {g.name: g.unit for g in run.controller.gains})'''),
-        code('''from idkit.reporting.slices import plot_gain_slices
-
-mod, design = idkit.load_design(DESIGN / "li2020_piezo_sf.toml")
-problem = mod.certification(design)
-for f in plot_gain_slices(problem, cert.data["gain_set"]["box"], OUT / "li2020_slices", n_grid=60, max_pairs=6)[-1:]:
+display(cert.conditions_table())
+cert.box_table({g.name: g.unit for g in run.controller.gains})'''),
+        code('''problem = idkit.load_design(DESIGN / "li2020_piezo_sf.toml").problem()
+for f in idkit.plot_gain_slices(problem, cert.data["gain_set"]["box"], OUT / "li2020_slices", n_grid=60, max_pairs=6)[-1:]:
     display(Image(filename=f))'''),
         md("""
 ## Interpretation
@@ -345,17 +326,17 @@ the scheme reach that accuracy with the printed gains, and is it the scheme or t
         code(SETUP),
         md("## Results\n\n### Closed loops"),
         code('''runs = idkit.simulate(DESIGN / "teleop_bnftsmc.toml", overrides=["simulation.t_final=5"])
-metrics_table({r.label: s for r, s in runs}, runs={r.label: r for r, s in runs})'''),
+runs.metrics_table()'''),
         code('''run, res = runs[0]
-plot_compare(runs, ["e_m1", "e_s1"], title="Tracking errors of joint 1: BNFTSMC against the PD with the same gains")'''),
+runs.plot(["e_m1", "e_s1"], title="Tracking errors of joint 1: BNFTSMC against the PD with the same gains")'''),
         md("All eight plant states of the proposed run, grouped by unit:"),
-        code('''plot_result(res, run=run)'''),
+        code('''res.plot(run=run)'''),
         md("### Theorems 1-2"),
         code('''cert = idkit.certify(DESIGN / "teleop_bnftsmc.toml", box=False)
 print("verdict:", cert.verdict)
 for f in cert.data["findings"][:5]:
     print("-", f)
-conditions_table(cert.data).head(12)'''),
+cert.conditions_table().head(12)'''),
         md("""
 ## Interpretation
 
@@ -404,24 +385,19 @@ The flagship study `design/pipeline_ehs.toml` (also `make demo`, `idkit run`):
 4. write the report (`out/notebooks/ehs_study/report.html`), whose figures are shown below."""),
         code(SETUP),
         md("## Results\n\n### The pipeline"),
-        code('''from idkit.pipeline import run_pipeline
-
-study = run_pipeline(DESIGN / "pipeline_ehs.toml", OUT / "ehs_study", force=True, progress=False,
+        code('''study = idkit.run_pipeline(DESIGN / "pipeline_ehs.toml", OUT / "ehs_study", force=True, progress=False,
                      log=lambda line: None)
 print("report:", study.report.relative_to(ROOT))'''),
-        code('''from idkit.models import get_model
-from idkit.reporting.tables import parameters_table
-
-parameters_table(study.identification, get_model("ehs_pump")).query("not fixed")'''),
+        code('''study.identified.to_pandas().query("not fixed")'''),
         code('''display(Image(filename=str(OUT / "ehs_study" / "fit.png")))
 Image(filename=str(OUT / "ehs_study" / "residuals.png"))'''),
         md("""
 The pressures' NRMSE (about 80 %) is not a failed fit: their RMSE equals the noise level and the
 measured pressures vary by little more than the noise (the report explains it line by line)."""),
-        code('''cert = study.certificate
-print("verdict:", cert["verdict"])
-display(conditions_table(cert))
-box_table(cert)'''),
+        code('''cert = study.cert
+print("verdict:", cert.verdict)
+display(cert.conditions_table())
+cert.box_table()'''),
         code('''Image(filename=str(OUT / "ehs_study" / "nominal_tracking.png"))'''),
         code('''s = study.montecarlo["summary"]
 print(f"{study.montecarlo['n']} samples; finite {100 * s['finite']:.1f} %")
@@ -435,7 +411,7 @@ Image(filename=str(OUT / "ehs_study" / "mc_gains.png"))'''),
         md("### The paper's own ranges (Table 3), for comparison"),
         code('''paper = idkit.certify(DESIGN / "ehs_ibs.toml", box=False)
 print("verdict on Table 3's ranges:", paper.verdict)
-conditions_table(paper.data)'''),
+paper.conditions_table()'''),
         md("""
 ## Interpretation
 
@@ -493,18 +469,13 @@ values.  The log was made with a first-order hold, so `hold="foh"`."""),
         code('''result = idkit.identify("ehs_pump", ROOT / "data" / "ehs_random.csv", free=["V10", "V20", "D1", "beta_e"],
                         hold="foh", max_iter=50, out=OUT / "ehs_result.json")
 print(result.summary())'''),
-        code('''import json
-from idkit.reporting.study_plots import plot_fit, plot_identified
-
-doc = json.loads((OUT / "ehs_result.json").read_text())
-plot_identified(doc, {n: p.unit for n, p in result.parameters.items()})'''),
+        code('''result.plot()'''),
         md("""
 Measured against simulated.  x and v are fitted to 0.02 % and 0.3 % NRMSE; the pressures read
 80 % but their RMSE equals the noise level: the measured pressures vary little more than their
 noise, so the NRMSE there measures the noise, not the model."""),
         code('''pred = idkit.predict("ehs_pump", OUT / "ehs_result.json", ROOT / "data" / "ehs_random.csv", hold="foh")
-plot_fit(pred.time, pred.measured, pred.predicted, units={"x": "m", "v": "m/s", "P1": "Pa", "P2": "Pa"},
-         nrmse=pred.nrmse_percent, noise_std=doc["info"].get("noise_std"))'''),
+pred.plot(noise_std=result.info.get("noise_std"))'''),
         md("""
 ### 2. Certify
 
@@ -513,18 +484,19 @@ The identified 95 % intervals replace Table 3's parameter ranges in the conditio
 verified gain box."""),
         code('''cert = idkit.certify(DESIGN / "ehs_ibs_sine.toml", params=OUT / "ehs_result.json", out=OUT / "ehs_cert.json")
 print("verdict:", cert.verdict)
-display(conditions_table(cert.data))
-box_table(cert.data)'''),
+display(cert.conditions_table())
+cert.box_table()'''),
         md("""
 ### 3. Simulate
 
 The IBS closed loop at the paper's gains, the plant at the identified values, 4 s at 5e-5 s
 (the step the certified box needs: at the design file's 2e-4 s, k3 > 1 leaves RK4's stability
 region)."""),
-        code('''(run, res), *others = idkit.simulate(DESIGN / "ehs_ibs_sine.toml", params=OUT / "ehs_result.json",
-                                    overrides=["simulation.t_final=4", "simulation.dt=5e-5"])
-metrics_table({run.label: res}, runs={run.label: run})'''),
-        code('''plot_result(res, ["x", "xd", "e", "u"], run=run)'''),
+        code('''sims = idkit.simulate(DESIGN / "ehs_ibs_sine.toml", params=OUT / "ehs_result.json",
+                      overrides=["simulation.t_final=4", "simulation.dt=5e-5"])
+(run, res), *others = sims
+sims.select(lambda label: label == run.label).metrics_table()'''),
+        code('''res.plot(["x", "xd", "e", "u"], run=run)'''),
         md("""
 ### The five papers at a glance
 

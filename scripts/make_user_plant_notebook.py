@@ -119,12 +119,10 @@ print(len(sims), "runs; worst tracking error after the transient:",
 `to_statespace` gives a python-control `StateSpace` (optional extra `control`);
 `idkit linearize --model dc_motor.py --params result.json --at omega=30 --trim` writes the same
 matrices as JSON."""),
-    code('''from idkit.models import get_model
-model = get_model(PLANT).with_parameters(res.values)
+    code('''model = idkit.get_model(PLANT).with_parameters(res.values)
 try:
     import control
-    from idkit.controllers.library import trim
-    x_op, u_op, _ = trim(model, model.parameters.nominal, {"omega": 30.0}, {})
+    x_op, u_op, _ = idkit.trim(model, model.parameters.nominal, {"omega": 30.0}, {})
     sys_ = model.to_statespace(x_op, u_op)
     print(sys_)
     print("poles:", control.poles(sys_))
