@@ -274,6 +274,13 @@ def check_output_dir(path: str | Path | None, *, force: bool = False, option: st
     return p
 
 
+def _write_error(exc: OSError, dest: Path) -> OutputError:
+    """A write the system refused (ENOSPC, EDQUOT, EIO...) as one line naming the output; nothing was replaced."""
+    what = f" ({Path(exc.filename).name})" if exc.filename else ""
+    return OutputError(f"cannot be written{what}: {exc.strerror or exc}; the previous output is kept",
+                       path=str(dest))
+
+
 def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
     """Write ``to_jsonable(data)`` to ``path`` through a temporary file and a rename.
 
@@ -295,9 +302,11 @@ def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
             json.dump(to_jsonable(data), fh, indent=indent, allow_nan=False)
             fh.write("\n")
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise _write_error(exc, p) from None
         raise
 
 
@@ -311,9 +320,11 @@ def write_text_atomic(path: str | Path, text: str) -> None:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, p)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise _write_error(exc, p) from None
         raise
 
 
@@ -484,7 +495,10 @@ def staged_directory(out: str | Path, prefix: str = ".idkit-", *, force: bool = 
         raise
     replaced: Path | None = None
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as exc:  # a full disk, a quota: one line naming the output, the previous folder kept
+            raise _write_error(exc, dest) from None
         mode, dmode = file_mode(), file_mode(directory=True)
         os.chmod(tmp, dmode)
         for f in tmp.rglob("*"):

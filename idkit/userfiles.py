@@ -165,6 +165,9 @@ def load_module(path: str | Path, *, base: str | Path | None = None, what: str =
     f = str(p)
     if p.is_dir():
         raise UserFileError(f"is a directory, not a {what} (give the .py file)", file=f)
+    from idkit.textfiles import refuse_special_file
+
+    refuse_special_file(f, UserFileError, what)  # a named pipe would block the read
     if not p.is_file():
         raise UserFileError(f"{what} not found", file=f)
     if p.suffix != ".py":

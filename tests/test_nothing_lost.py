@@ -255,3 +255,71 @@ def test_referenced_files_lists_every_file_a_design_names(tmp_path):
             "list": ["plant.py", "missing.csv", 3.0]}
     got = referenced_files(data, tmp_path)
     assert sorted(Path(p).name for p in got) == ["plant.py", "ref.csv", "result.json"]
+
+
+# ------------------------------------------------------------------------------ (b), (c) tracebacks and hangs
+def _one_line_exit_2(argv: list[str], **kw) -> str:
+    p = subprocess.run([PY, "-m", "idkit", *argv], stderr=subprocess.PIPE, text=True, timeout=60, **kw)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip() and not ln.startswith("idkit: loading user code")]
+    assert p.returncode == 2 and len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    return lines[0]
+
+
+def test_device_and_fifo_inputs_are_refused_in_one_line(tmp_path, capsys):
+    """/dev/zero (ran out of memory) and a FIFO (blocked forever) as a log, a design file or a pipeline's data."""
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    _, _, pipeline = _motor_setup(tmp_path)
+    pipe_zero = pipeline.with_name("zero.toml")
+    pipe_zero.write_text(re.sub(r'data = "[^"]*"', 'data = "/dev/zero"', pipeline.read_text()))
+    cases = [(["simulate", str(fifo), "--out", str(tmp_path / "o")], "is a named pipe (FIFO)"),
+             (["montecarlo", str(fifo), "--samples", "2", "--seed", "1", "--out", str(tmp_path / "o")], "FIFO"),
+             (["run", str(fifo), "--out", str(tmp_path / "o")], "FIFO"),
+             (["run", str(pipe_zero), "--out", str(tmp_path / "o")], "/dev/zero: is a device")]
+    for argv, phrase in cases:  # in-process: a hang would stop the test (the suite's own timeout), no traceback
+        rc = idkit_main(argv)
+        lines = [ln for ln in _err_lines(capsys) if not ln.startswith("idkit: loading user code")]
+        assert rc == 2 and len(lines) == 1 and phrase in lines[0], (argv, lines)
+    assert not (tmp_path / "o").exists()
+
+
+def test_identify_refuses_a_device_or_fifo_log(tmp_path, capsys):
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for data, phrase in (("/dev/zero", "/dev/zero: is a device"), (str(fifo), "is a named pipe (FIFO)")):
+        rc = idkit_main(["identify", "--model", "piezo_boucwen", "--data", data])
+        lines = _err_lines(capsys)
+        assert rc == 2 and len(lines) == 1 and phrase in lines[0], lines
+
+
+@pytest.mark.parametrize("argv", [["models"], ["linearize", "--model", "piezo_boucwen"]])
+def test_stdout_on_a_full_device_is_one_line(argv):
+    with open("/dev/full", "w") as full:
+        line = _one_line_exit_2(argv, stdout=full)
+    assert "No space left on device" in line
+
+
+@pytest.mark.parametrize("command", ["simulate", "montecarlo"])
+def test_full_disk_while_writing_keeps_the_previous_output(tmp_path, capsys, monkeypatch, command):
+    import errno
+
+    import idkit.simulation.montecarlo as mcmod
+    import idkit.simulation.runner as runner
+
+    out = tmp_path / "study"
+    _study(out)
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(runner, "write_csv", full)  # every CSV table (trajectories, samples.csv)
+    monkeypatch.setattr(mcmod, "write_csv", full, raising=False)
+    argv = {"simulate": ["simulate", str(SUN), "--set", "simulation.t_final=0.05", "--set",
+                         "simulation.transient=0.01", "--fixed-step"],
+            "montecarlo": ["montecarlo", str(SUN), "--samples", "2", "--seed", "1", "--t-final", "0.05",
+                           "--no-progress"]}[command]
+    rc = idkit_main(argv + ["--out", str(out), "--force", "--no-plots"])
+    lines = _err_lines(capsys)
+    assert rc == 2 and len(lines) == 1 and "No space left on device" in lines[0] and "previous" in lines[0], lines
+    assert sorted(x.name for x in out.iterdir()) == ["old.txt"]
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["study"]

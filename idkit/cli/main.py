@@ -92,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
             import os
 
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError as exc:
+            return _write_failure("--help" if not args or args[0] in ("-h", "--help") else "--version", exc)
         return 0 if args else 2
     cmd, rest = args[0], args[1:]
     if cmd not in COMMANDS:
@@ -104,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         with _sigterm_as_interrupt():
-            return int(getattr(importlib.import_module(module), func)(rest) or 0)
+            code = int(getattr(importlib.import_module(module), func)(rest) or 0)
+            sys.stdout.flush()  # a full stdout (/dev/full) fails here, inside the handlers below
+            return code
     except IdkitError as exc:
         one_line = " ".join(str(exc).splitlines())  # always one line, spaces inside kept
         print(f"idkit {cmd}: error: {one_line}", file=sys.stderr)
@@ -120,6 +124,36 @@ def main(argv: list[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:
+        return _write_failure(cmd, exc)
+    except SystemExit:  # --help: its text may not fit either
+        try:
+            sys.stdout.flush()
+        except OSError as exc:
+            return _write_failure(cmd, exc)
+        raise
+
+
+#: errno values of a write that the disk, quota or device refused (one line, exit 2, nothing replaced).
+_WRITE_ERRNOS = ("ENOSPC", "EDQUOT", "EFBIG", "EIO", "EROFS")
+
+
+def _write_failure(cmd: str, exc: OSError) -> int:
+    """One line for a write the system refused (a full disk, /dev/full as stdout); re-raise anything else."""
+    import errno
+    import os
+
+    if exc.errno not in {getattr(errno, n) for n in _WRITE_ERRNOS if hasattr(errno, n)}:
+        raise exc
+    if exc.filename:
+        msg = f"cannot write {exc.filename}: {exc.strerror}; the previous output is kept"
+    else:  # a print() (stdout on a full device, /dev/full) or a writer that does not name its file
+        msg = f"cannot write standard output or an output file: {exc.strerror}; no file was replaced"
+        with contextlib.suppress(OSError, ValueError):  # so Python does not flush stdout again at exit
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    with contextlib.suppress(OSError):
+        print(f"idkit {cmd}: error: {' '.join(msg.split())}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover
