@@ -30,7 +30,8 @@ import numpy as np
 from idkit.errors import DataError, OutputError
 from idkit.textfiles import read_text_capped
 
-__all__ = ["to_jsonable", "write_json_atomic", "write_text_atomic", "staged_directory", "read_json", "check_output_file",
+__all__ = ["to_jsonable", "write_json_atomic", "write_text_atomic", "replaced_atomically", "remove_stale_temps",
+           "staged_directory", "read_json", "check_output_file",
            "check_not_an_input", "check_output_dir", "file_mode", "MAX_JSON_BYTES"]
 
 #: Largest JSON input read (result files, certificates).
@@ -281,6 +282,76 @@ def _write_error(exc: OSError, dest: Path) -> OutputError:
                        path=str(dest))
 
 
+#: Infix of the temporary files of :func:`replaced_atomically` (found again by :func:`remove_stale_temps`).
+_TEMP_INFIX = ".idkit-tmp"
+
+
+def remove_stale_temps(path: str | Path) -> None:
+    """Remove the temporary files of ``path`` that killed writers left (their ``flock`` can be taken).
+
+    A live writer holds an exclusive lock on its temporary file, so only those of ended processes
+    (SIGKILL, power loss) are removed.
+    """
+    import fcntl
+
+    p = Path(path)
+    head = f".{p.name}."
+    try:
+        entries = [e for e in p.parent.iterdir() if e.name.startswith(head) and _TEMP_INFIX in e.name[len(head):]]
+    except OSError:
+        return
+    for e in entries:
+        try:
+            fd = os.open(e, os.O_RDONLY | os.O_NOFOLLOW)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            os.unlink(e)
+        except OSError:
+            pass
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def replaced_atomically(path: str | Path, suffix: str = "") -> Iterator[Path]:
+    """A temporary file beside ``path`` to write; renamed onto ``path`` when the block ends without error.
+
+    The temporary file (``.<name>.<random>.idkit-tmp<suffix>``, mode :func:`file_mode`) is locked
+    with ``flock`` while it is written, and the ones killed writers left are removed first
+    (:func:`remove_stale_temps`), so a SIGKILL leaves nothing behind for long.  On an error the
+    temporary file is removed and ``path`` keeps what it held; a write the system refuses
+    (a full disk) is an :class:`~idkit.errors.OutputError` naming ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; its folder is created when missing.
+    suffix : str
+        End of the temporary name (``".png"``: some writers choose the format from it).
+    """
+    import fcntl
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(p)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=f"{_TEMP_INFIX}{suffix}", dir=str(p.parent))
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.fchmod(fd, file_mode())
+        yield Path(tmp)
+        os.replace(tmp, p)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise _write_error(exc, p) from None
+        raise
+    finally:
+        os.close(fd)
+
+
 def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
     """Write ``to_jsonable(data)`` to ``path`` through a temporary file and a rename.
 
@@ -293,39 +364,15 @@ def write_json_atomic(path: str | Path, data: Any, indent: int = 1) -> None:
     indent : int
         JSON indentation.
     """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
-    try:
-        os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "w") as fh:
-            json.dump(to_jsonable(data), fh, indent=indent, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, p)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise _write_error(exc, p) from None
-        raise
+    with replaced_atomically(path) as tmp, open(tmp, "w") as fh:
+        json.dump(to_jsonable(data), fh, indent=indent, allow_nan=False)
+        fh.write("\n")
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file and a rename (mode as :func:`file_mode`)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(p.parent))
-    try:
-        os.fchmod(fd, file_mode())
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise _write_error(exc, p) from None
-        raise
+    with replaced_atomically(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
 
 
 #: Suffix of the lock file beside each staging folder (see :func:`staged_directory`).

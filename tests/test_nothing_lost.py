@@ -323,3 +323,57 @@ def test_full_disk_while_writing_keeps_the_previous_output(tmp_path, capsys, mon
     assert rc == 2 and len(lines) == 1 and "No space left on device" in lines[0] and "previous" in lines[0], lines
     assert sorted(x.name for x in out.iterdir()) == ["old.txt"]
     assert sorted(x.name for x in tmp_path.iterdir()) == ["study"]
+
+
+# ------------------------------------------------------------------------------ (a) identify --plots
+def test_identify_plots_never_overwrite_a_log(tmp_path):
+    """`identify --plots DIR` with the --data log at DIR/compare_1.png overwrote the log."""
+    from types import SimpleNamespace
+
+    from idkit.errors import OutputError
+    from idkit.identification.fitplots import plot_fit
+
+    log = tmp_path / "compare_1.png"
+    log.write_text("t,u,y\n0,0,0\n")
+    other = SimpleNamespace(path=str(tmp_path / "elsewhere.csv"))
+    with pytest.raises(OutputError, match="--plots.*is the input"):
+        plot_fit(None, [other, SimpleNamespace(path=str(log))], None, tmp_path)
+    assert log.read_text() == "t,u,y\n0,0,0\n" and sorted(p.name for p in tmp_path.iterdir()) == ["compare_1.png"]
+
+
+_WRITER = r"""
+import os, signal, sys, time
+from pathlib import Path
+from idkit.jsonio import replaced_atomically
+with replaced_atomically(sys.argv[1], ".png") as tmp:
+    tmp.write_bytes(b"half a png")
+    if sys.argv[2] == "hold":
+        Path(sys.argv[3]).write_text("writing")
+        time.sleep(60)
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_temporary_files_of_killed_writers_are_removed_next_time(tmp_path):
+    """kill -9 while a plot is written left plots/.compare_1.png.<random>.png behind for good."""
+    from idkit.jsonio import replaced_atomically
+
+    target = tmp_path / "compare_1.png"
+    killed = subprocess.run([PY, "-c", _WRITER, str(target), "kill"], capture_output=True, text=True, timeout=60)
+    assert killed.returncode == -9
+    left = [p for p in tmp_path.iterdir() if p.name.startswith(".compare_1.png.")]
+    assert len(left) == 1 and not target.exists()
+    flag = tmp_path / "flag"
+    live = subprocess.Popen([PY, "-c", _WRITER, str(target), "hold", str(flag)], stderr=subprocess.PIPE)
+    try:
+        t0 = time.time()
+        while not flag.exists() and time.time() - t0 < 60:
+            time.sleep(0.05)
+        with replaced_atomically(target, ".png") as tmp:
+            tmp.write_bytes(b"png")
+        names = sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".compare_1.png."))
+        assert left[0].name not in names and len(names) == 1  # the dead writer's gone, the live one's kept
+        assert target.read_bytes() == b"png"
+    finally:
+        live.kill()
+        live.communicate(timeout=30)

@@ -7,32 +7,23 @@ written atomically as PNG files.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from idkit.identification.openloop import OpenLoop
-from idkit.jsonio import file_mode
+from idkit.jsonio import check_not_an_input, replaced_atomically
 from idkit.model import Model
 
 __all__ = ["plot_fit", "plot_prediction"]
 
 
 def _save(fig: Any, path: Path) -> Path:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.fchmod(fd, file_mode())  # 0644 with the usual umask, like the JSON (mkstemp makes 0600)
-    os.close(fd)
-    try:
+    # a locked temporary beside the file, renamed onto it; those of killed runs are removed (issue 21)
+    with replaced_atomically(path, ".png") as tmp:
         fig.savefig(tmp, format="png", dpi=90)
-        os.replace(tmp, path)
-        return path
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    return path
 
 
 def plot_fit(model: Model, datasets: Sequence[Any], result: Any, out_dir: str | Path) -> list[Path]:
@@ -63,6 +54,9 @@ def plot_fit(model: Model, datasets: Sequence[Any], result: Any, out_dir: str | 
     from idkit.reporting.units import model_units
 
     out = Path(out_dir)
+    for k in range(len(datasets)):  # never over a log of the fit (issue 21: --data DIR/compare_1.png)
+        for name in (f"compare_{k + 1}.png", f"residuals_{k + 1}.png"):
+            check_not_an_input(out / name, [d.path for d in datasets], directory=False, option="--plots")
     out.mkdir(parents=True, exist_ok=True)
     units = model_units(model)
     noise = result.info.get("noise_std") if isinstance(result.info.get("noise_std"), dict) else None
