@@ -7,12 +7,15 @@ prints the verdict (the certificate is written only with ``--out``) and exits 0 
 contents alone, 1 when it does not, and 2 when the file cannot be read or is
 not a certificate at all (not JSON, wrong JSON types).  The output paths
 (``--out``, ``--plots``) are checked before any work.
+
+Both print the verdict line of :func:`idkit.certification.summary.verdict_line`: "for a modified
+design" with every value that differs from the design file (``--set``), and the assumptions the
+verdict rests on; every string taken from a certificate or file is escaped.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any, Mapping
 
