@@ -74,6 +74,11 @@ class Parameter:
             raise ModelError(f"parameter {self.name}: scale must be 'lin' or 'log', got {self.scale!r}")
         if not self.lower <= self.upper:
             raise ModelError(f"parameter {self.name}: lower bound {self.lower} > upper bound {self.upper}")
+        if not (isinstance(self.nominal, (int, float, np.floating, np.integer)) and math.isfinite(self.nominal)):
+            raise ModelError(f"parameter {self.name}: nominal value {self.nominal!r} is not a finite number")
+        if not self.lower <= self.nominal <= self.upper:
+            raise ModelError(f"parameter {self.name}: nominal value {self.nominal:g} lies outside its own bounds "
+                             f"[{self.lower:g}, {self.upper:g}]")
         if self.scale == "log" and not self.lower > 0:
             raise ModelError(f"parameter {self.name}: log scale needs a positive lower bound")
 
@@ -201,16 +206,13 @@ class ParameterTable:
     def validate(self) -> list[ValidationIssue]:
         """Report problems by severity.
 
-        Errors: nominal outside bounds, non-finite nominal.  Warnings: a ``lin``
-        parameter whose bounds span more than four decades (it should be
-        ``log``), a parameter with no unit.
+        Warnings: a ``lin`` parameter whose bounds span more than four decades
+        (it should be ``log``); info: a parameter with no unit.  (A non-finite
+        nominal or one outside the bounds cannot be declared: :class:`Parameter`
+        refuses it with :class:`~idkit.errors.ModelError`.)
         """
         out: list[ValidationIssue] = []
         for p in self.parameters:
-            if not math.isfinite(p.nominal):
-                out.append(ValidationIssue("error", p.name, "nominal value is not finite"))
-            elif not p.lower <= p.nominal <= p.upper:
-                out.append(ValidationIssue("error", p.name, f"nominal {p.nominal:g} outside [{p.lower:g}, {p.upper:g}]"))
             if p.scale == "lin" and p.lower > 0 and math.isfinite(p.upper) and p.upper / p.lower > 1e4:
                 out.append(ValidationIssue("warning", p.name, "bounds span more than 4 decades on a linear scale"))
             if not p.unit:

@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import csv
+import math
+
+import pytest
 
 from idkit.cli.main import main
 from idkit.models import MODELS, get_model
@@ -33,10 +36,15 @@ def test_describe_bad_model_and_option(capsys):
 
 
 def test_validate_reports_by_severity():
-    t = ParameterTable((Parameter("a", 5.0, 0.0, 1.0, unit="m"), Parameter("b", 1.0, 1e-3, 1e3, unit=""),
+    from idkit.errors import ModelError
+
+    for nominal in (5.0, math.nan, math.inf):  # nominal outside its bounds or not finite: refused where declared
+        with pytest.raises(ModelError, match="parameter a: nominal value"):
+            Parameter("a", nominal, 0.0, 1.0, unit="m")
+    t = ParameterTable((Parameter("a", 0.5, 0.0, 1.0, unit="m"), Parameter("b", 1.0, 1e-3, 1e3, unit=""),
                         Parameter("c", 1.0, 1e-3, 1e3, unit="s", scale="log")))
     found = {(i.severity, i.name) for i in t.validate()}
-    assert ("error", "a") in found          # nominal outside its bounds
+    assert not any(n == "a" for _, n in found)
     assert ("warning", "b") in found        # six decades on a linear scale
     assert ("info", "b") in found           # no unit
     assert not any(n == "c" for _, n in found)

@@ -371,6 +371,7 @@ def test_describe_exits_1_on_an_error_finding(tmp_path, capsys):
     (tmp_path / "nom.py").write_text(PLANT.replace('b.parameter("bv", 0.02, lower=0.0, upper=0.5)',
                                                    'b.parameter("bv", 0.9, lower=0.0, upper=0.5)'))
     rc, out, err = _run(capsys, "describe", str(tmp_path / "nom.py"))
-    assert rc == 1 and "[error] bv" in out
+    # a nominal outside its own bounds is refused where it is declared, by every command (issue 21)
+    assert rc == 2 and "nom.py:" in err and "parameter bv: nominal value 0.9 lies outside its own bounds" in err
     (tmp_path / "ok.py").write_text(PLANT)
     assert _run(capsys, "describe", str(tmp_path / "ok.py"))[0] == 0
