@@ -710,7 +710,7 @@ def tune(design: str | Path, *, params: str | Path | None = None, overrides: Seq
     overrides : sequence of str
         ``table.key=value`` items (``tune.*`` included).
     method, seed, budget, robustness, risk, max_evaluations : optional
-        Override ``[tune]``'s values (``method``: auto, cmaes, gradient; ``budget`` in seconds).
+        Override ``[tune]``'s values (``method``: auto or cmaes; ``budget`` in seconds).
     out : path, optional
         Write the output folder there (atomically; :mod:`idkit.tuning.output`).
     force : bool

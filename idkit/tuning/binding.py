@@ -4,7 +4,7 @@
 :attr:`idkit.controller.Controller.gains`) and writes them back into the design
 data, so that the tuned design is an ordinary design file: ``idkit certify``,
 ``simulate`` and ``verify`` rebuild everything from it.  A gain ``name`` is
-``[gains] name`` (the paper scenarios), ``[controller] name`` (the generic PID),
+``[gains] name`` (the paper scenarios; a missing entry is added there), ``[controller] name`` (the generic PID),
 or an entry of ``[controller] gain`` (the generic state feedback: ``K_i_j`` is row
 ``i``, column ``j`` of ``K``, ``Kz_i`` the integral column).  An LQR design
 becomes a state-feedback design with the tuned ``K`` (its ``q`` and ``r`` no
@@ -82,6 +82,9 @@ def with_gains(data: Mapping[str, Any], values: Mapping[str, float], all_gains: 
             if (isinstance(ctrl, dict) and ctrl.get("kind") in ("lqr", "state_feedback")
                     and (_K.match(name) or _KZ.match(name))):
                 sf[name] = float(v)
+                continue
+            if isinstance(out.setdefault("gains", {}), dict) and not isinstance(ctrl, dict):
+                out["gains"][name] = float(v)  # a [gains] table left to its defaults (the scenario validates it)
                 continue
             raise DesignError(f"gain {name!r} has no value in the design file's [gains] or [controller] tables",
                               file=file, key=f"tune.gains.{name}")

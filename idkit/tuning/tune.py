@@ -2,7 +2,7 @@
 
 Steps (each a function below): read the design and its ``[tune]`` table
 (:func:`idkit.tuning.prepare.prepare`); choose the optimiser (:func:`choose_method`);
-search (:mod:`idkit.tuning.cmaes` or :mod:`idkit.tuning.gradient`); write the incumbent
+search (:mod:`idkit.tuning.cmaes`); write the incumbent
 into the design and rebuild it; certify it with the machinery of ``idkit certify``
 (:func:`idkit.certification.certify.certify`, a certified box around the point) and
 re-verify the certificate (:func:`idkit.certification.certify.verify_certificate`); re-simulate
@@ -25,27 +25,13 @@ __all__ = ["tune_design", "choose_method", "search", "finish"]
 def choose_method(prep: Prepared, requested: str) -> tuple[str, str]:
     """``(method, reason)``: the optimiser for this loop.
 
-    ``gradient`` needs a loop whose simulated cost is smooth in the gains: no delays (the
-    sensitivities are integrated without a delay history), no ``peak`` term (a maximum),
-    and no ``worst`` risk over several samples (a maximum again).  ``auto`` takes it then,
-    and CMA-ES otherwise.
+    CMA-ES is the optimiser built (derivative-free: it needs no smoothness of the simulated cost
+    in the gains, so switching, saturation, delays and the ``worst``/``peak`` maxima are all
+    fine); ``auto`` chooses it and says so.
     """
-    from idkit.tuning.gradient import gradient_obstacles
-
-    obstacles = gradient_obstacles(prep)
     if requested == "cmaes":
-        return "cmaes", "requested (--method cmaes)"
-    if requested == "gradient":
-        if obstacles:
-            from idkit.errors import DesignError
-
-            raise DesignError(f"the gradient method cannot run on this loop: {obstacles[0]}", file=prep.file,
-                              key="tune.method")
-        return "gradient", "requested (--method gradient)"
-    if obstacles:
-        return "cmaes", f"auto: CMA-ES, because {'; '.join(obstacles)}"
-    return "gradient", ("auto: gradient (SLSQP on exact forward sensitivities), because the loop has no delays, "
-                        "the objective no maximum and the risk measure is smooth")
+        return "cmaes", "requested (method cmaes)"
+    return "cmaes", "auto: CMA-ES (derivative-free; the only optimiser built, the gradient method is not)"
 
 
 def search(prep: Prepared, method: str, *, threads: int = 2,
@@ -53,24 +39,21 @@ def search(prep: Prepared, method: str, *, threads: int = 2,
     """Run the optimiser: ``(record, status, optimiser info, evaluator)``."""
     from idkit.tuning.evaluate import Evaluator
 
+    from idkit.tuning.cmaes import run_cmaes
+
     ev = Evaluator(prep.run, prep.spec, prep.samples, prep.problem, threads=threads)
-    if method == "gradient":
-        from idkit.tuning.gradient import run_gradient
-
-        rec, status, info = run_gradient(ev, prep, budget=prep.spec.budget, progress=progress)
-    else:
-        from idkit.tuning.cmaes import run_cmaes
-
-        rec, status, info = run_cmaes(ev, prep.spec, prep.start, seed=prep.spec.seed, budget=prep.spec.budget,
-                                      progress=progress)
+    rec, status, info = run_cmaes(ev, prep.spec, prep.start, seed=prep.spec.seed, budget=prep.spec.budget,
+                                  progress=progress)
     return rec, status, info, ev
 
 
-def _certificate(problem: Any) -> tuple[dict[str, Any], list[str]]:
-    from idkit.certification.certify import certify, verify_certificate
+def _certificate(problem: Any, mod: Any, design: Any, identified: Any) -> tuple[dict[str, Any], list[str]]:
+    """The certificate of the tuned design and what re-verifying it from its contents finds."""
+    from idkit.certification.certify import certify
+    from idkit.certification.verify import verify_certificate
 
     cert = certify(problem, box=True)
-    return cert, verify_certificate(cert)
+    return cert, verify_certificate(cert, user_design=(mod, design), identified=identified)
 
 
 def finish(prep: Prepared, rec: Any, status: str, info: Mapping[str, Any], method: str, reason: str,
@@ -84,7 +67,7 @@ def finish(prep: Prepared, rec: Any, status: str, info: Mapping[str, Any], metho
     run_t = prep.run_of(mod_t, design_t)
     check_roundtrip(run_t, values, prep.file)
     prob_t = mod_t.certification(design_t, prep.identified)
-    cert, problems = _certificate(prob_t)
+    cert, problems = _certificate(prob_t, mod_t, design_t, prep.identified)
     tuned = measure(run_t, prob_t, prep.spec, prep.samples)
     start = measure(prep.run_of(prep.scenario, prep.design), prep.scenario.certification(prep.design, prep.identified),
                     prep.spec, prep.samples)

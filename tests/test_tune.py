@@ -1,0 +1,147 @@
+"""idkit tune (issue 18) against things tune did not make.
+
+* Known optimum: two copies of a linear plant (tests/tune_lqr_scenario.py) under one state feedback,
+  cost ``int x'Qx + r u^2 dt`` from two initial states: the minimiser over static gains is the LQR
+  gain of ``scipy.linalg.solve_continuous_are``; its cost is ``trace(P_K)`` from
+  ``scipy.linalg.solve_continuous_lyapunov`` (no simulation at all).
+* Never worse than the start, by that analytic cost; the certificate verifies (``idkit.verify``);
+  same seed, same result; bad input exits 2 with one line; infeasible and out-of-budget exit 1.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg as sl
+
+from idkit.cli.main import main as cli
+
+SCENARIO = Path(__file__).with_name("tune_lqr_scenario.py").resolve()
+A = np.array([[0.0, 1.0], [2.0, -1.0]])
+B = np.array([[0.0], [1.0]])
+Q = np.diag([1.0, 0.5])
+R = np.array([[0.2]])
+
+TABLE = """
+[tune]
+seed = {seed}
+max_evaluations = {evals}
+budget = {budget}
+[tune.gains]
+k1 = [2.5, 40.0]
+k2 = [0.5, 40.0]
+[tune.objective]
+ise = {{ x1a = 1.0, x2a = 0.5, x1b = 1.0, x2b = 0.5 }}
+effort = {{ ua = 0.2, ub = 0.2 }}
+"""
+
+
+def _design(tmp_path: Path, *, seed: int = 3, evals: int = 300, budget: float = 300.0, extra: str = "",
+            head: str = "t_final = 12.0\ndt = 1e-3\n") -> Path:
+    p = tmp_path / "lqr.toml"
+    p.write_text(f'scenario = "{SCENARIO}"\n{head}{extra}' + TABLE.format(seed=seed, evals=evals, budget=budget))
+    return p
+
+
+def analytic_cost(k: np.ndarray) -> float:
+    """``trace(P)`` of ``(A - BK)'P + P(A - BK) + Q + K'RK = 0``: the summed cost from (1, 0) and (0, 1)."""
+    K = np.atleast_2d(k)
+    Acl = A - B @ K
+    assert np.max(np.linalg.eigvals(Acl).real) < 0
+    P = sl.solve_continuous_lyapunov(Acl.T, -(Q + K.T @ R @ K))
+    return float(np.trace(P))
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory: pytest.TempPathFactory):
+    import idkit
+
+    d = tmp_path_factory.mktemp("lqr")
+    design = _design(d)
+    return idkit.tune(design, out=d / "out", plots=False), d
+
+
+def test_recovers_lqr_gain(tuned) -> None:
+    res, _ = tuned
+    P = sl.solve_continuous_are(A, B, Q, R)
+    K = np.linalg.solve(R, B.T @ P).ravel()
+    got = np.array([res.gains["k1"], res.gains["k2"]])
+    assert np.all(np.abs(got - K) <= 0.01 * np.abs(K)), (got, K)
+    assert res.ok and res.certified and res.feasible
+    # the reported objective (a fresh re-simulation) is the analytic cost, up to the rectangle rule's O(dt)
+    assert res.tuned["objective"] == pytest.approx(analytic_cost(got), rel=3e-3)
+
+
+def test_never_worse_than_start(tuned) -> None:
+    res, _ = tuned
+    start = np.array([res.start["gains"]["k1"], res.start["gains"]["k2"]])
+    got = np.array([res.gains["k1"], res.gains["k2"]])
+    assert analytic_cost(got) < analytic_cost(start)
+    assert res.tuned["objective"] <= res.start["objective"]
+
+
+def test_certificate_verifies_and_files(tuned) -> None:
+    import idkit
+
+    res, d = tuned
+    out = d / "out"
+    assert sorted(p.name for p in out.iterdir()) == ["cert.json", "design.toml", "gains.toml", "summary.json"]
+    assert idkit.verify(out / "cert.json", design=out / "design.toml") == []
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["certified"] is True and summ["status"] in ("converged", "max_evaluations")
+    box = summ["certificate"]["box"]
+    assert box["k1"][0] <= res.gains["k1"] <= box["k1"][1]
+    assert "k1 =" in (out / "gains.toml").read_text()
+
+
+def test_same_seed_same_result(tmp_path: Path) -> None:
+    import idkit
+
+    a = idkit.tune(_design(tmp_path, evals=20), plots=False)
+    b = idkit.tune(_design(tmp_path, evals=20), plots=False)
+    assert a.gains == b.gains and a.record.history[-1]["evaluations"] == b.record.history[-1]["evaluations"]
+
+
+@pytest.mark.parametrize("table, key", [
+    ("[tune.gains]\nk9 = [1.0, 2.0]\n", "tune.gains.k9"),
+    ("[tune.objective]\nsettle = { x1a = 1.0 }\n", "tune.objective.settle"),
+    ("[tune.objective]\nise = { nope = 1.0 }\n", "tune.objective.ise.nope"),
+])
+def test_bad_names_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], table: str, key: str) -> None:
+    p = tmp_path / "bad.toml"
+    base = ('[tune.gains]\nk1 = [2.5, 40.0]\n' if "tune.gains" not in table else "") + (
+        '[tune.objective]\nise = { x1a = 1.0 }\n' if "tune.objective" not in table else "")
+    p.write_text(f'scenario = "{SCENARIO}"\n' + base + table)
+    assert cli(["tune", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_no_tunable_gains_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "none.toml"
+    p.write_text(f'scenario = "{SCENARIO}"\n[tune]\nseed = 1\n[tune.objective]\nise = {{ x1a = 1.0 }}\n')
+    assert cli(["tune", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "no tunable gains" in capsys.readouterr().err
+
+
+def test_infeasible_exit_1_names_binding(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # |ua| <= 1 from x(0) = (1, 0) needs k1 <= 1, stability needs k1 > a1 = 2
+    p = _design(tmp_path, evals=12, extra="u_limit = 1.0\n")
+    assert cli(["tune", str(p), "--out", str(tmp_path / "o"), "--no-plots"]) == 1
+    out = capsys.readouterr().out
+    assert "INFEASIBLE" in out
+    summ = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summ["feasible"] is False
+    assert "ua" in summ["tuned"]["binding"]["name"] or "rh.c0" in summ["tuned"]["binding"]["name"]
+
+
+def test_budget_exhausted_exit_1(tmp_path: Path) -> None:
+    import idkit
+
+    res = idkit.tune(_design(tmp_path, budget=1e-6), plots=False)
+    assert res.status == "budget" and res.exit_code == 1
+    assert res.record.evaluations >= 1 and math.isfinite(res.tuned["objective"])
