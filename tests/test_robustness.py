@@ -98,7 +98,7 @@ def test_simulate_refuses_a_non_empty_out_and_force_replaces_it(tmp_path):
     assert main(args + ["--force"]) == 0
     assert not (out / "trajectory_stale.csv").exists()
     metrics = json.loads((out / "metrics.json").read_text())
-    assert {f"trajectory_{k}.csv" for k in metrics["runs"]} | {"trajectory.csv", "metrics.json"} == \
+    assert {m["trajectory_file"] for m in metrics["runs"].values()} | {"trajectory.csv", "metrics.json"} == \
         {p.name for p in out.iterdir()}
 
 

@@ -173,7 +173,7 @@ def test_simulate_at_identified_values_and_interval_corners(workdir, identified)
         assert m["tracking_max_after_transient"]["e"] < 0.05, label  # integral action: 40 rad/s reached
     import pandas as pd
 
-    traj = pd.read_csv(out / "trajectory_lqr.csv")
+    traj = pd.read_csv(out / "trajectory.csv")  # the first run (lqr)
     v = {k: e["value"] for k, e in identified["parameters"].items()}
     A, B, i_op, V_op = _hand_linearisation(v, w_s, 30.0)
     R = np.array([[0.05]])
@@ -196,7 +196,7 @@ def test_saturated_step_with_anti_windup_matches_scipy(workdir, identified):
     p = idkit("simulate", "motor_lqr.toml", "--set", "reference.amplitude=50.0", "--set", "constraints=[]", "--out", "sim_sat", "--no-plots",
               cwd=workdir)
     assert p.returncode == 0, p.stdout + p.stderr
-    traj = pd.read_csv(workdir / "sim_sat" / "trajectory_lqr.csv")
+    traj = pd.read_csv(workdir / "sim_sat" / "trajectory.csv")  # the first run (lqr)
     assert float(traj["V"].max()) == pytest.approx(24.0, abs=1e-9)  # the limit is reached
     v = {k: e["value"] for k, e in identified["parameters"].items()}
     A, B, i_op, V_op = _hand_linearisation(v, w_s, 30.0)
@@ -269,5 +269,5 @@ def test_scenario_file_with_its_own_conditions(workdir, identified):
     assert m["finite"] and m["tracking_max_after_transient"]["e"] < 0.2  # slower than the LQR (no derivative)
     import pandas as pd
 
-    e = pd.read_csv(workdir / "sim_pi" / "trajectory_pi.csv")["e"].to_numpy()
+    e = pd.read_csv(workdir / "sim_pi" / "trajectory.csv")["e"].to_numpy()  # the first run (pi)
     assert abs(e[-1]) < 5e-3  # the integral removes the steady-state error under Coulomb friction

@@ -2,7 +2,10 @@
 
 Writes ``DIR/metrics.json`` (one entry per controller run), ``DIR/trajectory.csv``
 (the first run, the paper's controller) and ``DIR/trajectory_<label>.csv`` for
-every run, and PNG plots.  With ``--gains cert.json`` the paper's controller is
+every other run (each run's file is named in ``metrics.json``; no table is written
+twice), and PNG plots.  A written trajectory has at most ``--max-rows`` rows (5,000 by
+default: every k-th recorded sample, k recorded as ``trajectory_every``); metrics and
+plots use every sample.  With ``--gains cert.json`` the paper's controller is
 also run at every corner of the certificate's verified gain box; the
 certificate must verify for this design (it is re-derived from its embedded
 design, which must equal the simulated one), else exit 2.  Each corner's gains
@@ -25,7 +28,6 @@ import itertools
 import json
 import math
 import os
-import shutil
 import sys
 from dataclasses import replace
 from fractions import Fraction
@@ -295,6 +297,18 @@ def design_files(design: str, overrides: list[str]) -> list[str]:
     return referenced_files(apply_overrides(read_toml(design), list(overrides), file=design), os.path.dirname(design))
 
 
+MAX_ROWS = 5_000  # rows per written trajectory by default: about 0.9 MB of CSV for 20 columns
+
+
+def trajectory_every(n: int, max_rows: int) -> int:
+    """Stride k of a written trajectory: every k-th of ``n`` samples and the last, at most ``max_rows`` rows.
+
+    ``max_rows`` 0: every sample (k = 1).  With k = ceil((n - 1) / (max_rows - 1)) the samples
+    0, k, 2k, ... number at most ``max_rows - 1`` below the last, so with the last one at most ``max_rows``.
+    """
+    return 1 if max_rows <= 0 or n <= max_rows else -(-(n - 1) // (max_rows - 1))
+
+
 def main(argv: list[str]) -> int:
     """Run the command; returns the exit code."""
     from idkit.cli.main import OneLineParser
@@ -328,7 +342,14 @@ def main(argv: list[str]) -> int:
                     help="replace an existing non-empty --out folder whole (default: refused)")
     ap.add_argument("--max-memory", default=None, metavar="SIZE",
                     help="refuse runs estimated above SIZE, e.g. 4G, 500M (default: half the RAM); exit code 4")
+    ap.add_argument("--max-rows", type=int, default=MAX_ROWS, metavar="N",
+                    help="write at most N rows per trajectory CSV, every k-th sample (metrics and plots use all); "
+                         f"0 writes every sample (default: {MAX_ROWS})")
     args = ap.parse_args(argv)
+    if args.max_rows < 0 or args.max_rows == 1:
+        from idkit.errors import DesignError
+
+        raise DesignError(f"--max-rows must be 0 (every sample) or at least 2, got {args.max_rows}")
 
     from idkit.jsonio import check_output_dir
     from idkit.scenario import load_design
@@ -420,11 +441,12 @@ def main(argv: list[str]) -> int:
         if box_info is not None:
             metrics["gain_box"] = box_info
             metrics["gain_box"]["spread"] = spread
+        for i, (run, res) in enumerate(results):  # the first run in trajectory.csv, no table twice
+            every = trajectory_every(len(res.time), args.max_rows)
+            res.metrics["trajectory_file"] = "trajectory.csv" if i == 0 else f"trajectory_{run.label}.csv"
+            res.metrics["trajectory_every"] = every
+            res.to_csv(tmp / res.metrics["trajectory_file"], every=every)
         write_json_atomic(tmp / "metrics.json", metrics, indent=2)
-        for run, res in results:
-            res.to_csv(tmp / f"trajectory_{run.label}.csv")
-        # the first run's table is formatted once; trajectory.csv is a byte copy of it
-        shutil.copyfile(tmp / f"trajectory_{results[0][0].label}.csv", tmp / "trajectory.csv")
         if not args.no_plots:
             from idkit.reporting.plots import plot_runs
 

@@ -115,9 +115,17 @@ class SimulationResult:
         names, cols = self.columns()
         return pd.DataFrame(dict(zip(names, cols))).set_index("t")
 
-    def to_csv(self, path: str | Path) -> None:
-        """Write the trajectory as CSV (atomically, :func:`write_csv`): the columns of :meth:`columns`."""
+    def to_csv(self, path: str | Path, every: int = 1) -> None:
+        """Write the trajectory as CSV (atomically, :func:`write_csv`): the columns of :meth:`columns`.
+
+        ``every``: write every ``every``-th recorded sample from t = 0, and the last one (1: all of them).
+        """
         names, cols = self.columns()
+        if every > 1 and len(self.time) > 1:
+            idx = np.arange(0, len(self.time), every)
+            if idx[-1] != len(self.time) - 1:
+                idx = np.append(idx, len(self.time) - 1)
+            cols = [np.asarray(c)[idx] for c in cols]
         write_csv(path, names, cols)
 
     def plot(self, names: Sequence[str] | None = None, ax: Any = None, run: Any = None) -> Any:
