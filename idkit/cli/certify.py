@@ -33,7 +33,9 @@ __all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic"
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise DesignError(f"{self.prog}: {message}")
+        from idkit.cli.main import usage_hint  # "did you mean" for a mistyped option or choice
+
+        raise DesignError(f"{self.prog}: {message}{usage_hint(self, message)}")
 
 
 def _check_result_model(design: str, sets: list[str], params: str) -> None:

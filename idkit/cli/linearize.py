@@ -27,7 +27,9 @@ __all__ = ["linearize_main", "linearization_document"]
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise DesignError(f"{self.prog}: {message}")
+        from idkit.cli.main import usage_hint  # "did you mean" for a mistyped option or choice
+
+        raise DesignError(f"{self.prog}: {message}{usage_hint(self, message)}")
 
 
 def _pairs(items: Sequence[str], what: str) -> dict[str, Any]:

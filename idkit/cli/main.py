@@ -18,7 +18,7 @@ import signal
 import sys
 from typing import Any, Iterator
 
-__all__ = ["COMMANDS", "main", "OneLineParser"]
+__all__ = ["COMMANDS", "main", "OneLineParser", "did_you_mean", "usage_hint"]
 
 # command -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -43,10 +43,70 @@ class OneLineParser(argparse.ArgumentParser):
     ``idkit COMMAND: error: ...`` (``--help`` still prints the full help and exits 0).
     """
 
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:  # type: ignore[override]
+        self._typed = list(sys.argv[1:] if args is None else args)  # for the hints of error()
+        return super().parse_known_args(args, namespace)
+
     def error(self, message: str) -> None:  # type: ignore[override]
         from idkit.errors import DesignError
 
-        raise DesignError(f"{' '.join(message.split())} (see {self.prog} --help)")
+        raise DesignError(f"{' '.join(message.split())}{usage_hint(self, message)} (see {self.prog} --help)")
+
+
+def usage_hint(parser: argparse.ArgumentParser, message: str) -> str:
+    """A "did you mean" for an argparse error of ``parser`` ("" when nothing is close).
+
+    Unrecognized options and invalid choices get the closest accepted ones; a missing required
+    option gets the hint for any mistyped option on the command line (when the parser recorded it,
+    as :class:`OneLineParser` does).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The parser that failed.
+    message : str
+        Its error message.
+    """
+    options = list(parser._option_string_actions)
+    hint = _option_hint(message, options)
+    typed = getattr(parser, "_typed", None)
+    if hint or not typed or "arguments are required" not in message:
+        return hint
+    unknown = [w.split("=", 1)[0] for w in typed if w.startswith("--")]
+    unknown = [w for w in unknown if not any(o.startswith(w) for o in options)]  # argparse takes prefixes
+    return _option_hint("unrecognized arguments: " + " ".join(unknown), options) if unknown else ""
+
+
+def did_you_mean(word: str, choices: list[str]) -> str:
+    """``"; did you mean 'x'?"`` for the choices closest to ``word`` (difflib ratio >= 0.6), else ``""``.
+
+    Parameters
+    ----------
+    word : str
+        What was typed.
+    choices : list of str
+        What is accepted.
+    """
+    import difflib
+
+    close = difflib.get_close_matches(word, choices, n=2, cutoff=0.6)
+    return "; did you mean " + " or ".join(repr(c) for c in close) + "?" if close else ""
+
+
+def _option_hint(message: str, options: list[str]) -> str:
+    """A "did you mean" for argparse's unrecognized options and invalid choices ("" when none is close)."""
+    import re
+
+    if message.startswith("unrecognized arguments:"):
+        typed = [w.split("=", 1)[0] for w in message.split(":", 1)[1].split() if w.startswith("-")]
+        longs = [o for o in options if o.startswith("--")]
+        hints = [did_you_mean(w, longs if w.startswith("--") else options)[2:] for w in typed]
+        hints = [f"{w}: {h}" if len(typed) > 1 else h for w, h in zip(typed, hints) if h]
+        return "; " + "; ".join(hints) if hints else ""
+    m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+    if m:
+        return did_you_mean(m.group(1), re.findall(r"'([^']*)'", m.group(2)))
+    return ""
 
 
 def _usage() -> str:
@@ -97,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if args else 2
     cmd, rest = args[0], args[1:]
     if cmd not in COMMANDS:
-        print(f"idkit: error: unknown command {cmd!r}\n{_usage()}", file=sys.stderr)
+        hint = did_you_mean(cmd, list(COMMANDS))
+        print(f"idkit: error: unknown command {cmd!r}{hint}\n{_usage()}", file=sys.stderr)
         return 2
     from idkit.errors import IdkitError
 
