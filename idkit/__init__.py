@@ -19,7 +19,8 @@ from typing import Any
 
 __version__ = "0.1.0"
 __all__ = ["__version__", "ModelBuilder", "identify", "predict", "certify", "verify", "simulate", "load_design",
-           "load_result", "montecarlo", "run_pipeline", "get_model", "trim", "plot_gain_slices", "tune"]
+           "load_result", "montecarlo", "run_pipeline", "get_model", "trim", "plot_gain_slices", "tune",
+           "design_experiment"]
 
 _LAZY: dict[str, tuple[str, str]] = {
     "ModelBuilder": ("idkit.model", "ModelBuilder"),
@@ -36,11 +37,13 @@ _LAZY: dict[str, tuple[str, str]] = {
     "trim": ("idkit.controllers.library", "trim"),
     "plot_gain_slices": ("idkit.reporting.slices", "plot_gain_slices"),
     "tune": ("idkit.api", "tune"),
+    "design_experiment": ("idkit.api", "design_experiment"),
 }
 
 _SUBPACKAGES = frozenset({"models", "controllers", "scenarios", "identification", "certification",
                           "simulation", "reporting", "cli", "model", "scenario", "design", "errors", "api",
-                          "results", "blocks", "parameters", "controller", "references", "pipeline"})
+                          "results", "blocks", "parameters", "controller", "references", "pipeline",
+                          "experiment"})
 
 
 def __getattr__(name: str) -> Any:

@@ -23,7 +23,7 @@ from idkit.errors import DataError
 from idkit.results import IdentificationReport, load_result, report_from_json
 
 __all__ = ["identify", "predict", "certify", "verify", "simulate", "Prediction", "Certificate", "Simulations", "as_model",
-           "apply_result", "parameter_corner_runs", "design_sets", "identified_runs", "tune"]
+           "apply_result", "parameter_corner_runs", "design_sets", "identified_runs", "tune", "design_experiment"]
 
 
 def as_model(model: Any, options: Mapping[str, Any] | None = None) -> Any:
@@ -741,4 +741,96 @@ def tune(design: str | Path, *, params: str | Path | None = None, overrides: Seq
                       options=options, allow_rejected=allow_rejected, threads=threads, progress=progress)
     if out is not None:
         res.write(out, force=force, plots=plots)
+    return res
+
+
+def design_experiment(model: Any, *, duration: float, dt: float, u_min: float, u_max: float,
+                      params: Any = None, options: Mapping[str, Any] | None = None,
+                      free: Sequence[str] | None = None, fixed: Mapping[str, float] | None = None,
+                      rate_max: float | None = None, state_limits: Mapping[str, tuple[float, float]] | None = None,
+                      criterion: str = "D", basis: str = "multisine", band: tuple[float, float] | None = None,
+                      levels: int | None = None, robust: int = 0, seed: int = 0,
+                      noise: Mapping[str, float] | None = None, max_iter: int = 60, out: str | Path | None = None,
+                      force: bool = False, bar: Any = None) -> Any:
+    """Optimal experiment design (``idkit design-experiment``): the input that shrinks the intervals.
+
+    Parameters
+    ----------
+    model : str or Model
+        Built-in name, plug-in name, plant file or Model (one input).
+    duration, dt : float
+        Length of the experiment and sample interval [s].
+    u_min, u_max : float
+        Amplitude limits of the input.
+    params : str or IdentificationReport, optional
+        A previous identification: its values, its noise levels and (for a
+        robust design) its standard deviations; its build options.
+    options : mapping, optional
+        Build options of the model (default: the result's).
+    free, fixed : optional
+        Parameters to design for (default: the identification's default free
+        set) and values to hold.
+    rate_max : float, optional
+        Largest ``|du/dt|``.
+    state_limits : mapping, optional
+        ``{state: (lo, hi)}``; states with a declared ``limit`` get it by default.
+    criterion : {"D", "A", "E"}
+        Design criterion (:mod:`idkit.experiment.criteria`).
+    basis : {"multisine", "piecewise-constant"}
+        Input parametrisation (:mod:`idkit.experiment.basis`).
+    band : (float, float), optional
+        Frequency band of the multisine (default: 1/T to min(50/T, 0.1 Nyquist)).
+    levels : int, optional
+        Levels of the piecewise-constant input.
+    robust : int
+        Parameter samples the criterion is averaged over (0: nominal only).
+    seed : int
+        Seed of the baselines, the start and the samples.
+    noise : mapping, optional
+        ``{output: sigma}`` (default: the result's noise levels); names the measured outputs.
+    max_iter : int
+        IPOPT iterations.
+    out : path, optional
+        Write ``input.csv``, ``design.json`` and ``design.png`` there (atomically).
+    force : bool
+        Replace an existing non-empty ``out``.
+    bar : tqdm-like, optional
+        Progress bar advanced once per IPOPT iteration.
+
+    Returns
+    -------
+    ExperimentDesign
+        ``.design``, ``.baselines``, ``.improvement``, ``.summary()``, ``.to_pandas()``, ``.plot()``.
+
+    Raises
+    ------
+    DataError
+        Bad input (infeasible limits, too short, unknown names, no free parameter).
+    UnidentifiableError
+        A combination of the free parameters no admissible input identifies.
+    SolverError
+        With ``out``: the design does not improve on the baselines (nothing written).
+    """
+    from idkit.experiment.basis import Limits
+    from idkit.experiment.design import DesignRequest, design
+
+    if out is not None:
+        from idkit.jsonio import check_output_dir
+
+        check_output_dir(out, force=force, inputs=[params] if isinstance(params, (str, Path)) else [])
+    rep = None if params is None else _as_report(params)
+    opts = dict(options) if options is not None else dict((rep.info.get("options") or {}) if rep else {})
+    m = as_model(model, opts)
+    if rep is not None:
+        rep.check_model(m)
+    values = rep.values if rep is not None else {}
+    sds = {n: e.std for n, e in rep.parameters.items() if e.std} if rep is not None else {}
+    nz = dict(noise) if noise else {str(k): float(v) for k, v in ((rep.info.get("noise_std") or {}) if rep else {}).items()}
+    req = DesignRequest(m, values=values, free=list(free) if free else None, fixed=dict(fixed or {}), noise=nz,
+                        duration=duration, dt=dt, limits=Limits(float(u_min), float(u_max), rate_max),
+                        state_limits=dict(state_limits or {}), kind=criterion, basis=basis, band=band,
+                        levels=levels, robust=robust, seed=seed, sample_sd=sds)
+    res = design(req, max_iter=max_iter, bar=bar)
+    if out is not None:
+        res.write_folder(out, force=force)
     return res

@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "models": ("idkit.cli.describe", "models_main", "list the declared plant models and their build options"),
     "describe": ("idkit.cli.describe", "describe_main", "show a model's states, inputs, delays and parameters"),
     "linearize": ("idkit.cli.linearize", "linearize_main", "write a model's A, B, C, D at an operating point (JSON)"),
+    "design-experiment": ("idkit.cli.design_experiment", "main", "design the input that shrinks the identification's intervals"),
     "tune": ("idkit.cli.tune", "main", "find the best certified gains of a design over its identified parameters"),
 }
 

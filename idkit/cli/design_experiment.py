@@ -1,0 +1,142 @@
+"""``idkit design-experiment``: the input that makes the identification's intervals smallest.
+
+``idkit design-experiment --model M|plant.py [--option key=value ...] [--params result.json]
+[--free NAME ...] [--fix NAME=VALUE ...] --duration T --dt DT --u-min A --u-max B [--rate-max R]
+[--state-limit NAME=LO:HI ...] [--criterion D|A|E] [--basis multisine|piecewise-constant]
+[--band LO:HI] [--levels N] [--robust samples:N] [--seed S] [--noise OUTPUT=SIGMA ...]
+[--max-iter N] [--force] [--no-progress] --out DIR``
+
+Writes ``DIR/input.csv`` (``t, u``, ready to play on the rig), ``DIR/design.json``
+(criterion, predicted standard deviation of every free parameter for the design and
+for the baselines of the same limits, predicted improvement, constraint margins) and
+``DIR/design.png``, all at once (a staging folder renamed into place).  The noise
+levels come from ``--params`` (its ``info.noise_std``) or ``--noise``; they name the
+measured outputs.  Exit codes: 2 bad input (infeasible limits, a duration shorter
+than the slowest time constant, unknown names, no free parameter), 3 a parameter
+combination no admissible input identifies (named), 1 a design that does not improve
+on the baselines (nothing written).
+
+Example::
+
+    idkit design-experiment --model piezo_boucwen --option input=u --fix M=1 --noise x=5e-3 \\
+        --duration 10 --dt 0.002 --u-min -2.5 --u-max 2.5 --out piezo_design
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Sequence
+
+from idkit.errors import DataError
+
+__all__ = ["main", "parse_limit", "parse_values"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # pragma: no cover - argparse path
+        raise DataError(f"{self.prog}: {message}")
+
+
+def parse_values(items: Sequence[str] | None, option: str) -> dict[str, float]:
+    """``NAME=VALUE`` items as floats (never evaluated)."""
+    out: dict[str, float] = {}
+    for it in items or ():
+        k, sep, v = it.partition("=")
+        try:
+            x = float(v)
+        except ValueError:
+            x = math.nan
+        if not sep or not k.strip() or not math.isfinite(x):
+            raise DataError(f"{option} {it!r}: expected NAME=NUMBER")
+        out[k.strip()] = x
+    return out
+
+
+def parse_limit(item: str) -> tuple[str, tuple[float, float]]:
+    """``NAME=LO:HI`` -> ``(NAME, (LO, HI))``."""
+    k, sep, v = item.partition("=")
+    lo, sep2, hi = v.partition(":")
+    try:
+        a, b = float(lo), float(hi)
+    except ValueError:
+        a = b = math.nan
+    if not (sep and sep2 and k.strip()) or not (math.isfinite(a) and math.isfinite(b)):
+        raise DataError(f"--state-limit {item!r}: expected NAME=LO:HI")
+    return k.strip(), (a, b)
+
+
+def _parser() -> _Parser:
+    ap = _Parser(prog="idkit design-experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", required=True, help="built-in name, plug-in or plant file path/to/plant.py[:factory]")
+    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
+    ap.add_argument("--params", help="result.json of a previous identification (values, noise levels)")
+    ap.add_argument("--free", nargs="+", action="extend", default=None, metavar="NAME", help="parameters to design for")
+    ap.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="hold a parameter")
+    ap.add_argument("--duration", type=float, required=True, help="length of the experiment [s]")
+    ap.add_argument("--dt", type=float, required=True, help="sample interval [s]")
+    ap.add_argument("--u-min", type=float, required=True, help="lowest input value")
+    ap.add_argument("--u-max", type=float, required=True, help="highest input value")
+    ap.add_argument("--rate-max", type=float, default=None, help="largest |du/dt|")
+    ap.add_argument("--state-limit", action="append", default=[], metavar="NAME=LO:HI", help="state limit")
+    ap.add_argument("--criterion", default="D", help="D (log det), A (trace of the covariance), E (smallest eigenvalue)")
+    ap.add_argument("--basis", default="multisine", help="multisine or piecewise-constant")
+    ap.add_argument("--band", default=None, metavar="LO:HI", help="multisine band [Hz]")
+    ap.add_argument("--levels", type=int, default=None, help="levels of the piecewise-constant input")
+    ap.add_argument("--robust", default=None, metavar="samples:N", help="average over N parameter samples")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the start, the baselines and the samples")
+    ap.add_argument("--noise", action="append", default=[], metavar="OUTPUT=SIGMA", help="noise level of a measured output")
+    ap.add_argument("--max-iter", type=int, default=60, help="IPOPT iterations (default 60)")
+    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--out", required=True, help="output folder")
+    return ap
+
+
+def _robust(text: str | None) -> int:
+    if text is None:
+        return 0
+    head, sep, n = text.partition(":")
+    if head != "samples" or not sep or not n.isdigit():
+        raise DataError(f"--robust {text!r}: expected samples:N")
+    return int(n)
+
+
+def _band(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    lo, sep, hi = text.partition(":")
+    try:
+        return float(lo), float(hi)
+    except ValueError:
+        raise DataError(f"--band {text!r}: expected LO:HI in Hz") from None
+
+
+def main(argv: list[str]) -> int:
+    """Run ``idkit design-experiment``; returns the exit code."""
+    from idkit.api import design_experiment
+    from idkit.cli.identify import parse_options
+    from idkit.jsonio import check_output_dir
+
+    a = _parser().parse_args(argv)
+    check_output_dir(a.out, force=a.force, inputs=[a.params])
+    limits = dict(parse_limit(s) for s in a.state_limit)
+    bar = None
+    if not a.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=a.max_iter, unit="it", desc="design-experiment (IPOPT)", file=sys.stderr, leave=False)
+    try:
+        res = design_experiment(a.model, duration=a.duration, dt=a.dt, u_min=a.u_min, u_max=a.u_max, params=a.params,
+                                options=parse_options(a.option) if a.option else None, free=a.free,
+                                fixed=parse_values(a.fix, "--fix"), rate_max=a.rate_max, state_limits=limits,
+                                criterion=a.criterion, basis=a.basis, band=_band(a.band), levels=a.levels,
+                                robust=_robust(a.robust), seed=a.seed, noise=parse_values(a.noise, "--noise"),
+                                max_iter=a.max_iter, bar=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(res.summary())
+    res.write_folder(a.out, force=a.force)
+    print(f"design-experiment: wrote {a.out}/input.csv, design.json, design.png")
+    return 0
