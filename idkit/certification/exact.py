@@ -347,17 +347,86 @@ def _sturm_count_nonpositive(q: flint.fmpq_poly) -> int:
     return _sign_changes([sgn_at_minus_inf(p) for p in seq]) - _sign_changes([sgn_at_zero(p) for p in seq])
 
 
+def _arb_fmpq(x: flint.arb) -> flint.fmpq:
+    """The exact dyadic rational held by an exact ``arb`` (an endpoint of a ball)."""
+    man, exp = x.man_exp()
+    e = int(exp)
+    return flint.fmpq(int(man) * 2**e) if e >= 0 else flint.fmpq(int(man), 2**-e)
+
+
+def _negative_root_brackets(f: flint.fmpz_poly) -> list[tuple[flint.fmpq, flint.fmpq]] | None:
+    """One rational bracket ``[a, b]``, ``b < 0``, per real root of square-free ``f`` below 0; None if unsettled.
+
+    The complex roots of ``f`` are isolated rigorously in ball arithmetic
+    (FLINT's ``arb_fmpz_poly_complex_roots``: real roots are returned with an
+    exactly zero imaginary part, non-real ones in balls off the real axis).
+    Each negative real root is then confirmed exactly: ``f(a)`` and ``f(b)``
+    are non-zero rationals of opposite signs.  ``f(0) != 0`` is assumed.
+    Precision is raised until every root is settled (None after 4096 bits).
+    """
+    deg = f.degree()
+    for prec in _ROOT_PRECISIONS:
+        with flint.ctx.workprec(prec):
+            roots = f.complex_roots()
+        if sum(m for _, m in roots) != deg:
+            continue
+        brackets: list[tuple[flint.fmpq, flint.fmpq]] = []
+        settled = True
+        for z, _ in roots:
+            im, re = z.imag, z.real
+            if not (im.is_exact() and im.is_zero()):
+                settled = settled and (im > 0 or im < 0)
+                continue
+            if re > 0:
+                continue
+            a, b = _arb_fmpq(re.lower()), _arb_fmpq(re.upper())
+            fa, fb = f(a), f(b)
+            if not (re < 0 and b < 0 and fa != 0 and fb != 0 and (fa > 0) != (fb > 0)):
+                settled = False
+                break
+            brackets.append((a, b))
+        if settled:
+            return brackets
+    return None
+
+
+_ROOT_PRECISIONS = (64, 256, 1024, 4096)
+
+
+def _hamiltonian_q(Aq: flint.fmpq_mat, Mq: flint.fmpq_mat, Qq: flint.fmpq_mat) -> flint.fmpq_poly:
+    """``q`` with ``det(sI - H) = q(s^2)`` for ``H = [[A, M], [-Q, -A^T]]`` (exact characteristic polynomial)."""
+    n = Aq.nrows()
+    H = flint.fmpq_mat(2 * n, 2 * n)
+    for i in range(n):
+        for j in range(n):
+            H[i, j] = Aq[i, j]
+            H[i, n + j] = Mq[i, j]
+            H[n + i, j] = -Qq[i, j]
+            H[n + i, n + j] = -Aq[j, i]
+    p = H.charpoly()
+    coeffs = [p[k] for k in range(p.degree() + 1)]
+    if any(coeffs[k] != 0 for k in range(1, len(coeffs), 2)):
+        raise CertificateError("characteristic polynomial of the Hamiltonian is not even (data not symmetric?)")
+    return flint.fmpq_poly([coeffs[k] for k in range(0, len(coeffs), 2)])
+
+
 def hamiltonian_axis_proof(A: Any, M: Any, Q: Any) -> dict[str, Any]:
     """Exact proof (or disproof) that ``H = [[A, M], [-Q, -A^T]]`` has an eigenvalue on the imaginary axis.
 
     With ``M``, ``Q`` exactly symmetric, ``H`` is Hamiltonian, so its
     characteristic polynomial is even: ``p(s) = q(s^2)``.  An eigenvalue
     ``i w`` lies on the imaginary axis iff ``q`` has a real root ``t = -w^2 <= 0``.
-    ``q(0) = 0`` is checked exactly, roots in ``(-inf, 0)`` are counted with a
-    Sturm sequence over the rationals.  When the count is positive, no
-    stabilising solution of ``A^T P + P A + P M P + Q = 0`` exists (the
-    closed-loop spectrum of a stabilising solution is the stable half of the
-    spectrum of ``H``, which then has fewer than ``n`` stable eigenvalues).
+    ``q(0) = 0`` is checked exactly.  The roots of the square-free part
+    ``f = q / gcd(q, q')`` (with the factor ``t`` removed when ``q(0) = 0``) are
+    isolated rigorously in ball arithmetic, and every negative one is confirmed
+    by an exact sign change of ``f`` on a rational bracket (stored, so anyone
+    can re-check the ``on_axis = True`` claim with a few rational evaluations).
+    If the isolation does not settle at 4096 bits, a Sturm sequence over the
+    rationals counts the roots instead (slow: seconds from n = 20 on).
+    When the count is positive, no stabilising solution of
+    ``A^T P + P A + P M P + Q = 0`` exists (the closed-loop spectrum of a
+    stabilising solution is the stable half of the spectrum of ``H``, which
+    then has fewer than ``n`` stable eigenvalues).
 
     What it proves, and what not: the statement is about the rational data
     (floats are taken at their shortest round-trip decimals), so a float
@@ -367,43 +436,46 @@ def hamiltonian_axis_proof(A: Any, M: Any, Q: Any) -> dict[str, Any]:
     ``H`` may still fail to be a graph (``X1`` singular); for semidefinite
     ``M`` with ``(A, M)`` stabilisable it does (Zhou, Doyle & Glover, Thm 13.7).
 
+    Cost (measured with ``benchmarks/bench_certify.py --riccati-scale``): the
+    characteristic polynomial dominates, about 0.2-0.3 s at n = 40 and 5-7 s at
+    n = 100 on one core; the root isolation takes milliseconds.
+
     Returns
     -------
     dict
         ``on_axis`` (bool), ``roots_nonpositive`` (number of distinct roots of
-        ``q`` in ``(-inf, 0]``), ``q`` (coefficients, lowest degree first, as
-        strings), ``A, M, Q`` (rational strings), ``method``.
+        ``q`` in ``(-inf, 0]``), ``zero_root`` (``q(0) = 0``),
+        ``negative_root_brackets`` (``[a, b]`` rational strings, one per root of
+        ``q`` in ``(-inf, 0)``, on which ``f`` changes sign; None when the Sturm
+        count was used), ``q`` (coefficients, lowest degree first, as strings),
+        ``A, M, Q`` (rational strings), ``method``.
     """
     Aq = A if _stringy(A) else rationalize(A)
     Mq = M if _stringy(M) else rationalize(M, symmetric=True)
     Qq = Q if _stringy(Q) else rationalize(Q, symmetric=True)
     Aq, Mq, Qq = fmpq_matrix(Aq), fmpq_matrix(Mq), fmpq_matrix(Qq)
-    n = Aq.nrows()
     if not (_is_symmetric(Mq) and _is_symmetric(Qq)):
         raise CertificateError("M and Q must be exactly symmetric")
-    H = flint.fmpq_mat(2 * n, 2 * n)
-    At = Aq.transpose()
-    for i in range(n):
-        for j in range(n):
-            H[i, j] = Aq[i, j]
-            H[i, n + j] = Mq[i, j]
-            H[n + i, j] = -Qq[i, j]
-            H[n + i, n + j] = -At[i, j]
-    p = H.charpoly()
-    coeffs = [p[k] for k in range(p.degree() + 1)]
-    if any(coeffs[k] != 0 for k in range(1, len(coeffs), 2)):
-        raise CertificateError("characteristic polynomial of the Hamiltonian is not even (data not symmetric?)")
-    q = flint.fmpq_poly([coeffs[k] for k in range(0, len(coeffs), 2)])
-    # remove repeated factors: distinct roots only
-    g = q.gcd(q.derivative()) if q.degree() > 0 else flint.fmpq_poly([1])
-    qs = q // g if g.degree() > 0 else q
-    zero_root = qs[0] == 0
+    q = _hamiltonian_q(Aq, Mq, Qq)
+    # square-free part over the integers (same roots, each simple)
+    qz = q.numer()
+    g = qz.gcd(qz.derivative()) if qz.degree() > 0 else flint.fmpz_poly([1])
+    f = qz // g if g.degree() > 0 else qz
+    zero_root = f[0] == 0
     if zero_root:
-        qs0 = qs // flint.fmpq_poly([0, 1])
-        count = 1 + (_sturm_count_nonpositive(qs0) if qs0.degree() > 0 else 0)
+        f = f // flint.fmpz_poly([0, 1])
+    brackets = _negative_root_brackets(f) if f.degree() > 0 else []
+    if brackets is None:
+        fq = flint.fmpq_poly(f)
+        count = int(zero_root) + (_sturm_count_nonpositive(fq) if fq.degree() > 0 else 0)
+        shown, how = None, "Sturm count over the rationals"
     else:
-        count = _sturm_count_nonpositive(qs) if qs.degree() > 0 else 0
-    return {"on_axis": count > 0, "roots_nonpositive": int(count),
+        count = int(zero_root) + len(brackets)
+        shown = [[str(a), str(b)] for a, b in brackets]
+        how = ("roots of the square-free part f of q isolated in ball arithmetic, each negative one confirmed by an "
+               "exact sign change of f on the stored bracket")
+    return {"on_axis": count > 0, "roots_nonpositive": int(count), "zero_root": bool(zero_root),
+            "negative_root_brackets": shown,
             "q": [str(q[k]) for k in range(q.degree() + 1)], "A": matrix_strings(Aq), "M": matrix_strings(Mq),
             "Q": matrix_strings(Qq),
-            "method": "exact characteristic polynomial of H = q(s^2); Sturm count of roots of q in (-inf, 0]"}
+            "method": f"exact characteristic polynomial of H = q(s^2); roots of q in (-inf, 0] counted: {how}"}
