@@ -4,6 +4,7 @@
   cost ``int x'Qx + r u^2 dt`` from two initial states: the minimiser over static gains is the LQR
   gain of ``scipy.linalg.solve_continuous_are``; its cost is ``trace(P_K)`` from
   ``scipy.linalg.solve_continuous_lyapunov`` (no simulation at all).
+* The exact gradient against differences of the compiled simulator.
 * Never worse than the start, by that analytic cost; the certificate verifies (``idkit.verify``);
   same seed, same result; bad input exits 2 with one line; infeasible and out-of-budget exit 1.
 """
@@ -64,8 +65,7 @@ def tuned(tmp_path_factory: pytest.TempPathFactory):
     return idkit.tune(design, out=d / "out", plots=False), d
 
 
-def test_recovers_lqr_gain(tuned) -> None:
-    res, _ = tuned
+def _check_lqr(res) -> None:
     P = sl.solve_continuous_are(A, B, Q, R)
     K = np.linalg.solve(R, B.T @ P).ravel()
     got = np.array([res.gains["k1"], res.gains["k2"]])
@@ -73,6 +73,40 @@ def test_recovers_lqr_gain(tuned) -> None:
     assert res.ok and res.certified and res.feasible
     # the reported objective (a fresh re-simulation) is the analytic cost, up to the rectangle rule's O(dt)
     assert res.tuned["objective"] == pytest.approx(analytic_cost(got), rel=3e-3)
+
+
+def test_recovers_lqr_gain_gradient(tuned) -> None:
+    res, _ = tuned
+    assert res.method == "gradient" and res.method_reason.startswith("auto: gradient")
+    _check_lqr(res)
+
+
+@pytest.mark.slow
+def test_recovers_lqr_gain_cmaes(tmp_path: Path) -> None:
+    import idkit
+
+    res = idkit.tune(_design(tmp_path), method="cmaes", plots=False)
+    assert res.method == "cmaes"
+    _check_lqr(res)
+
+
+def test_sensitivities_match_differences_of_the_simulator(tmp_path: Path) -> None:
+    """The exact gradient (forward sensitivities) against central differences of the compiled simulator."""
+    from idkit.tuning.evaluate import Evaluator
+    from idkit.tuning.gradient import Sensitivity
+    from idkit.tuning.prepare import prepare
+
+    prep = prepare(str(_design(tmp_path, head="t_final = 4.0\ndt = 1e-3\n")))
+    ev = Evaluator(prep.run, prep.spec, prep.samples, None)
+    sens = Sensitivity(ev.aug, prep.spec, prep.samples)
+    g = np.array([5.5, 3.1])
+    out = sens.evaluate(g)
+    assert out["objective"] == pytest.approx(float(ev.evaluate(g[None, :]).objective[0]), rel=1e-12)
+    for j in range(2):
+        h = 1e-5 * g[j]
+        e = np.eye(2)[j] * h
+        fd = (ev.evaluate((g + e)[None, :]).objective[0] - ev.evaluate((g - e)[None, :]).objective[0]) / (2 * h)
+        assert out["gradient"][j] == pytest.approx(fd, rel=1e-5, abs=1e-9)
 
 
 def test_never_worse_than_start(tuned) -> None:
@@ -100,8 +134,8 @@ def test_certificate_verifies_and_files(tuned) -> None:
 def test_same_seed_same_result(tmp_path: Path) -> None:
     import idkit
 
-    a = idkit.tune(_design(tmp_path, evals=20), plots=False)
-    b = idkit.tune(_design(tmp_path, evals=20), plots=False)
+    a = idkit.tune(_design(tmp_path, evals=20), method="cmaes", plots=False)
+    b = idkit.tune(_design(tmp_path, evals=20), method="cmaes", plots=False)
     assert a.gains == b.gains and a.record.history[-1]["evaluations"] == b.record.history[-1]["evaluations"]
 
 
@@ -131,7 +165,7 @@ def test_no_tunable_gains_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[s
 def test_infeasible_exit_1_names_binding(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # |ua| <= 1 from x(0) = (1, 0) needs k1 <= 1, stability needs k1 > a1 = 2
     p = _design(tmp_path, evals=12, extra="u_limit = 1.0\n")
-    assert cli(["tune", str(p), "--out", str(tmp_path / "o"), "--no-plots"]) == 1
+    assert cli(["tune", str(p), "--out", str(tmp_path / "o"), "--no-plots", "--method", "cmaes"]) == 1
     out = capsys.readouterr().out
     assert "INFEASIBLE" in out
     summ = json.loads((tmp_path / "o" / "summary.json").read_text())
@@ -142,6 +176,6 @@ def test_infeasible_exit_1_names_binding(tmp_path: Path, capsys: pytest.CaptureF
 def test_budget_exhausted_exit_1(tmp_path: Path) -> None:
     import idkit
 
-    res = idkit.tune(_design(tmp_path, budget=1e-6), plots=False)
+    res = idkit.tune(_design(tmp_path, budget=1e-6), method="cmaes", plots=False)
     assert res.status == "budget" and res.exit_code == 1
     assert res.record.evaluations >= 1 and math.isfinite(res.tuned["objective"])

@@ -38,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--params", metavar="RESULT.JSON", help="identification result (default: the design's values)")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                     help="override a design value, tune.* included; repeatable")
-    ap.add_argument("--method", choices=("auto", "cmaes"), default=None,
+    ap.add_argument("--method", choices=("auto", "cmaes", "gradient"), default=None,
                     help="optimiser (default: [tune] method, else auto)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the search and the draws (default: [tune] seed)")
     ap.add_argument("--budget", type=float, default=None, metavar="SECONDS",

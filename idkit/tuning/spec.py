@@ -3,7 +3,7 @@
 ::
 
     [tune]
-    method = "auto"              # auto | cmaes (auto: CMA-ES)
+    method = "auto"              # auto | cmaes | gradient
     robustness = "corners"       # nominal | corners | samples:N   (over the identified parameters)
     risk = "worst"               # worst | mean | cvar:ALPHA       (over those samples)
     seed = 0
@@ -38,7 +38,7 @@ __all__ = ["TERMS", "METHODS", "FreeGain", "Term", "TuneSpec", "parse_tune"]
 #: Objective terms and what they measure.
 TERMS = {"ise": "integral of e^2 dt", "iae": "integral of |e| dt", "itae": "integral of t |e| dt",
          "effort": "integral of u^2 dt", "peak": "max |signal| over the horizon"}
-METHODS = ("auto", "cmaes")
+METHODS = ("auto", "cmaes", "gradient")
 _KEYS = {"method", "robustness", "risk", "seed", "budget", "max_evaluations", "safety", "gains", "objective",
          "uncertainty", "population"}
 _MAX_CORNERS = 256

@@ -2,7 +2,7 @@
 
 Steps (each a function below): read the design and its ``[tune]`` table
 (:func:`idkit.tuning.prepare.prepare`); choose the optimiser (:func:`choose_method`);
-search (:mod:`idkit.tuning.cmaes`); write the incumbent
+search (:mod:`idkit.tuning.cmaes` or :mod:`idkit.tuning.gradient`); write the incumbent
 into the design and rebuild it; certify it with the machinery of ``idkit certify``
 (:func:`idkit.certification.certify.certify`, a certified box around the point) and
 re-verify the certificate (:func:`idkit.certification.certify.verify_certificate`); re-simulate
@@ -25,13 +25,32 @@ __all__ = ["tune_design", "choose_method", "search", "finish"]
 def choose_method(prep: Prepared, requested: str) -> tuple[str, str]:
     """``(method, reason)``: the optimiser for this loop.
 
-    CMA-ES is the optimiser built (derivative-free: it needs no smoothness of the simulated cost
-    in the gains, so switching, saturation, delays and the ``worst``/``peak`` maxima are all
-    fine); ``auto`` chooses it and says so.
+    ``gradient`` (SLSQP on exact sensitivities, :mod:`idkit.tuning.gradient`) needs a smooth
+    simulated cost: no delays, no ``peak``/``iae``/``itae`` term, no ``worst``/``cvar`` over
+    several samples (:func:`~idkit.tuning.gradient.gradient_obstacles`).  ``auto`` takes it then
+    and CMA-ES (derivative-free) otherwise, and says why.
+
+    Raises
+    ------
+    DesignError
+        ``gradient`` requested on a loop it cannot differentiate (key ``tune.method``).
     """
+    from idkit.tuning.gradient import gradient_obstacles
+
+    obstacles = gradient_obstacles(prep)
     if requested == "cmaes":
         return "cmaes", "requested (method cmaes)"
-    return "cmaes", "auto: CMA-ES (derivative-free; the only optimiser built, the gradient method is not)"
+    if requested == "gradient":
+        if obstacles:
+            from idkit.errors import DesignError
+
+            raise DesignError(f"the gradient method cannot run on this loop: {obstacles[0]}", file=prep.file,
+                              key="tune.method")
+        return "gradient", "requested (method gradient)"
+    if obstacles:
+        return "cmaes", f"auto: CMA-ES, because {'; '.join(obstacles)}"
+    return "gradient", ("auto: gradient (SLSQP on exact sensitivities), because the loop has no delays, the "
+                        "objective only sums of squares and energies, and the risk is smooth")
 
 
 def search(prep: Prepared, method: str, *, threads: int = 2,
@@ -39,11 +58,16 @@ def search(prep: Prepared, method: str, *, threads: int = 2,
     """Run the optimiser: ``(record, status, optimiser info, evaluator)``."""
     from idkit.tuning.evaluate import Evaluator
 
-    from idkit.tuning.cmaes import run_cmaes
-
     ev = Evaluator(prep.run, prep.spec, prep.samples, prep.problem, threads=threads)
-    rec, status, info = run_cmaes(ev, prep.spec, prep.start, seed=prep.spec.seed, budget=prep.spec.budget,
-                                  progress=progress)
+    if method == "gradient":
+        from idkit.tuning.gradient import run_gradient
+
+        rec, status, info = run_gradient(ev, prep.spec, prep.start, budget=prep.spec.budget, progress=progress)
+    else:
+        from idkit.tuning.cmaes import run_cmaes
+
+        rec, status, info = run_cmaes(ev, prep.spec, prep.start, seed=prep.spec.seed, budget=prep.spec.budget,
+                                      progress=progress)
     return rec, status, info, ev
 
 
