@@ -165,6 +165,22 @@ def test_plant_value_outside_table3_is_read_not_certified_unchanged(capsys):
     assert code == 0  # inside Table 3: the same l3 > 591.5 as the paper's box
 
 
+def test_identified_ranges_are_held_to_the_projection_ranges_too():
+    from idkit.certification.conditions import check_point
+    from idkit.certification.fromdesign import problem_from_design
+
+    def projection(identified):
+        _, prob = problem_from_design(EHS, [], identified)
+        cond = next(c for c in prob.conditions if c.id == "assumption.projection")
+        return check_point(cond, prob.point), prob
+
+    res, prob = projection({"M": (9.0, 60.0)})  # Table 3: M in [0.8, 50] kg
+    assert res.holds is False and res.value == pytest.approx(-10 / 49.2, rel=1e-12)
+    assert prob.origin.identified == {"M": (9.0, 60.0)}  # it changes the problem, so the certificate keeps it
+    res, _ = projection({"M": (9.0, 9.6)})
+    assert res.holds is True
+
+
 # ----------------------------------------------------------------------------------------- --params
 def test_params_with_estimates_outside_their_own_intervals_are_refused(tmp_path, capsys):
     bad = tmp_path / "result.json"

@@ -50,7 +50,6 @@ Choices where 004 is garbled or silent (see also the model's docstring):
 """
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -437,7 +436,8 @@ def conditions() -> list[Condition]:
     * ``assumption.projection``: every plant parameter the adaptive laws (30)-(31) estimate lies in
       the projection range of (31) (Table 3; ``Xi4 = 1/beta_e`` in ``[6.67e-10, 2e-8]``), the
       paper's premise that the true parameters lie in the known set; margin
-      ``min_p min(p - lo, hi - p) / (hi - lo)`` over the plant's values ``plant_<p>``.
+      ``min_p min(p_lo - lo, hi - p_hi) / (hi - lo)`` over the plant's values or identified ranges
+      ``[plant_<p>_lo, plant_<p>_hi]``.
     """
     common = ("A1", "A2", "d_f", "K_dr", "v_max") + tuple(f"{n}_{e}" for n in _BOX for e in ("lo", "hi"))
 
@@ -462,7 +462,7 @@ def conditions() -> list[Condition]:
         return ops.min(v["V10_lo"] - v["A1"] * v["d_f"] / 2, v["V20_lo"] - v["A2"] * v["d_f"] / 2)
 
     def projection(v: Mapping[str, Any], ops: Ops) -> Any:
-        return ops.min(*[ops.min(v[f"plant_{p}"] - v[f"{p}_t3_lo"], v[f"{p}_t3_hi"] - v[f"plant_{p}"])
+        return ops.min(*[ops.min(v[f"plant_{p}_lo"] - v[f"{p}_t3_lo"], v[f"{p}_t3_hi"] - v[f"plant_{p}_hi"])
                          / (v[f"{p}_t3_hi"] - v[f"{p}_t3_lo"]) for p in PROJECTED])
 
     return [
@@ -481,8 +481,7 @@ def conditions() -> list[Condition]:
                   "(Table 3)", projection, False,
                   "004 eqs. (30)-(31): the projection keeps each estimate in Table 3's range, and the proof of "
                   "Theorem 2 needs the true value there too",
-                  tuple(f"plant_{p}" for p in PROJECTED) + tuple(f"{p}_t3_{e}" for p in PROJECTED
-                                                               for e in ("lo", "hi"))),
+                  tuple(f"{q}_{e}" for p in PROJECTED for q in (f"plant_{p}", f"{p}_t3") for e in ("lo", "hi"))),
     ]
 
 
@@ -490,18 +489,22 @@ def conditions() -> list[Condition]:
 PROJECTED: tuple[str, ...] = tuple("beta_e" if k == "Xi4" else k for k in ESTIMATES)
 
 
-def projection_point(plant: Mapping[str, float]) -> dict[str, float]:
-    """The variables of ``assumption.projection``: ``plant_<p>`` and Table 3's ``<p>_t3_lo``, ``<p>_t3_hi``.
+def projection_point(plant: Mapping[str, float], ranges: Mapping[str, tuple[float, float]] | None = None
+                     ) -> dict[str, float]:
+    """The variables of ``assumption.projection``: ``plant_<p>_lo/hi`` and Table 3's ``<p>_t3_lo/hi``.
 
     Parameters
     ----------
     plant : mapping
         The plant's parameter values (every name of :data:`PROJECTED`).
+    ranges : mapping, optional
+        Identified ranges ``{p: (lo, hi)}`` that replace the plant's value of ``p``.
     """
     out: dict[str, float] = {}
     for p in PROJECTED:
         lo, hi = TABLE3_RANGES[p]
-        out[f"plant_{p}"], out[f"{p}_t3_lo"], out[f"{p}_t3_hi"] = float(plant[p]), lo, hi
+        plo, phi = (ranges or {}).get(p, (float(plant[p]), float(plant[p])))
+        out[f"plant_{p}_lo"], out[f"plant_{p}_hi"], out[f"{p}_t3_lo"], out[f"{p}_t3_hi"] = plo, phi, lo, hi
     return out
 
 
@@ -662,37 +665,17 @@ def run_observer_on_log(t: Sequence[float], signals: Mapping[str, Sequence[float
 def read_log(path: str | Path, *, time_column: str = "t") -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Read a CSV log (header row, numeric cells) into ``(t, {column: array})``.
 
+    The one log reader of idkit (:func:`idkit.identification.logs.read_log`: pandas' C parser,
+    idkit's validation), with at least two samples.
+
     Raises
     ------
     DataError
-        Missing file or time column, or a non-numeric cell (names column and row).
+        Missing file or time column, a non-numeric or non-finite cell (names column and data row),
+        a ragged row, time not increasing.
     """
-    p = Path(path)
-    try:
-        fh = p.open(newline="")
-    except FileNotFoundError:
-        raise DataError("file not found", file=str(p)) from None
-    with fh:
-        rd = csv.reader(fh)
-        try:
-            header = [h.strip() for h in next(rd)]
-        except StopIteration:
-            raise DataError("empty file", file=str(p)) from None
-        if time_column not in header:
-            raise DataError("missing time column", file=str(p), column=time_column)
-        rows: list[list[float]] = []
-        for i, row in enumerate(rd, start=2):
-            vals = []
-            for j, cell in enumerate(row):
-                try:
-                    vals.append(float(cell))
-                except ValueError:
-                    raise DataError(f"not a number: {cell!r}", file=str(p), column=header[j] if j < len(header)
-                                    else None, row=i) from None
-            if len(vals) != len(header):
-                raise DataError("wrong number of cells", file=str(p), row=i)
-            rows.append(vals)
-    arr = np.array(rows, dtype=float).reshape(-1, len(header))
-    cols = {h: arr[:, j] for j, h in enumerate(header)}
-    return cols.pop(time_column), cols
+    from idkit.identification.logs import read_log as read_csv_log
+
+    log = read_csv_log(path, time_column=time_column, min_samples=2)
+    return log.time, dict(log.columns)
 

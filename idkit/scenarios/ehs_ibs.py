@@ -318,6 +318,11 @@ def parameter_box(identified: Mapping[str, Any] | None = None, plant: Mapping[st
     return box, notes
 
 
+def _plant_ranges(identified: Mapping[str, Any] | None) -> dict[str, tuple[float, float]]:
+    """Identified ranges of the estimated parameters (``assumption.projection`` checks them against Table 3)."""
+    return {k: _interval(v) for k, v in (identified or {}).items() if k in TABLE3_RANGES}
+
+
 def _reference_peak_speed(design: Design, samples: int = 20001) -> float:
     """``max |x_d'|`` of the design's reference sampled on ``[0, t_final]`` (a lower bound of the supremum)."""
     import numpy as np
@@ -351,7 +356,7 @@ def certification(design: Design, identified: Mapping[str, Any] | None = None) -
     The conditions read the design's plant: Table 2 constants (``A1, A2, d_f, K_dr``) from ``[plant]``
     when it sets them, the parameter box widened to hold every ``[plant]`` value of ``V10, V20, D1,
     beta_e`` (:func:`parameter_box`), and ``assumption.projection`` checks every estimated plant
-    parameter against its projection range of (31).
+    parameter (its identified range when given) against its projection range of (31).
     """
     box, notes = parameter_box(identified, design.plant)
     g, c = design.gains, design.certification
@@ -359,7 +364,8 @@ def certification(design: Design, identified: Mapping[str, Any] | None = None) -
     pv.update(design.plant)
     point: dict[str, float] = {"k1": g.k1, "k2": g.k2, "k2l": g.k2l, "k3": g.k3, "k3l": g.k3l, "l3": g.l3,
                                "A1": pv["A1"], "A2": pv["A2"], "d_f": pv["d_f"], "K_dr": pv["K_dr"],
-                               "v_max": c.v_max, "s_inf": c.s_inf, "e3_inf": c.e3_inf, **projection_point(pv)}
+                               "v_max": c.v_max, "s_inf": c.s_inf, "e3_inf": c.e3_inf,
+                               **projection_point(pv, _plant_ranges(identified))}
     for k, (lo, hi) in box.items():
         point[f"{k}_lo"], point[f"{k}_hi"] = lo, hi
     t = bound_terms(point, FLOAT)
