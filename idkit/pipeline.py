@@ -255,6 +255,19 @@ def _check_identify(cfg: Identify, base: Path, file: str, lg: Any) -> None:
     make_dataset(model, lg, dict(cfg.map) or None, cfg.hold)  # missing columns, bad map, hold
 
 
+def _check_processes(processes: int, file: str) -> None:
+    """Refuse more Monte Carlo worker processes than this machine has cores (1000 were started as asked)."""
+    import os
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    if processes > cores:
+        raise DesignError(f"{processes} worker processes on a machine with {cores} usable cores (at most {cores}; "
+                          "use threads for more parallel samples)", file=file, key="montecarlo.processes")
+
+
 def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: Any = None) -> dict[str, Any]:
     from idkit.identification.logs import read_log
     from idkit.identification.estimator import identify, make_dataset
@@ -378,9 +391,11 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     check_budget(estimate_run(_nom.build()), max_memory, what="the nominal run")
     _mcs = RunSpec(design_data=design_data, label=cfg.design.run, file=design_file,
                    t_final=_mc.t_final if _mc.t_final is not None else cfg.simulate.t_final)
+    _check_processes(_mc.processes, str(path))
     _chunk = (_mc.chunk_size or math.ceil(_mc.samples / max(10, 4 * _mc.processes))) * _mc.processes
-    check_budget(estimate_run(_mcs.build(), samples=_mc.samples, chunk=_chunk, record=False), max_memory,
-                 what=f"the Monte Carlo ({_mc.samples} samples)")
+    check_budget(estimate_run(_mcs.build(), samples=_mc.samples, chunk=_chunk, record=False,
+                              processes=_mc.processes), max_memory,
+                 what=f"the Monte Carlo ({_mc.samples} samples, {_mc.processes} processes)")
 
     # 1. identify
     t0 = time.perf_counter()

@@ -377,3 +377,51 @@ def test_temporary_files_of_killed_writers_are_removed_next_time(tmp_path):
     finally:
         live.kill()
         live.communicate(timeout=30)
+
+
+# ------------------------------------------------------------------------------ (f) memory budget
+_PEAK = r"""
+import json, resource, sys
+from idkit.cli.main import main
+from idkit.scenario import load_design
+from idkit.simulation.budget import estimate_refinement
+design, out, sets = sys.argv[1], sys.argv[2], sys.argv[3:]
+mod, d = load_design(design, sets)
+est = max(estimate_refinement(r).total for r in mod.runs(d))
+argv = ["simulate", design, "--out", out] + [a for s in sets for a in ("--set", s)]
+rc = main(argv)
+print(json.dumps({"rc": rc, "estimate": est, "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+"""
+
+
+@pytest.mark.parametrize("design, sets", [
+    (LI_SF, ["simulation.dt=0.01", "simulation.transient=1", "tde.h=0.01", "tde.extra_h=[]", "baselines.pid=false",
+             "baselines.bounded_disturbance=false"]),  # a coarse step: the fixed part dominates (was 83 vs 93 MiB)
+    (SUN, ["simulation.t_final=60"]),  # the recorded trajectory and the delay histories dominate
+])
+def test_memory_estimate_bounds_the_measured_process_peak(tmp_path, design, sets):
+    p = subprocess.run([PY, "-c", _PEAK, str(design), str(tmp_path / "o"), *sets], capture_output=True, text=True,
+                       timeout=300)
+    doc = json.loads(p.stdout.strip().splitlines()[-1])
+    assert doc["rc"] in (0, 1), p.stderr
+    assert doc["peak"] <= doc["estimate"], doc  # the whole process (interpreter, CasADi, matplotlib) included
+
+
+def test_monte_carlo_budget_counts_every_worker_process(tmp_path, capsys):
+    from idkit.simulation.budget import estimate_run
+    from idkit.simulation.montecarlo import RunSpec
+
+    run = RunSpec.from_file(str(SUN), t_final=1.0).build()
+    one, two = estimate_run(run, samples=10, record=False), estimate_run(run, samples=10, record=False, processes=2)
+    assert two.total - one.total == two.workers >= 2 * 75 * 2**20  # each spawned worker measured at 75-110 MiB
+    _, _, pipeline = _motor_setup(tmp_path)
+    cores = len(os.sched_getaffinity(0))
+    rc = idkit_main(["run", str(pipeline), "--out", str(tmp_path / "o"), "--set", f"montecarlo.processes={cores + 1}"])
+    lines = _err_lines(capsys)
+    assert rc == 2 and "montecarlo.processes" in lines[-1] and f"{cores} usable cores" in lines[-1]
+    if cores >= 2:
+        rc = idkit_main(["run", str(pipeline), "--out", str(tmp_path / "o"), "--set", "montecarlo.processes=2",
+                         "--max-memory", "400M"])
+        lines = _err_lines(capsys)
+        assert rc == 4 and "2 processes" in lines[-1] and "over the memory budget" in lines[-1], lines
+    assert not (tmp_path / "o").exists()

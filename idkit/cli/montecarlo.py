@@ -251,7 +251,9 @@ def main(argv: list[str]) -> int:
         if unknown:
             raise DesignError(f"{opt}: no tracking error {unknown[0]!r} (errors: {sorted(errors)})")
     # sized before any sample is drawn (exit code 4 when over --max-memory)
-    check_budget(estimate_montecarlo(run, args.samples, threads=args.threads, extra_columns=len(vary) + len(box)),
+    envelope = 0 if args.no_plots else min(args.samples, ENVELOPE_SAMPLES) + len(run.constraints) + 1
+    check_budget(estimate_montecarlo(run, args.samples, threads=args.threads, extra_columns=len(vary) + len(box),
+                                     recorded_runs=envelope),
                  budget, what=f"monte carlo of {args.samples} samples of {run.label}")
     samples, mapping = draw_varied(args.samples, args.seed, spec, vary, box)
     compile_opt = False if args.no_compile else None

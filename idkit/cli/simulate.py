@@ -214,8 +214,8 @@ def _agreement(coarse: Any, fine: Any) -> tuple[float, float, str]:
     return worst_o, worst_m, what
 
 
-def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max_halvings: int = 6
-                ) -> tuple[Any, dict[str, Any]]:
+def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max_halvings: int = 6,
+                budget: int | None = None) -> tuple[Any, dict[str, Any]]:
     """Simulate ``run`` with its step chosen by refinement (half-step agreement).
 
     The run is simulated at ``dt`` and at ``dt/2`` (recording on the same time
@@ -240,6 +240,10 @@ def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max
         Relative agreement required.
     max_halvings : int
         Most halvings of ``dt``.
+    budget : int, optional
+        Memory budget [bytes] (default half the RAM): a halving whose estimate
+        (:func:`idkit.simulation.budget.estimate_refinement`) is over it is not run, and the
+        result is reported unreliable, saying so.
 
     Returns
     -------
@@ -248,14 +252,21 @@ def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max
         no pair agreed) and the refinement record ``{dt_design, dt_used,
         halvings, agreement_outputs, agreement_metrics, tolerance, reliable, reason}``.
     """
+    from idkit.simulation.budget import default_budget, estimate_refinement, format_bytes
     from idkit.simulation.runner import simulate_run
 
     dt0, every0 = float(run.dt), max(1, int(run.record_every))
+    limit = default_budget() if budget is None else int(budget)
     coarse = simulate_run(run, compile=compile)
     rec: dict[str, Any] = {"dt_design": dt0, "tolerance": tol, "halvings": 0, "agreement_outputs": None,
                            "agreement_metrics": None}
-    what = ""
+    what, over = "", ""
     for k in range(1, max_halvings + 1):
+        need = estimate_refinement(run, k).total
+        if need > limit:  # sized before it runs: the budget covers every halving, not only the first
+            over = (f"; the next halving (dt = {dt0 / 2 ** k:g} s) would need about {format_bytes(need)}, over the "
+                    f"memory budget of {format_bytes(limit)}")
+            break
         fine_run = replace(run, dt=dt0 / 2 ** k, record_every=every0 * 2 ** k)
         fine = simulate_run(fine_run, compile=compile)
         rec.update(halvings=k, dt_used=fine_run.dt)
@@ -270,12 +281,14 @@ def refined_run(run: Any, *, compile: bool | None = None, tol: float = 1e-2, max
                 fine.metrics["step_refinement"] = rec
                 return fine, rec
         coarse = fine
-    if rec["agreement_outputs"] is None:
+    if rec["halvings"] == 0:
+        reason = "no half-step check was run"
+    elif rec["agreement_outputs"] is None:
         reason = f"the run is not finite down to dt = {rec.get('dt_used', dt0):g} s"
     else:
         reason = (f"no half-step agreement down to dt = {rec.get('dt_used', dt0):g} s (worst: {what}, relative "
                   f"{max(rec['agreement_outputs'], rec['agreement_metrics']):.3g} > {tol:g})")
-    rec.update(reliable=False, reason=reason)
+    rec.update(reliable=False, reason=reason + over)
     coarse.metrics["step_refinement"] = rec
     coarse.metrics["integration_reliable"] = False
     return coarse, rec
@@ -353,7 +366,7 @@ def main(argv: list[str]) -> int:
 
     from idkit.jsonio import check_output_dir
     from idkit.scenario import load_design
-    from idkit.simulation.budget import check_budget, estimate_run, parse_size
+    from idkit.simulation.budget import check_budget, estimate_refinement, estimate_run, parse_size
     from idkit.simulation.runner import simulate_run
 
     budget = parse_size(args.max_memory) if args.max_memory is not None else None
@@ -383,15 +396,16 @@ def main(argv: list[str]) -> int:
     if args.gains:
         corner_runs, box_info = box_corner_runs(runs[0], args.gains, design, cert=cert)
         runs += corner_runs
-    for run in runs:  # sized before the first one runs
-        check_budget(estimate_run(run), budget, what=f"run {run.label}")
+    for run in runs:  # sized before the first one runs (a refined run: the dt/2 run beside the dt one)
+        check_budget(estimate_run(run) if args.fixed_step else estimate_refinement(run), budget,
+                     what=f"run {run.label}")
     results = []
     failed: list[str] = []
     for run in runs:
         if args.fixed_step:
             res = simulate_run(run, compile=False if args.no_compile else None)
         else:
-            res, _ = refined_run(run, compile=False if args.no_compile else None)
+            res, _ = refined_run(run, compile=False if args.no_compile else None, budget=budget)
         results.append((run, res))
         m = res.metrics
         if run.gains and "_corner" in run.label:

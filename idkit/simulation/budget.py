@@ -31,13 +31,18 @@ from typing import Any
 
 from idkit.errors import BudgetError, DesignError
 
-__all__ = ["Estimate", "estimate_run", "check_budget", "parse_size", "physical_memory", "default_budget",
-           "format_bytes", "DEFAULT_FRACTION"]
+__all__ = ["Estimate", "estimate_run", "estimate_refinement", "check_budget", "parse_size", "physical_memory",
+           "default_budget", "format_bytes", "DEFAULT_FRACTION"]
 
 #: Default budget as a fraction of the physical memory.
 DEFAULT_FRACTION = 0.5
 _BYTES_PER_RECORDED_CELL = 96  # float array + CSV text while writing (measured peak ~72 B/cell, sun2018 and li2020)
-_FIXED_OVERHEAD = 64 * 2**20  # CasADi functions, compiled libraries, the interpreter's own arrays
+# The interpreter with numpy, CasADi, the compiled libraries and matplotlib: peak RSS of the smallest runs measured
+# at 118-154 MiB (simulate and montecarlo of 0.5 s with plots, the five papers' designs; issue 21); 192 counted.
+_FIXED_OVERHEAD = 192 * 2**20
+# One worker process of a multi-process Monte Carlo (spawned: its own interpreter, CasADi, closed loop): peak RSS
+# measured at 75-110 MiB for the five papers' designs; 128 counted per process.
+_PROCESS_OVERHEAD = 128 * 2**20
 
 
 @dataclass(frozen=True)
@@ -55,7 +60,9 @@ class Estimate:
     metrics : int
         Per-sample metrics.
     fixed : int
-        Fixed overhead.
+        Fixed overhead of this process.
+    workers : int
+        Fixed overhead of the worker processes it starts (each its own interpreter).
     """
 
     steps: int
@@ -63,16 +70,17 @@ class Estimate:
     history: int
     metrics: int
     fixed: int = _FIXED_OVERHEAD
+    workers: int = 0
 
     @property
     def total(self) -> int:
         """Sum of the parts."""
-        return self.trajectory + self.history + self.metrics + self.fixed
+        return self.trajectory + self.history + self.metrics + self.fixed + self.workers
 
     def largest(self) -> str:
         """The largest part as text."""
         parts = {"recorded trajectory": self.trajectory, "delay history": self.history,
-                 "per-sample metrics": self.metrics}
+                 "per-sample metrics": self.metrics, "worker processes": self.workers}
         name = max(parts, key=parts.__getitem__)
         return f"{name} {format_bytes(parts[name])}"
 
@@ -117,7 +125,8 @@ def default_budget() -> int:
     return int(DEFAULT_FRACTION * ram) if ram else 4 * 2**30
 
 
-def estimate_run(run: Any, *, samples: int = 1, chunk: int | None = None, record: bool = True) -> Estimate:
+def estimate_run(run: Any, *, samples: int = 1, chunk: int | None = None, record: bool = True,
+                 processes: int = 1) -> Estimate:
     """Upper estimate of the memory of simulating ``run``.
 
     Parameters
@@ -130,6 +139,8 @@ def estimate_run(run: Any, *, samples: int = 1, chunk: int | None = None, record
         Samples run at once (their delay histories coexist); default all.
     record : bool
         Whether the trajectory is recorded (single runs) or only metrics (Monte Carlo).
+    processes : int
+        Worker processes started besides this one (``> 1``: each counted with its own fixed overhead).
 
     Returns
     -------
@@ -152,7 +163,33 @@ def estimate_run(run: Any, *, samples: int = 1, chunk: int | None = None, record
     history = 2 * 8 * ((steps + 2) * n_delay + pre) * at_once
     n_met = 2 * len(run.errors) + len(plant.inputs) + len(plant.states) + len(ctrl.states) + len(run.constraints)
     metrics = 8 * int(samples) * (n_met + len(plant.parameters) + len(ctrl.gains) + 4) * 3
-    return Estimate(steps=steps, trajectory=traj, history=history, metrics=metrics)
+    workers = int(processes) * _PROCESS_OVERHEAD if int(processes) > 1 else 0
+    return Estimate(steps=steps, trajectory=traj, history=history, metrics=metrics, workers=workers)
+
+
+def estimate_refinement(run: Any, halvings: int = 1) -> Estimate:
+    """Upper estimate of one step of a half-step refinement: the run at ``dt / 2**halvings`` and the coarser one.
+
+    The finer run records on the same grid (``record_every`` doubled) but integrates twice the
+    steps of the coarser one, whose result is kept alive for the comparison.
+
+    Parameters
+    ----------
+    run : idkit.scenario.Run
+        The run at the design's step.
+    halvings : int
+        Which halving (1: ``dt/2`` against ``dt``).
+
+    Returns
+    -------
+    Estimate
+    """
+    from dataclasses import replace as _replace
+
+    k = 2 ** int(halvings)
+    fine = estimate_run(_replace(run, dt=float(run.dt) / k, record_every=max(1, int(run.record_every)) * k))
+    coarse = estimate_run(_replace(run, dt=2 * float(run.dt) / k, record_every=max(1, int(run.record_every)) * k // 2))
+    return _replace(fine, trajectory=fine.trajectory + coarse.trajectory)
 
 
 def check_budget(estimate: Estimate, budget: int | None = None, *, what: str = "simulation") -> None:

@@ -67,7 +67,8 @@ def check_seed(seed: Any, *, option: str = "seed") -> int:
     return int(seed)
 
 
-def estimate_montecarlo(run: Run, samples: int, *, threads: int = 1, extra_columns: int = 0) -> Any:
+def estimate_montecarlo(run: Run, samples: int, *, threads: int = 1, extra_columns: int = 0,
+                        processes: int = 1, recorded_runs: int = 0) -> Any:
     """Upper memory estimate of a Monte Carlo of ``samples`` runs (metrics only) and its samples.csv.
 
     Parameters
@@ -80,6 +81,10 @@ def estimate_montecarlo(run: Run, samples: int, *, threads: int = 1, extra_colum
         Threads of each compiled call (each holds one set of delay histories).
     extra_columns : int
         Sampled inputs written per sample (varied keys, certificate gains).
+    processes : int
+        Worker processes (each counted with its own interpreter's overhead when ``> 1``).
+    recorded_runs : int
+        Runs simulated again with their trajectories and held at once (the envelope plot).
 
     Returns
     -------
@@ -89,7 +94,10 @@ def estimate_montecarlo(run: Run, samples: int, *, threads: int = 1, extra_colum
     """
     from idkit.simulation.budget import estimate_run
 
-    est = estimate_run(run, samples=samples, chunk=max(1, int(threads)), record=False)
+    est = estimate_run(run, samples=samples, chunk=max(1, int(threads)) * max(1, int(processes)), record=False,
+                       processes=processes)
+    if recorded_runs:
+        est = replace(est, trajectory=est.trajectory + int(recorded_runs) * estimate_run(run).trajectory)
     plant, ctrl = run.plant, run.controller
     n_cols = (2 + extra_columns + 2 * len(run.errors) + len(run.constraints) + len(plant.inputs)
               + len(plant.states) + len(ctrl.states))
