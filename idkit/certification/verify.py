@@ -14,11 +14,14 @@ stored results.  It
    compared before anything is built, and rebuilt from it;
 3. rebuilds the design (``parse_design``) and the problem through the
    scenario's own ``certification(design, identified)``; identified ranges
-   without effect are refused;
+   without effect are refused; the stated ``assumptions`` must be the rebuilt
+   problem's and the recorded ``deviations`` from the design file must agree
+   with the embedded design (:func:`idkit.certification.sources.check_deviations`);
+   with the user's design file, every differing value is named;
 4. checks that the condition ids and Riccati equations are exactly the
    scenario's, re-evaluates every condition at the design point (ball
    arithmetic, exact inputs) and compares every stored field (floats to
-   :data:`RTOL_CLAIM`);
+   :data:`RTOL_CLAIM`; a stored enclosure with ``lower > upper`` fails);
 5. re-derives ``A, M, Q`` of every Riccati equation from the design, recomputes
    the exact certificate of the stored rational ``P`` against them, the exact
    imaginary-axis proof and the exact ``A - B K^T`` test, solves the equation
@@ -30,8 +33,9 @@ stored results.  It
    texts, and re-checks every face record on the certified box;
 7. recomputes the findings and the verdict from the re-checked claims.
 
-The SHA-256 in ``integrity`` only detects careless edits (anyone can
-recompute it); it is reported, but the verification never rests on it.
+``plots`` entries must be bare PNG names (:data:`PLOT_NAME`).  The SHA-256 in
+``integrity`` only detects careless edits (anyone can recompute it); it is
+reported, but the verification never rests on it.
 """
 from __future__ import annotations
 
