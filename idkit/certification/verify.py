@@ -571,10 +571,7 @@ _GS_FIELDS = ("gains", "box", "box_exact", "verified", "reason", "split_order", 
 
 
 def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_hold: bool) -> list[str]:
-    from idkit.certification.boxes import (BOX_METHOD, BOX_NOTE, NO_BOX_FAILING, NO_BOX_FOUND, eval_box,
-                                             box_leaves, proved_reason, verify_box)
-    from idkit.certification.conditions import exact_point
-
+    """The ``gain_set`` entry: no box, an unverified box (re-tried), or a verified one (every piece re-proved)."""
     problems: list[str] = []
     gs = _get(cert, "gain_set", dict, "", source)
     unknown = sorted(set(gs) - set(_GS_FIELDS))
@@ -588,44 +585,77 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_h
     if gs.get("verified") is not True:
         if gs.get("verified") is not False:
             raise _bad("gain_set.verified must be true or false", source)
-        if gs.get("box") is None:
-            # no box claimed: only the reason can be checked (certify --no-box writes none)
-            allowed = (NO_BOX_FAILING, None) if not all_hold else (NO_BOX_FOUND, None)
-            if gs.get("reason") not in allowed or (gs.get("reason") is not None and not gains):
-                problems.append(f"gain_set.reason {gs.get('reason')!r} is not what certify writes here")
-            if sorted(gs) != sorted(["gains", "box", "verified"] + (["reason"] if "reason" in gs else [])):
-                problems.append("gain_set stores pieces, faces or texts without a box")
-            return problems
-        # a box stored as not verified: recompute its proof attempt with certify's budget
-        if not all_hold:
-            problems.append("gain_set stores a box, but a condition does not hold at the design point")
-            return problems
-        bx_raw = _get(gs, "box_exact", dict, "gain_set.", source)
-        if sorted(bx_raw) != sorted(gains):
-            return problems + ["gain_set.box_exact does not name exactly the box gains"]
-        bx0 = {}
-        for g in gains:
-            iv = bx_raw[g]
-            if not (isinstance(iv, list) and len(iv) == 2):
-                raise _bad(f"gain_set.box_exact.{g} must be [lo, hi]", source)
-            bx0[g] = tuple(parse_rational(v, f"gain_set.box_exact.{g}", source) for v in iv)
-        res = verify_box(problem.conditions, problem.point, bx0, gains, max_depth=16 * len(gains),
-                         max_leaves=MAX_PIECES)
-        if res["verified"]:
-            problems.append("gain_set.verified is false, but the stored box is proved (recomputed)")
-        elif gs.get("reason") != res["reason"] or gs.get("leaves") != [] or gs.get("faces") != []:
-            problems.append("gain_set: the reason, pieces or faces of the unverified box are not the recomputed ones")
-        return problems
+        return problems + _verify_unverified_box(gs, problem, gains, all_hold, source)
     late = ["gain_set is marked verified, but a condition does not hold at the design point"] if not all_hold else []
     order = _get(gs, "split_order", list, "gain_set.", source)
     if order != gains:
         problems.append(f"gain_set.split_order {order} is not the box gains {gains}")
         return problems
+    bx = _stored_box(gs, problem, gains, source, problems)
+    if bx is None:
+        return problems
+    leaves = _get(gs, "leaves", list, "gain_set.", source)
+    if not leaves:
+        problems.append("gain_set is marked verified but stores no pieces")
+        return problems
+    if len(leaves) > MAX_PIECES:
+        raise _bad(f"gain_set has {len(leaves)} pieces (idkit certify writes at most {MAX_PIECES})", source)
+    descr = late + _box_texts(gs, len(gains), len(leaves))
+    paths = _tiling(leaves, 16 * len(gains), source, problems)
+    if problems:
+        return problems + descr
+    from idkit.certification.conditions import exact_point
+
+    base = exact_point(problem.point)
+    problems += _reprove_pieces(leaves, paths, problem, bx, gains, base)
+    if problems:
+        return problems + descr
+    problems += _verify_faces(gs, problem, bx, gains, base, source)
+    return problems + descr
+
+
+def _verify_unverified_box(gs: Mapping[str, Any], problem: Any, gains: list[str], all_hold: bool,
+                           source: str | None) -> list[str]:
+    """No box claimed (only the reason is checked), or a box stored as not verified (its proof re-tried)."""
+    from idkit.certification.boxes import NO_BOX_FAILING, NO_BOX_FOUND, verify_box
+
+    problems: list[str] = []
+    if gs.get("box") is None:
+        # no box claimed: only the reason can be checked (certify --no-box writes none)
+        allowed = (NO_BOX_FAILING, None) if not all_hold else (NO_BOX_FOUND, None)
+        if gs.get("reason") not in allowed or (gs.get("reason") is not None and not gains):
+            problems.append(f"gain_set.reason {gs.get('reason')!r} is not what certify writes here")
+        if sorted(gs) != sorted(["gains", "box", "verified"] + (["reason"] if "reason" in gs else [])):
+            problems.append("gain_set stores pieces, faces or texts without a box")
+        return problems
+    # a box stored as not verified: recompute its proof attempt with certify's budget
+    if not all_hold:
+        return ["gain_set stores a box, but a condition does not hold at the design point"]
+    bx_raw = _get(gs, "box_exact", dict, "gain_set.", source)
+    if sorted(bx_raw) != sorted(gains):
+        return ["gain_set.box_exact does not name exactly the box gains"]
+    bx0 = {}
+    for g in gains:
+        iv = bx_raw[g]
+        if not (isinstance(iv, list) and len(iv) == 2):
+            raise _bad(f"gain_set.box_exact.{g} must be [lo, hi]", source)
+        bx0[g] = tuple(parse_rational(v, f"gain_set.box_exact.{g}", source) for v in iv)
+    res = verify_box(problem.conditions, problem.point, bx0, gains, max_depth=16 * len(gains), max_leaves=MAX_PIECES)
+    if res["verified"]:
+        problems.append("gain_set.verified is false, but the stored box is proved (recomputed)")
+    elif gs.get("reason") != res["reason"] or gs.get("leaves") != [] or gs.get("faces") != []:
+        problems.append("gain_set: the reason, pieces or faces of the unverified box are not the recomputed ones")
+    return problems
+
+
+def _stored_box(gs: Mapping[str, Any], problem: Any, gains: list[str], source: str | None,
+                problems: list[str]) -> dict[str, tuple[Fraction, Fraction]] | None:
+    """The exact stored box (None when it does not name the box gains); its float copy and the point checked."""
     bx_raw = _get(gs, "box_exact", dict, "gain_set.", source)
     fl = _get(gs, "box", dict, "gain_set.", source)
     if sorted(bx_raw) != sorted(gains) or sorted(fl) != sorted(gains):
         problems.append("gain_set.box_exact / box do not name exactly the box gains")
-        return problems
+        return None
     bx: dict[str, tuple[Fraction, Fraction]] = {}
     for g in gains:
         iv = bx_raw[g]
@@ -643,22 +673,27 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_h
         pt = Fraction(problem.point[g])
         if not lo <= pt <= hi:
             problems.append(f"gain_set: the design point {g} = {float(pt):g} is outside the box")
-    leaves = _get(gs, "leaves", list, "gain_set.", source)
-    if not leaves:
-        problems.append("gain_set is marked verified but stores no pieces")
-        return problems
-    if len(leaves) > MAX_PIECES:
-        raise _bad(f"gain_set has {len(leaves)} pieces (idkit certify writes at most {MAX_PIECES})", source)
-    max_depth = 16 * len(gains)
-    descr = late
-    if gs.get("max_depth") != max_depth or isinstance(gs.get("max_depth"), bool):
-        descr.append(f"gain_set.max_depth {gs.get('max_depth')!r} is not idkit certify's {max_depth}")
+    return bx
+
+
+def _box_texts(gs: Mapping[str, Any], d: int, n_leaves: int) -> list[str]:
+    """``max_depth``, ``method``, ``note`` and ``reason`` of a verified box must be what certify writes."""
+    from idkit.certification.boxes import BOX_METHOD, BOX_NOTE, proved_reason
+
+    out = []
+    if gs.get("max_depth") != 16 * d or isinstance(gs.get("max_depth"), bool):
+        out.append(f"gain_set.max_depth {gs.get('max_depth')!r} is not idkit certify's {16 * d}")
     if gs.get("method") != BOX_METHOD:
-        descr.append("gain_set.method is not the method idkit uses")
+        out.append("gain_set.method is not the method idkit uses")
     if gs.get("note") != BOX_NOTE:
-        descr.append("gain_set.note is not the note idkit writes")
-    if gs.get("reason") != proved_reason(len(leaves)):
-        descr.append(f"gain_set.reason {gs.get('reason')!r} is not {proved_reason(len(leaves))!r}")
+        out.append("gain_set.note is not the note idkit writes")
+    if gs.get("reason") != proved_reason(n_leaves):
+        out.append(f"gain_set.reason {gs.get('reason')!r} is not {proved_reason(n_leaves)!r}")
+    return out
+
+
+def _tiling(leaves: list[Any], max_depth: int, source: str | None, problems: list[str]) -> list[str]:
+    """The pieces' paths; repeated, unordered, overlapping pieces or a Kraft sum other than 1 are problems."""
     paths = []
     for i, lf in enumerate(leaves):
         p = lf.get("path") if isinstance(lf, dict) else None
@@ -680,25 +715,24 @@ def _verify_box(cert: Mapping[str, Any], problem: Any, source: str | None, all_h
     kraft = sum(1 << (longest - len(p)) for p in paths)
     if kraft != 1 << longest:
         problems.append(f"gain_set pieces do not tile the box (Kraft sum {Fraction(kraft, 1 << longest)})")
-    if problems:
-        return problems + descr
-    base = exact_point(problem.point)
+    return paths
+
+
+def _reprove_pieces(leaves: list[Any], paths: list[str], problem: Any, bx: Mapping[str, tuple[Fraction, Fraction]],
+                    gains: list[str], base: Any) -> list[str]:
+    """Every condition re-proved on every piece, and each piece's stored lower bounds recomputed."""
+    from idkit.certification.boxes import box_leaves, eval_box
+
     for lf, p in zip(leaves, paths):
-        sub = box_leaves(bx, gains, p)
-        state, worst, wid = eval_box(problem.conditions, problem.point, sub, base)
+        state, worst, wid = eval_box(problem.conditions, problem.point, box_leaves(bx, gains, p), base)
         if state is not True:
-            problems.append(f"gain_set: condition {wid} is not proved on piece {p!r} "
-                            f"({'violated at a point of it' if state is False else 'inconclusive'}; recomputed)")
-            break
+            return [f"gain_set: condition {wid} is not proved on piece {p!r} "
+                    f"({'violated at a point of it' if state is False else 'inconclusive'}; recomputed)"]
         d = _close({"a": lf["min_lower"], "b": lf["min_lower_nonstrict"]},
                    {"a": worst["strict"], "b": worst["nonstrict"]}, RTOL_CLAIM)
         if d is not None:
-            problems.append(f"gain_set: the stored lower bounds of piece {p!r} are not the recomputed ones")
-            break
-    if problems:
-        return problems + descr
-    problems += _verify_faces(gs, problem, bx, gains, base, source)
-    return problems + descr
+            return [f"gain_set: the stored lower bounds of piece {p!r} are not the recomputed ones"]
+    return []
 
 
 def _rederive_faces(faces: list[Any], problem: Any, bx: Mapping[str, tuple[Fraction, Fraction]],
