@@ -37,7 +37,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
     ap.add_argument("--params", metavar="RESULT.JSON", help="identification result (default: the design's values)")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                    help="override a design value, tune.* included; repeatable")
+                    help="override a design value, tune.* included; repeatable (default: the file's values)")
     ap.add_argument("--method", choices=("auto", "cmaes", "gradient"), default=None,
                     help="optimiser (default: [tune] method, else auto)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the search and the draws (default: [tune] seed)")
@@ -50,10 +50,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-evaluations", type=int, default=None, metavar="N",
                     help="candidate gain vectors at most (default: [tune] max_evaluations, else 400)")
     ap.add_argument("--threads", type=int, default=2, help="simulator threads (default: 2)")
-    ap.add_argument("--allow-rejected", action="store_true", help="use a --params result identify rejected")
+    ap.add_argument("--allow-rejected", action="store_true", help="use a --params result identify rejected (default: refused)")
     ap.add_argument("--no-plots", action="store_true", help="skip the PNG plots (default: written)")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: a bar when stderr is a terminal)")
+    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder whole (default: refused)")
     return ap
 
 

@@ -26,7 +26,13 @@ _KZ = re.compile(r"^Kz_(\d+)$")
 
 
 def run_gains(run: Any) -> dict[str, float]:
-    """Every gain of ``run``'s controller as the run applies it (nominal, overridden by ``run.gains``)."""
+    """Every gain of ``run``'s controller as the run applies it (nominal, overridden by ``run.gains``).
+
+    Parameters
+    ----------
+    run : Run
+        A closed-loop run.
+    """
     g = dict(zip(run.controller.gains.names, (float(v) for v in run.controller.gains.nominal)))
     g.update({k: float(v) for k, v in run.gains.items()})
     return g
@@ -95,6 +101,15 @@ def with_gains(data: Mapping[str, Any], values: Mapping[str, float], all_gains: 
 
 def check_roundtrip(run: Any, values: Mapping[str, float], file: str | None = None) -> None:
     """Check that ``run`` (built from a tuned design) applies exactly ``values``.
+
+    Parameters
+    ----------
+    run : Run
+        The first run of the tuned design.
+    values : mapping
+        The tuned gains.
+    file : str, optional
+        The design file, named in the error.
 
     Raises
     ------

@@ -39,7 +39,15 @@ INFEASIBLE = 1e12
 
 
 def augment_run(run: Run, terms: Sequence[Term]) -> tuple[Run, set[str]]:
-    """The run with the errors and monitored signals the objective terms read; and the names added as limits."""
+    """The run with the errors and monitored signals the objective terms read; and the names added as limits.
+
+    Parameters
+    ----------
+    run : Run
+        The design's run.
+    terms : sequence of Term
+        The objective terms.
+    """
     errors = dict(run.errors)
     t = run.plant.t
     for term in terms:
@@ -61,6 +69,11 @@ def condition_margins(problem: Any) -> dict[str, float]:
     """Float margins of a certification problem's conditions and equations (positive: holds).
 
     Non-strict conditions (``>= 0``) are listed by :func:`non_strict`; they need no safety margin.
+
+    Parameters
+    ----------
+    problem : CertificationProblem
+        A scenario's problem at one design point.
     """
     from idkit.certification.conditions import FLOAT
 
@@ -84,7 +97,13 @@ def condition_margins(problem: Any) -> dict[str, float]:
 
 
 def non_strict(problem: Any) -> set[str]:
-    """Ids of the problem's conditions that hold at margin 0 (``strict = False``)."""
+    """Ids of the problem's conditions that hold at margin 0 (``strict = False``).
+
+    Parameters
+    ----------
+    problem : CertificationProblem
+        A scenario's problem.
+    """
     return {c.id for c in problem.conditions if not c.strict}
 
 
@@ -121,7 +140,13 @@ class Evaluation:
     non_strict: set[str] = field(default_factory=set)
 
     def required(self, cid: str) -> float:
-        """Smallest margin condition ``cid`` must keep while searching (0 for a non-strict one)."""
+        """Smallest margin condition ``cid`` must keep while searching (0 for a non-strict one).
+
+        Parameters
+        ----------
+        cid : str
+            Condition id.
+        """
         return 0.0 if cid in self.non_strict else self.safety
 
     def violation(self) -> np.ndarray:
@@ -145,7 +170,13 @@ class Evaluation:
         return np.where(ok, self.objective, INFEASIBLE * (1.0 + v))
 
     def binding(self, i: int) -> tuple[str, float]:
-        """The constraint or condition with the smallest margin at candidate ``i`` (name, margin)."""
+        """The constraint or condition with the smallest margin at candidate ``i`` (name, margin).
+
+        Parameters
+        ----------
+        i : int
+            Candidate index.
+        """
         items = [(f"constraint {k}", float(np.min(np.where(np.isfinite(m[i]), m[i], -math.inf))))
                  for k, m in self.constraints.items()]
         items += [(f"condition {k}", float(m[i]) - self.required(k)) for k, m in self.conditions.items()]
@@ -182,7 +213,13 @@ class Evaluator:
         self.simulations = 0
 
     def simulate(self, G: np.ndarray) -> dict[str, Any]:
-        """Metrics of every candidate (rows of ``G``) at every sample, one compiled call."""
+        """Metrics of every candidate (rows of ``G``) at every sample, one compiled call.
+
+        Parameters
+        ----------
+        G : ndarray, shape (n, d)
+            Candidate gains.
+        """
         from idkit.simulation.runner import simulate_samples
 
         n, S = G.shape[0], self.samples.n
@@ -237,7 +274,13 @@ class Evaluator:
         return {k: np.array([r.get(k, -math.inf) for r in rows]) for k in keys}, errors, loose
 
     def evaluate(self, G: np.ndarray) -> Evaluation:
-        """Simulate and measure a batch of candidates (rows of ``G``, in the order of ``spec.gains``)."""
+        """Simulate and measure a batch of candidates (rows of ``G``, in the order of ``spec.gains``).
+
+        Parameters
+        ----------
+        G : ndarray, shape (n, d)
+            Candidate gains.
+        """
         G = np.atleast_2d(np.asarray(G, float))
         n = G.shape[0]
         met = self.simulate(G)

@@ -32,7 +32,13 @@ __all__ = ["gradient_obstacles", "Sensitivity", "run_gradient"]
 
 
 def gradient_obstacles(prep: Any) -> list[str]:
-    """Why the gradient method cannot run on this loop (empty: it can)."""
+    """Why the gradient method cannot run on this loop (empty: it can).
+
+    Parameters
+    ----------
+    prep : Prepared
+        The design being tuned (:func:`idkit.tuning.prepare.prepare`).
+    """
     out = []
     run = prep.run
     if run.plant.delays or run.controller.delays or run.plant.input_delays:
@@ -92,7 +98,13 @@ class Sensitivity:
         self.n_terms = len(rows)
 
     def evaluate(self, gains: np.ndarray) -> dict[str, Any]:
-        """Mean objective, its gradient, constraint margins (per sample) and their gradients, in the gains."""
+        """Mean objective, its gradient, constraint margins (per sample) and their gradients, in the gains.
+
+        Parameters
+        ----------
+        gains : ndarray
+            Values of the free gains (in the order of ``spec.gains``).
+        """
         S = self.samples.n
         Pm = np.tile(self.base[:, None], (1, S))
         for k, i in self.pidx.items():
@@ -158,6 +170,19 @@ def run_gradient(evaluator: Any, spec: Any, start: np.ndarray, *, budget: float,
                  progress: Callable[[SearchRecord], None] | None = None
                  ) -> tuple[SearchRecord, str, dict[str, Any]]:
     """SLSQP on the exact sensitivities from ``start`` (see the module docstring).
+
+    Parameters
+    ----------
+    evaluator : Evaluator
+        Measures candidates with the compiled simulator (its augmented run is differentiated).
+    spec : TuneSpec
+        Free gains, bounds, safety margin, ``max_evaluations``.
+    start : ndarray
+        Starting gains.
+    budget : float
+        Wall-clock seconds.
+    progress : callable, optional
+        Called with the record after every iterate.
 
     Returns
     -------

@@ -73,7 +73,17 @@ def measure(run: Any, problem: Any, spec: TuneSpec, samples: ParameterSamples, t
 
 
 def worst_sample(run: Any, samples: ParameterSamples, i: int) -> Any:
-    """``run`` at parameter sample ``i`` (for its trajectory)."""
+    """``run`` at parameter sample ``i`` (for its trajectory).
+
+    Parameters
+    ----------
+    run : Run
+        The run.
+    samples : ParameterSamples
+        The samples.
+    i : int
+        Index of the sample.
+    """
     from dataclasses import replace
 
     params: Mapping[str, float] = {**dict(run.params), **samples.sample(i)}

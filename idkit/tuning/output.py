@@ -16,7 +16,15 @@ __all__ = ["write_outputs", "design_toml"]
 
 
 def design_toml(data: dict[str, Any], tune_table: Any = None) -> str:
-    """TOML text of design data (tomlkit; ``None`` values left out, as TOML has none)."""
+    """TOML text of design data (tomlkit; ``None`` values left out, as TOML has none).
+
+    Parameters
+    ----------
+    data : dict
+        Design data.
+    tune_table : mapping, optional
+        A ``[tune]`` table to append.
+    """
     import tomlkit
 
     def clean(x: Any) -> Any:
@@ -33,7 +41,19 @@ def design_toml(data: dict[str, Any], tune_table: Any = None) -> str:
 
 
 def write_outputs(result: Any, out: str | Path, *, force: bool = False, plots: bool = True) -> Path:
-    """Write ``result``'s folder (see the module docstring); returns its path."""
+    """Write ``result``'s folder (see the module docstring); returns its path.
+
+    Parameters
+    ----------
+    result : TuneResult
+        What to write.
+    out : path
+        The folder (staged beside it and renamed into place).
+    force : bool
+        Replace an existing non-empty folder.
+    plots : bool
+        Write the PNG plots.
+    """
     from idkit.jsonio import staged_directory, write_json_atomic, write_text_atomic
 
     prep = result.prep

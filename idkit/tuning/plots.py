@@ -25,7 +25,15 @@ def _series(res: Any, name: str) -> np.ndarray:
 
 
 def plot_responses(result: Any, fig: Any = None) -> Any:
-    """Responses of the design's gains and the tuned gains (nominal, and the tuned worst sample)."""
+    """Responses of the design's gains and the tuned gains (nominal, and the tuned worst sample).
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning.
+    fig : Figure or SubFigure, optional
+        Draw there (default: a new figure).
+    """
     from idkit.reporting.style import legend_outside, new_figure
 
     sims = result.simulations_for_plots()
@@ -54,7 +62,15 @@ def plot_responses(result: Any, fig: Any = None) -> Any:
 
 
 def plot_convergence(result: Any, ax: Any = None) -> Any:
-    """Best feasible objective (and the batch best) against the number of simulations."""
+    """Best feasible objective (and the batch best) against the number of simulations.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning.
+    ax : Axes, optional
+        Draw there (default: a new figure).
+    """
     from idkit.reporting.style import new_figure
 
     fig = None
@@ -79,7 +95,13 @@ def plot_convergence(result: Any, ax: Any = None) -> Any:
 
 
 def plot_tune(result: Any) -> Any:
-    """One figure: the responses and, below, the convergence history."""
+    """One figure: the responses and, below, the convergence history.
+
+    Parameters
+    ----------
+    result : TuneResult
+        The tuning.
+    """
     from idkit.reporting.style import new_figure
 
     fig = new_figure(9.0, 9.0)

@@ -70,7 +70,13 @@ class Prepared:
         return np.array([self.all_gains[n] for n in self.spec.names], float)
 
     def design_with(self, values: Mapping[str, float]) -> tuple[dict[str, Any], Any, Any]:
-        """``(data, scenario, design)`` with ``values`` written into the design (validated by the scenario)."""
+        """``(data, scenario, design)`` with ``values`` written into the design (validated by the scenario).
+
+        Parameters
+        ----------
+        values : mapping
+            Gain name -> value.
+        """
         from idkit.scenario import design_from_data
 
         data = with_gains(self.data, values, self.all_gains, self.file)
@@ -78,13 +84,27 @@ class Prepared:
         return data, mod, design
 
     def run_of(self, mod: Any, design: Any) -> Any:
-        """The first run of a design at the nominal (identified) parameters."""
+        """The first run of a design at the nominal (identified) parameters.
+
+        Parameters
+        ----------
+        mod : module
+            The scenario module.
+        design : object
+            The validated design.
+        """
         from idkit.api import identified_runs
 
         return identified_runs(mod, list(mod.runs(design))[:1], self.params)[0]
 
     def problem(self, values: Mapping[str, float]) -> Any:
-        """The scenario's certification problem of the design with ``values``."""
+        """The scenario's certification problem of the design with ``values``.
+
+        Parameters
+        ----------
+        values : mapping
+            Gain name -> value.
+        """
         _, mod, design = self.design_with(values)
         return mod.certification(design, self.identified)
 

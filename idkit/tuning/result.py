@@ -10,7 +10,6 @@ atomically (``gains.toml``, ``design.toml``, ``cert.json``, ``summary.json``, ``
 from __future__ import annotations
 
 import html
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -187,7 +186,17 @@ class TuneResult:
         return plot_tune(self)
 
     def write(self, out: str | Path, *, force: bool = False, plots: bool = True) -> Path:
-        """Write the output folder atomically (staged beside ``out``, then renamed)."""
+        """Write the output folder atomically (staged beside ``out``, then renamed).
+
+        Parameters
+        ----------
+        out : path
+            The folder.
+        force : bool
+            Replace an existing non-empty folder.
+        plots : bool
+            Write the PNG plots.
+        """
         from idkit.tuning.output import write_outputs
 
         return write_outputs(self, out, force=force, plots=plots)
@@ -196,11 +205,3 @@ class TuneResult:
     def exit_code(self) -> int:
         """0 tuned and certified; 1 infeasible, not certified, or the budget ran out."""
         return 0 if self.ok else 1
-
-    def margin_summary(self) -> Mapping[str, float | None]:
-        """Smallest constraint margin over the samples, design vs tuned (for quick checks)."""
-        def low(m: dict[str, Any]) -> float | None:
-            vals = [v["worst"] for v in m["constraints"].values() if v["worst"] is not None]
-            return min(vals) if vals else (None if m["constraints"] else math.inf)
-
-        return {"design": low(self.start), "tuned": low(self.tuned)}

@@ -42,7 +42,13 @@ class ParameterSamples:
     n: int
 
     def sample(self, i: int) -> dict[str, float]:
-        """The parameter overrides of sample ``i``."""
+        """The parameter overrides of sample ``i``.
+
+        Parameters
+        ----------
+        i : int
+            Sample index.
+        """
         return {k: float(v[i]) for k, v in self.values.items()}
 
 

@@ -22,7 +22,15 @@ __all__ = ["to_unit", "from_unit", "SearchRecord"]
 
 
 def to_unit(gains: np.ndarray, free: tuple[FreeGain, ...]) -> np.ndarray:
-    """Gains (rows or one vector) -> unit-box coordinates."""
+    """Gains (rows or one vector) -> unit-box coordinates.
+
+    Parameters
+    ----------
+    gains : ndarray
+        Gains in the order of ``free``.
+    free : tuple of FreeGain
+        Bounds and scales.
+    """
     g = np.asarray(gains, float)
     out = np.empty_like(g)
     for j, f in enumerate(free):
@@ -35,7 +43,15 @@ def to_unit(gains: np.ndarray, free: tuple[FreeGain, ...]) -> np.ndarray:
 
 
 def from_unit(u: np.ndarray, free: tuple[FreeGain, ...]) -> np.ndarray:
-    """Unit-box coordinates (clipped to [0, 1]) -> gains."""
+    """Unit-box coordinates (clipped to [0, 1]) -> gains.
+
+    Parameters
+    ----------
+    u : ndarray
+        Unit-box coordinates.
+    free : tuple of FreeGain
+        Bounds and scales.
+    """
     u = np.clip(np.asarray(u, float), 0.0, 1.0)
     out = np.empty_like(u)
     for j, f in enumerate(free):
@@ -72,7 +88,15 @@ class SearchRecord:
     t0: float = field(default_factory=time.perf_counter)
 
     def add(self, ev: Any, simulations: int) -> None:
-        """Record an :class:`~idkit.tuning.evaluate.Evaluation` batch."""
+        """Record an :class:`~idkit.tuning.evaluate.Evaluation` batch.
+
+        Parameters
+        ----------
+        ev : Evaluation
+            The batch.
+        simulations : int
+            Simulations run so far.
+        """
         feas = ev.feasible()
         viol = ev.violation()
         for i in range(len(ev.gains)):

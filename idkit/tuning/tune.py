@@ -25,6 +25,13 @@ __all__ = ["tune_design", "choose_method", "search", "finish"]
 def choose_method(prep: Prepared, requested: str) -> tuple[str, str]:
     """``(method, reason)``: the optimiser for this loop.
 
+    Parameters
+    ----------
+    prep : Prepared
+        The design being tuned.
+    requested : str
+        ``auto``, ``cmaes`` or ``gradient``.
+
     ``gradient`` (SLSQP on exact sensitivities, :mod:`idkit.tuning.gradient`) needs a smooth
     simulated cost: no delays, no ``peak``/``iae``/``itae`` term, no ``worst``/``cvar`` over
     several samples (:func:`~idkit.tuning.gradient.gradient_obstacles`).  ``auto`` takes it then
@@ -55,7 +62,19 @@ def choose_method(prep: Prepared, requested: str) -> tuple[str, str]:
 
 def search(prep: Prepared, method: str, *, threads: int = 2,
            progress: Callable[[Any], None] | None = None) -> tuple[Any, str, dict[str, Any], Any]:
-    """Run the optimiser: ``(record, status, optimiser info, evaluator)``."""
+    """Run the optimiser: ``(record, status, optimiser info, evaluator)``.
+
+    Parameters
+    ----------
+    prep : Prepared
+        The design being tuned.
+    method : str
+        ``cmaes`` or ``gradient``.
+    threads : int
+        Simulator threads.
+    progress : callable, optional
+        Called with the search record after each batch.
+    """
     from idkit.tuning.evaluate import Evaluator
 
     ev = Evaluator(prep.run, prep.spec, prep.samples, prep.problem, threads=threads)
@@ -82,7 +101,25 @@ def _certificate(problem: Any, mod: Any, design: Any, identified: Any) -> tuple[
 
 def finish(prep: Prepared, rec: Any, status: str, info: Mapping[str, Any], method: str, reason: str,
            simulations: int, wall0: float) -> TuneResult:
-    """Certify and re-simulate the incumbent; the typed result."""
+    """Certify and re-simulate the incumbent; the typed result.
+
+    Parameters
+    ----------
+    prep : Prepared
+        The design being tuned.
+    rec : SearchRecord
+        The search's record (its incumbent is certified).
+    status : str
+        The optimiser's stop.
+    info : mapping
+        The optimiser's own report.
+    method, reason : str
+        The optimiser and why.
+    simulations : int
+        Simulations the search ran.
+    wall0 : float
+        ``time.perf_counter()`` at the start.
+    """
     from idkit.tuning.binding import check_roundtrip, gains_snippet
     from idkit.tuning.measure import measure
 
