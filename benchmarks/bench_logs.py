@@ -1,14 +1,17 @@
-"""Reading a large CSV log: idkit's validating reader against pandas' C reader and the former reader.
+"""Reading a large CSV log: idkit's validating reader against pandas' C reader and the former readers.
 
 Generates a 1,000,000-row log (t, u, x; about 29 MB) in a temporary folder and times, in the same run,
 
-* ``idkit.identification.logs.read_log`` (validates every cell, names the first bad one);
-* ``pandas.read_csv(..., dtype=float)`` (C parser, no per-cell validation: a fair speed baseline);
-* the former reader: every row as a list of strings, then ``float`` per cell (what idkit did before).
+* ``idkit.identification.logs.read_log``: a byte screen for plain numbers, then pandas' C parser,
+  then idkit's checks (finite values, column count, strictly increasing time);
+* ``pandas.read_csv(..., dtype=float)`` (C parser, no validation: the fair speed baseline);
+* the first reader: every row as a list of strings, then ``float`` per cell.
 
-Prints seconds, MB/s, the ratio to pandas and the peak of traced memory of ``read_log`` as a multiple
-of the file size (traced separately: tracing slows the run it measures).  Figures are noisy on a shared
-machine; the ratios are what to compare.
+The block reader with ``numpy.loadtxt`` that ``read_log`` replaced measured 71 MB/s against pandas'
+191 MB/s in its own run (README of commit 10dd65e).  Prints seconds, MB/s, the ratio to pandas and
+the peak of traced memory of ``read_log`` as a multiple of the file size (traced separately, after
+pandas is imported: tracing slows the run it measures).  Figures are noisy on a shared machine; the
+ratios are what to compare.
 """
 from __future__ import annotations
 
@@ -52,7 +55,7 @@ def main() -> None:
         mb = p.stat().st_size / 1e6
         timings = {}
         for name, fn in (("read_log", lambda: read_log(p)), ("pandas", lambda: pd.read_csv(p, dtype=float)),
-                         ("former", lambda: _former(p))):
+                         ("first", lambda: _former(p))):
             best = math.inf
             for _ in range(2):
                 t0 = time.perf_counter()
@@ -70,7 +73,7 @@ def main() -> None:
     for name, s in timings.items():
         print(f"  {name:<9} {s:6.2f} s  {mb / s:6.1f} MB/s  ({s / timings['pandas']:.2f}x pandas)")
     print(f"  read_log peak traced memory {peak / 1e6:.1f} MB = {peak / (mb * 1e6):.2f}x the file (target <= 5x); "
-          f"{timings['former'] / timings['read_log']:.1f}x faster than the former reader")
+          f"{timings['first'] / timings['read_log']:.1f}x faster than the first reader")
 
 
 if __name__ == "__main__":

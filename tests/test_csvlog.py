@@ -77,3 +77,51 @@ def test_mapping(tmp_path):
             parse_mapping(bad)
     with pytest.raises(DataError, match="twice"):
         parse_mapping(["a=y", "b=y"])
+
+
+_CELLS = ["1.5", "-2", "+.5", "5.", " 7 ", "1e-3", "1E+05", "00012", "nan", "inf", "-Infinity", "True", "1_0",
+          "0x1A", "", "1e999", '"3.5"', "1.5.2", "e5", "١", "- 1"]
+
+
+def _reference(text: str, ncol: int):
+    """Independent transcription of the log rules: (values by row, None) or (None, first bad data row)."""
+    import csv
+    import io
+    import math
+    import re
+
+    num = re.compile(r"[ \t]*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*")
+    rows = list(csv.reader(io.StringIO(text, newline="")))[1:]
+    while rows and not any(c.strip() for c in rows[-1]):
+        rows.pop()  # blank lines at the end are allowed
+    out = []
+    for i, row in enumerate(rows, start=1):
+        if len(row) != ncol or not all(num.fullmatch(c) for c in row) or not all(math.isfinite(float(c)) for c in row):
+            return None, i
+        out.append([float(c) for c in row])
+    return out, None
+
+
+def test_pandas_reader_agrees_with_an_independent_transcription_of_the_rules(tmp_path):
+    """Random logs with one odd cell (or none): the same values, or a refusal naming the same data row."""
+    rng = np.random.default_rng(22)
+    for case in range(300):
+        n = int(rng.integers(10, 40))
+        rows = [[f"{0.01 * i:.2f}", f"{rng.standard_normal():.6g}", f"{rng.standard_normal() * 1e6:.9e}"]
+                for i in range(n)]
+        if case % 5:  # four in five get an odd cell
+            i, j = int(rng.integers(0, n)), int(rng.integers(1, 3))
+            rows[i][j] = _CELLS[int(rng.integers(0, len(_CELLS)))]
+        if case % 7 == 0:
+            rows.insert(int(rng.integers(1, n)), [""])  # a blank line inside
+        end = ["\n", "\r\n"][case % 2]
+        text = "t,u,x" + end + end.join(",".join(r) for r in rows) + end + (end if case % 3 == 0 else "")
+        path = _write(tmp_path, text)
+        ref, bad_row = _reference(text, 3)
+        if bad_row is None:
+            log = read_log(path, min_samples=1)
+            np.testing.assert_array_equal(np.column_stack([log.time, log.columns["u"], log.columns["x"]]), ref)
+        else:
+            with pytest.raises(DataError) as ei:
+                read_log(path, min_samples=1)
+            assert f"data row {bad_row} " in str(ei.value) or f"data row {bad_row}:" in str(ei.value), (text, ei.value)

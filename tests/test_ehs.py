@@ -217,7 +217,7 @@ def test_observer_on_log_bad_input(tmp_path: Path) -> None:
     p.write_text("t,x,v,P1,P2,u\n0,0,0,0,0,1\n0.002,0,0,0,0,oops\n")
     with pytest.raises(DataError) as ei:
         C.read_log(p)
-    assert ei.value.column == "u" and ei.value.row == 3
+    assert ei.value.column == "u" and "file line 3" in str(ei.value)  # the one log reader names data row and line
     p.write_text("t,x,v,P1,P2,u\n" + "\n".join(f"{ti},{a},{b},{c},{d},{e}" for ti, a, b, c, d, e in
                                                 zip(t, sig["x"], sig["v"], sig["P1"], sig["P2"], sig["u"])))
     tt, cols = C.read_log(p)

@@ -1,7 +1,9 @@
 """Reading and validating CSV data logs.
 
-A log is a CSV file with a header row and a time column.  Every cell is
-parsed as a float with :func:`float` (never ``eval``).  Problems are reported
+A log is a CSV file with a header row and a time column.  The numbers are parsed by
+pandas' C reader (:func:`pandas.read_csv`, never ``eval``) once a byte screen has
+passed the file as plain numbers; a file the screen or pandas refuses is read again
+row by row with idkit's rules, to name its first bad cell.  Problems are reported
 as one-line :class:`~idkit.errors.DataError` naming the file, the column and
 the row.  Rows are reported as *data rows*, 1-based, counting the first row
 after the header as data row 1 (file line = data row + 1); the message says so.
@@ -12,6 +14,7 @@ Columns map to model signals by name, or through ``COLUMN=signal`` mappings
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from array import array
@@ -73,12 +76,12 @@ def _where_row(i: int) -> str:
 
 #: A log cell: a plain decimal number (ASCII digits, optional sign, point and exponent; no ``_``).
 _NUMBER = re.compile(r"[ \t]*[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*")
-#: Characters of a block the fast path may parse.
-_CHARS = re.compile(r"[0-9eE.,+\-\r\n]*")
+#: Bytes of a body pandas may parse: digits, exponents, points, signs, commas, blanks and line ends
+#: (no letters, so no ``nan``, ``inf``, ``True``, hexadecimal; no quotes, no ``_``, nothing non-ASCII).
+_SCREEN = b"0123456789eE.,+- \t\r\n"
 #: Largest cell accepted (Python's csv module refuses larger fields).
 MAX_CELL = 128 * 1024
-#: Characters read per block.
-_BLOCK_CHARS = 1 << 20
+_BOM = b"\xef\xbb\xbf"
 
 
 def _bad_cell(p: str, i: int, header: list[str], row: list[str]) -> DataError:
@@ -96,37 +99,139 @@ def _bad_cell(p: str, i: int, header: list[str], row: list[str]) -> DataError:
     return DataError(f"{_where_row(i)}: bad cell", file=p)
 
 
-def _fast_block(lines: list[str], ncol: int) -> np.ndarray | None:
-    """A block of plain-number rows parsed in C, or None when it needs the row-by-row reader.
+def _read_bytes(p: str) -> bytes:
+    """The file's bytes; one-line errors for what cannot be read."""
+    from idkit.textfiles import refuse_special_file
 
-    Only digits, signs, points, exponents, commas and newlines pass the character
-    check (so no ``nan``, ``inf``, ``1_0``, hexadecimal, blanks or quotes); numpy's
-    reader then refuses malformed numbers, empty cells and ragged rows, and blank
-    lines (which it would skip) are looked for explicitly.
-    """
-    text = "".join(lines)
-    ok = bool(_CHARS.fullmatch(text)) and text[0] not in "\r\n" and "\n\n" not in text and "\n\r\n" not in text
-    del text
-    if not ok:
-        return None
+    refuse_special_file(p, DataError, "CSV log")  # a FIFO would block, /dev/zero never end (issue 21)
     try:
-        block = np.loadtxt(lines, delimiter=",", dtype=float, ndmin=2, comments=None)
-    except ValueError:
+        with open(p, "rb") as fh:
+            raw = fh.read()
+    except FileNotFoundError:
+        raise DataError("file not found", file=p) from None
+    except IsADirectoryError:
+        raise DataError("is a directory, not a CSV log", file=p) from None
+    except PermissionError:
+        raise DataError("permission denied (cannot read)", file=p) from None
+    except OSError as exc:
+        raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
+    return raw
+
+
+def _split_header(raw: bytes, p: str) -> tuple[list[str], int]:
+    """The header's column names (a byte-order mark and blank lines before it skipped), where the data start."""
+    pos = len(_BOM) if raw.startswith(_BOM) else 0
+    while True:
+        end = raw.find(b"\n", pos)
+        line = raw[pos:] if end < 0 else raw[pos:end + 1]
+        if not line:
+            raise DataError("empty file (no header row)", file=p)
+        if line.strip():
+            break
+        pos = len(raw) if end < 0 else end + 1
+    try:
+        text = line.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"not UTF-8 text (byte {pos + exc.start} of the header)", file=p) from None
+    try:
+        first = next(csv.reader([text]), [])
+    except csv.Error as exc:
+        raise DataError(f"header: not CSV: {exc} (a cell may hold at most 128 KiB)", file=p) from None
+    return [h.strip() for h in first], pos + len(line)
+
+
+def _check_header(header: list[str], p: str, names: Iterable[str]) -> None:
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})[0]
+        raise DataError("duplicated column name in header", file=p, column=dup)
+    for name in names:
+        if name not in header:
+            raise DataError(f"missing column (header has: {', '.join(header)[:200]})", file=p, column=name)
+
+
+def _parse_fast(raw: bytes, start: int, ncol: int) -> np.ndarray | None:
+    """``(ncol, n)`` values parsed by pandas' C reader, or None when the body needs the row-by-row reader.
+
+    Only plain-number bytes are given to pandas (a C-speed ``bytes.translate`` screen); pandas then
+    refuses malformed numbers, empty cells, blank lines and rows with too many or too few cells, and
+    a non-finite value (``1e999``) or a column count other than the header's sends the file to the
+    row-by-row reader, which names the first bad cell.
+    """
+    end = len(raw)
+    while end > start and raw[end - 1] in b"\r\n":  # blank lines at the end are allowed
+        end -= 1
+    if end == start or len(raw.translate(None, _SCREEN)) != len(raw[:start].translate(None, _SCREEN)):
+        return None  # a byte other than those of plain numbers after the header
+    import pandas as pd
+
+    trailing = raw[end:] not in (b"", b"\n", b"\r\n", b"\r")  # blank lines at the end: give pandas the rows only
+    fh = io.BytesIO(raw[start:end] if trailing else raw)  # bytes are shared, not copied, when not sliced
+    fh.seek(0 if trailing else start)
+    try:
+        df = pd.read_csv(fh, header=None, dtype=float, engine="c", na_filter=False, skip_blank_lines=False)
+    except (ValueError, pd.errors.ParserError):
         return None
-    return block if block.shape[1] == ncol else None
+    if df.shape[1] != ncol:
+        return None
+    arr = np.empty((ncol, len(df)))  # one contiguous row per column
+    for j in range(ncol):
+        arr[j] = df[j].to_numpy()
+    del df
+    return arr if np.isfinite(arr).all() else None
+
+
+def _parse_checked(raw: bytes, start: int, p: str, header: list[str]) -> np.ndarray:
+    """``(ncol, n)`` values read row by row with idkit's rules; the first bad cell raises its DataError."""
+    ncol = len(header)
+    try:
+        text = raw[start:].decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataError(f"not UTF-8 text (byte {exc.start} after the header)", file=p) from None
+    buf = array("d")
+    n = blank_run = 0
+    match = _NUMBER.fullmatch
+    try:
+        for row in csv.reader(io.StringIO(text, newline="")):
+            if not any(c.strip() for c in row):
+                blank_run += 1  # blank lines are allowed only at the end
+                continue
+            if blank_run:
+                raise DataError(f"{_where_row(n + 1)}: blank line inside the data", file=p)
+            n += 1
+            if len(row) != ncol:
+                raise DataError(f"{_where_row(n)}: has {len(row)} cells, header has {ncol}", file=p)
+            if not all(map(match, row)):
+                raise _bad_cell(p, n, header, row)
+            vals = [float(c) for c in row]
+            if not all(map(math.isfinite, vals)):  # a plain number too large for a float (1e999)
+                col = header[[math.isfinite(v) for v in vals].index(False)]
+                raise DataError(f"{_where_row(n)}: not a finite number (overflows a float)", file=p, column=col)
+            buf.extend(vals)
+    except csv.Error as exc:
+        raise DataError(f"{_where_row(n + 1)}: not CSV: {exc} (a cell may hold at most 128 KiB)", file=p) from None
+    return np.ascontiguousarray(np.frombuffer(buf, dtype=float).reshape(-1, ncol).T)
+
+
+def _check_time(t: np.ndarray, p: str, time_column: str) -> None:
+    dt = np.diff(t)
+    bad = np.nonzero(dt <= 0)[0]
+    if bad.size:
+        i = int(bad[0]) + 2  # data row of the offending (second) sample
+        what = "duplicated time" if dt[bad[0]] == 0 else "time decreases"
+        raise DataError(f"{_where_row(i)}: {what} ({t[i - 2]:g} then {t[i - 1]:g}); time must increase strictly",
+                        file=p, column=time_column)
 
 
 def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str] = (),
              min_samples: int = MIN_SAMPLES) -> Log:
-    """Read and validate a CSV log, streaming.
+    """Read and validate a CSV log.
 
-    The file is read in blocks of about 1 MB: a block of plain numbers is
-    parsed by numpy's C reader, and a block that is not (or that the reader
-    refuses) is parsed row by row to name its first bad cell; the values are
-    kept as floats (8 bytes a cell), so memory stays within a few times the
-    file size.  A UTF-8 byte-order mark is accepted.  A
-    cell is a plain decimal number: ``1_0``, ``nan``, ``inf``, hexadecimal and
-    non-ASCII digits are refused.
+    The numbers are parsed by pandas' C reader when a byte screen passes the data as plain
+    numbers (digits, signs, points, exponents, commas, blanks); otherwise, or when pandas refuses
+    a cell, the file is read row by row with idkit's rules to name its first bad cell.  A UTF-8
+    byte-order mark is accepted.  A cell is a plain decimal number: ``1_0``, ``nan``, ``inf``,
+    ``True``, hexadecimal and non-ASCII digits are refused.  Memory: the file's bytes plus 8 bytes
+    a cell (measured by ``benchmarks/bench_logs.py``).
 
     Parameters
     ----------
@@ -154,95 +259,18 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
     p = str(path)
     if not p:
         raise DataError("empty file name (expected a CSV log)")
-    from idkit.textfiles import refuse_special_file
-
-    refuse_special_file(p, DataError, "CSV log")  # a FIFO would block, /dev/zero never end (issue 21)
-    try:
-        fh = open(p, newline="", encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise DataError("file not found", file=p) from None
-    except IsADirectoryError:
-        raise DataError("is a directory, not a CSV log", file=p) from None
-    except PermissionError:
-        raise DataError("permission denied (cannot read)", file=p) from None
-    except OSError as exc:
-        raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
-    blocks: list[np.ndarray] = []
-    n = 0
-    blank_run = 0
-    with fh:
-        try:
-            line = fh.readline()
-            while line and not line.strip():
-                line = fh.readline()
-            if not line:
-                raise DataError("empty file (no header row)", file=p)
-            first = next(csv.reader([line]), [])
-            header = [h.strip() for h in first]
-            if len(set(header)) != len(header):
-                dup = sorted({h for h in header if header.count(h) > 1})[0]
-                raise DataError("duplicated column name in header", file=p, column=dup)
-            for name in [time_column, *required]:
-                if name not in header:
-                    raise DataError(f"missing column (header has: {', '.join(header)[:200]})", file=p,
-                                    column=name)
-            ncol = len(header)
-            match = _NUMBER.fullmatch
-            while True:
-                lines = fh.readlines(_BLOCK_CHARS)
-                if not lines:
-                    break
-                if not lines[-1].endswith("\n"):
-                    lines[-1] += "\n"
-                block = _fast_block(lines, ncol) if not blank_run else None
-                if block is not None:  # the common case: the block parsed by numpy's C reader
-                    n += block.shape[0]
-                    blocks.append(block)
-                    continue
-                buf = array("d")
-                for row in csv.reader(lines):  # row by row, to name the first bad cell
-                    if not any(c.strip() for c in row):
-                        blank_run += 1  # blank lines are allowed only at the end
-                        continue
-                    if blank_run:
-                        raise DataError(f"{_where_row(n + 1)}: blank line inside the data", file=p)
-                    n += 1
-                    if len(row) != ncol:
-                        raise DataError(f"{_where_row(n)}: has {len(row)} cells, header has {ncol}", file=p)
-                    if not all(map(match, row)):
-                        raise _bad_cell(p, n, header, row)
-                    buf.extend(map(float, row))
-                if len(buf):
-                    blocks.append(np.frombuffer(buf, dtype=float).reshape(-1, ncol))
-        except csv.Error as exc:
-            raise DataError(f"{_where_row(n + 1)}: not CSV: {exc} (a cell may hold at most 128 KiB)", file=p) \
-                from None
-        except UnicodeDecodeError as exc:
-            raise DataError(f"not UTF-8 text (byte {exc.start} of a block after data row {n})", file=p) from None
-        except OSError as exc:
-            raise DataError(f"cannot read: {exc.strerror or exc}", file=p) from None
-    if n < min_samples:
-        raise DataError(f"too few samples: {n} data rows, need at least {min_samples}", file=p)
-    arr = np.empty((ncol, n))  # one contiguous row per column, filled block by block
-    k = 0
-    for block in blocks:
-        bad = ~np.isfinite(block)
-        if bad.any():  # a plain number too large for a float (1e999)
-            i, j = (int(v) for v in np.argwhere(bad)[0])
-            raise DataError(f"{_where_row(k + i + 1)}: not a finite number (overflows a float)", file=p,
-                            column=header[j])
-        arr[:, k:k + block.shape[0]] = block.T
-        k += block.shape[0]
-    del blocks
+    raw = _read_bytes(p)
+    header, start = _split_header(raw, p)
+    _check_header(header, p, [time_column, *required])
+    arr = _parse_fast(raw, start, len(header))
+    if arr is None:
+        arr = _parse_checked(raw, start, p, header)
+    del raw
+    if arr.shape[1] < min_samples:
+        raise DataError(f"too few samples: {arr.shape[1]} data rows, need at least {min_samples}", file=p)
     it = header.index(time_column)
     t = arr[it]
-    dt = np.diff(t)
-    bad = np.nonzero(dt <= 0)[0]
-    if bad.size:
-        i = int(bad[0]) + 2  # data row of the offending (second) sample
-        what = "duplicated time" if dt[bad[0]] == 0 else "time decreases"
-        raise DataError(f"{_where_row(i)}: {what} ({t[i - 2]:g} then {t[i - 1]:g}); time must increase strictly",
-                        file=p, column=time_column)
+    _check_time(t, p, time_column)
     cols = {h: arr[j] for j, h in enumerate(header) if j != it}
     return Log(path=p, time=t, columns=cols, time_column=time_column)
 
