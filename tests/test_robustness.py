@@ -297,6 +297,8 @@ def test_log_reading_memory_is_bounded_and_a_bom_is_accepted(tmp_path):
         for a, b, c in zip(t, u, x):
             fh.write(f"{a:.3f},{b:.4f},{c:.4f}\n")
     size = p.stat().st_size
+    import pandas  # noqa: F401  (the reader parses with pandas: its one-time import is not the log's memory)
+
     tracemalloc.start()
     log = read_log(p)
     peak = tracemalloc.get_traced_memory()[1]
