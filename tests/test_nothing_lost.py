@@ -425,3 +425,64 @@ def test_monte_carlo_budget_counts_every_worker_process(tmp_path, capsys):
         lines = _err_lines(capsys)
         assert rc == 4 and "2 processes" in lines[-1] and "over the memory budget" in lines[-1], lines
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------------------ (g) compile cache
+_SIM = r"""
+import json, sys
+from idkit.simulation.montecarlo import RunSpec
+from idkit.simulation.runner import simulate_run
+out = {}
+for path in sys.argv[1:]:
+    res = simulate_run(RunSpec.from_file(path, t_final=0.2).build())
+    out[path] = {k: v for k, v in res.metrics["tracking_rmse"].items()}
+print(json.dumps(out))
+"""
+
+
+def _sim(cache: Path, *designs: Path) -> subprocess.CompletedProcess:
+    pytest.importorskip("casadi")
+    from idkit.simulation.compile import compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    return subprocess.run([PY, "-c", _SIM, *map(str, designs)], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "IDKIT_CACHE": str(cache)})
+
+
+def test_swapped_cached_libraries_prove_their_key_at_load(tmp_path):
+    """Two cached driver libraries swapped, their checksums recomputed: each must prove it is its own function."""
+    import hashlib
+
+    cache = tmp_path / "cache"
+    first = _sim(cache, SUN, LI_SF)
+    assert first.returncode == 0 and "warning" not in first.stderr, first.stderr
+    libs = sorted(cache.glob("idk_driver_*.so"))
+    assert len(libs) == 2
+    a, b = (x.read_bytes() for x in libs)
+    for lib, data in zip(libs, (b, a)):  # swap the bytes, recompute the checksums beside them
+        lib.write_bytes(data)
+        lib.with_name(lib.name + ".sha256").write_text(f"{hashlib.sha256(data).hexdigest()}  {lib.name}\n")
+    second = _sim(cache, SUN, LI_SF)
+    assert second.returncode == 0, second.stderr
+    assert second.stderr.count("is not the function it is cached for") == 2, second.stderr
+    assert json.loads(second.stdout) == json.loads(first.stdout)  # rebuilt, the same numbers
+    third = _sim(cache, SUN, LI_SF)
+    assert "warning" not in third.stderr and json.loads(third.stdout) == json.loads(first.stdout)
+
+
+def test_concurrent_fills_of_a_fresh_cache_do_not_warn(tmp_path):
+    """8 processes filling one fresh cache printed "cannot load cached library" (an entry removed while loaded)."""
+    pytest.importorskip("casadi")
+    from idkit.simulation.compile import compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    cache = tmp_path / "cache"
+    env = {**os.environ, "IDKIT_CACHE": str(cache)}
+    procs = [subprocess.Popen([PY, "-c", _SIM, str(SUN)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=env) for _ in range(6)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [e for _, e in outs]
+    assert not [e for _, e in outs if "warning" in e], [e for _, e in outs]
+    assert len({o for o, _ in outs}) == 1  # the same numbers in every process

@@ -589,10 +589,11 @@ def test_cache_entries_that_are_folders_or_garbage_with_a_matching_checksum(cach
     again, err = _probe(cache)
     np.testing.assert_allclose(again["value"], ref, rtol=1e-14)
     assert "Traceback" not in err and "warning" in err and len(err.strip().splitlines()) == 1, err
-    if damage == "garbage-with-its-checksum":  # removed: the next run compiles it again and loads it
-        assert not again["info"]["compiled"]
+    if damage == "garbage-with-its-checksum":  # it cannot prove its compiled-in key (issue 21): rebuilt at once
+        assert "is not the function it is cached for" in err
+        assert again["info"]["compiled"] and not again["info"]["cache_hit"]
         third, err = _probe(cache)
-        assert third["info"]["compiled"] and not third["info"]["cache_hit"], err
+        assert third["info"]["compiled"] and third["info"]["cache_hit"] and "warning" not in err, err
         np.testing.assert_allclose(third["value"], ref, rtol=1e-14)
 
 

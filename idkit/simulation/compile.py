@@ -12,10 +12,16 @@ group- or world-writable, for the library, its checksum and the cache folder;
 no symbolic links) are checked.  A library that fails any check (truncated,
 overwritten, planted) is removed and compiled again, with a one-line warning
 on stderr; a cache folder that is not safe is not used at all (the functions
-then run in CasADi's virtual machine, also with a warning).
+then run in CasADi's virtual machine, also with a warning).  The checksum only proves that the
+bytes match the file beside them; each library also carries its full cache key compiled into it
+(``idkit_cache_key()``), read back by loading a private copy before the library is used, so a
+library swapped with another one (checksums recomputed) is caught and rebuilt.  Processes that
+fill the same entry at once take an ``flock`` on ``<lib>.so.lock`` around the check, the compile
+and the store, so none removes or replaces an entry another is loading (no warning, one compile).
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import os
@@ -25,7 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import casadi as ca
 import numpy as np
@@ -116,11 +122,66 @@ def _sidecar(lib: Path) -> Path:
     return lib.with_name(lib.name + ".sha256")
 
 
-def _load_cached(lib: Path) -> bool:
-    """Whether the cached ``lib`` may be loaded: present, safe and matching its checksum.
+#: Name of the function every cached library exports: it returns the full key the library was built for.
+_KEY_SYMBOL = "idkit_cache_key"
 
-    A library that exists but fails a check is removed (with its checksum) so that it is
-    compiled again, and a one-line warning says why.
+
+def _key_source(key: str) -> str:
+    """C source of :data:`_KEY_SYMBOL`, compiled into each library so that it proves what it is at load."""
+    return f'const char* {_KEY_SYMBOL}(void) {{ return "{key}"; }}\n'
+
+
+def _compiled_key(lib: Path) -> str | None:
+    """The key compiled into ``lib``, read by loading a private copy of it (None: no key, or it does not load).
+
+    A copy under a fresh name is loaded, so that this process never holds a handle on the cache
+    path itself (the dynamic loader would hand it out again after the entry is rebuilt).
+    """
+    import ctypes
+
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp, "check.so")
+        try:
+            shutil.copyfile(lib, copy)
+            fn = getattr(ctypes.CDLL(str(copy)), _KEY_SYMBOL)
+        except (OSError, AttributeError):
+            return None
+        fn.restype = ctypes.c_char_p
+        try:
+            return (fn() or b"").decode("ascii", "replace")
+        except (OSError, ValueError):  # pragma: no cover - a symbol of that name that is not the function
+            return None
+
+
+@contextlib.contextmanager
+def _entry_lock(lib: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``<lib>.lock`` while an entry is checked, compiled and stored.
+
+    Processes filling the same entry wait for each other instead of removing, replacing or
+    loading an entry another is writing (the warnings of issue 21); the kernel drops the lock of
+    a process that ends however it ends.
+    """
+    import fcntl
+
+    try:
+        fd = os.open(lib.with_name(lib.name + ".lock"), os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+    except OSError:
+        yield  # a cache that refuses lock files: no serialisation, the checks still hold
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _load_cached(lib: Path, key: str) -> bool:
+    """Whether the cached ``lib`` may be loaded: present, safe, matching its checksum and proving its key.
+
+    The key is compiled into the library (:data:`_KEY_SYMBOL`) and read back by loading it, so
+    a library swapped with another one (checksums recomputed) is caught.  A library that exists
+    but fails a check is removed (with its checksum) so that it is compiled again, and a one-line
+    warning says why.
     """
     if not os.path.lexists(lib):
         return False
@@ -136,6 +197,11 @@ def _load_cached(lib: Path) -> bool:
             recorded = ""
         if recorded != _digest(lib):
             problem = "does not match its recorded checksum (truncated or overwritten)"
+    if problem is None:
+        found = _compiled_key(lib)
+        if found != key:
+            problem = ("is not the function it is cached for (its compiled-in key is "
+                       f"{(found or 'missing')[:12]}..., expected {key[:12]}...)")
     if problem is None:
         return True
     if not _remove_entries(lib, side):  # e.g. a non-empty folder planted in its place: the callers see it is
@@ -183,7 +249,7 @@ def discard_cached(lib: str | Path, why: str) -> None:
 
 
 def _store_or_none(built: Path, lib: Path) -> bool:
-    """Store a built library in the cache; False (with a warning) when the cache refuses it."""
+    """Store a built library in the cache (under :func:`_entry_lock`); False (with a warning) when refused."""
     if not _remove_entries(lib, _sidecar(lib)):
         _warn(f"cached library {lib.name}: an entry that is not a file is in its place; "
               "running in CasADi's virtual machine")
@@ -238,22 +304,22 @@ def _cached_library(fn: ca.Function, tag: str, flags: tuple[str, ...], *, header
             sources.append(fname)
         code = b"".join(Path(tmp, f).read_bytes() for f in sources)
         all_flags = (*flags, *extra_flags)
-        key = hashlib.sha256(code + " ".join(all_flags).encode() + ca.__version__.encode()).hexdigest()[:24]
+        key = hashlib.sha256(code + " ".join(all_flags).encode() + ca.__version__.encode()).hexdigest()
         folder = _usable_cache()
         if folder is None:
             return None, False
-        lib = folder / f"{name}{tag}_{key}.so"
-        if _load_cached(lib):
-            return lib, True
-        if _blocked(lib):
-            return None, False
-        out = Path(tmp, "lib.so")
-        proc = run_child_group([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"], cwd=tmp,
-                               env=_compiler_env(tmp))
-        if proc.returncode != 0:
-            return None, False
-        if not _store_or_none(out, lib):
-            return None, False
+        lib = folder / f"{name}{tag}_{key[:24]}.so"
+        Path(tmp, "idkit_key.c").write_text(_key_source(key))
+        with _entry_lock(lib):
+            if _load_cached(lib, key):
+                return lib, True
+            if _blocked(lib):
+                return None, False
+            out = Path(tmp, "lib.so")
+            proc = run_child_group([cc, *all_flags, "-shared", "-fPIC", "-o", str(out), *sources, "idkit_key.c",
+                                    "-lm"], cwd=tmp, env=_compiler_env(tmp))
+            if proc.returncode != 0 or not _store_or_none(out, lib):
+                return None, False
     return lib, False
 
 
@@ -421,17 +487,25 @@ def cached_library_from_sources(stem: str, key_material: bytes, write_sources: "
     cc = compiler_available()
     if cc is None:
         return None, False
-    key = hashlib.sha256(key_material + repr((flags, optional_flags, cc, ca.__version__)).encode()).hexdigest()[:24]
+    key = hashlib.sha256(key_material + repr((flags, optional_flags, cc, ca.__version__)).encode()).hexdigest()
     folder = _usable_cache()
     if folder is None:
         return None, False
-    lib = folder / f"{stem}_{key}.so"
-    if _load_cached(lib):
+    lib = folder / f"{stem}_{key[:24]}.so"
+    with _entry_lock(lib):
+        return _fill_from_sources(lib, key, cc, write_sources, flags, optional_flags)
+
+
+def _fill_from_sources(lib: Path, key: str, cc: str, write_sources: "Callable[[Path], list[str]]",
+                       flags: tuple[str, ...], optional_flags: tuple[str, ...]) -> tuple[Path | None, bool]:
+    """The checked cached ``lib``, or the sources compiled and stored there (called under :func:`_entry_lock`)."""
+    if _load_cached(lib, key):
         return lib, True
     if _blocked(lib):
         return None, False
     with tempfile.TemporaryDirectory() as tmp:
-        sources = write_sources(Path(tmp))
+        sources = [*write_sources(Path(tmp)), "idkit_key.c"]
+        Path(tmp, "idkit_key.c").write_text(_key_source(key))
         out = Path(tmp, "lib.so")
         for extra in ((optional_flags, ()) if optional_flags else ((),)):
             proc = run_child_group([cc, *flags, *extra, "-shared", "-fPIC", "-o", str(out), *sources, "-lm"],
