@@ -313,37 +313,48 @@ def find_box(conds: Sequence[Condition], point: Mapping[str, Any], gains: Sequen
                 else:
                     hi[g] = good
     if faces is not None:
-        faces.clear()
-        for g in gains:
-            for side in ("lo", "hi"):
-                cur = lo[g] if side == "lo" else hi[g]
-                cap = cap_lo[g] if side == "lo" else cap_hi[g]
-                lim = lim_lo[g] if side == "lo" else lim_hi[g]
-                rec: dict[str, Any] = {"gain": g, "side": "lower" if side == "lo" else "upper"}
-                if cur == cap:
-                    if cap == lim:
-                        rec.update(bound_by="box limit", limit=cap, condition=None,
-                                   note=f"the scenario's box limit {cap:g} for {g}; no condition binds before it")
-                    else:
-                        rec.update(bound_by="search limit", limit=cap, condition=None,
-                                   note=f"the search stops at {span:g} x |{g}| = {span * r[g]:g} from the design "
-                                        f"point; no condition binds up to {cap:g} (the set may extend further)")
-                else:
-                    w = why.get((g, side), {})
-                    if w.get("condition"):
-                        rec.update(bound_by="condition", condition=w["condition"], beyond=w["beyond"],
-                                   refuted=w["refuted"], witness=w["witness"] if w["refuted"] else None,
-                                   note=(f"{w['condition']} is violated at a point of the box with this face at "
-                                         f"{w['beyond']:.8g}" if w["refuted"] else
-                                         f"{w['condition']} is not provable on the box with this face at "
-                                         f"{w['beyond']:.8g} (search depth limit)"))
-                    else:
-                        rec.update(bound_by="search budget", condition=None, beyond=w.get("beyond"),
-                                   note="the search oracle ran out of pieces beyond this face")
-                faces.append(rec)
+        faces[:] = _search_records(gains, lo, hi, (cap_lo, cap_hi), (lim_lo, lim_hi), why, span, r)
     lo = {g: lo[g] + shrink * (x[g] - lo[g]) for g in gains}
     hi = {g: hi[g] - shrink * (hi[g] - x[g]) for g in gains}
     return make(lo, hi)
+
+
+def _search_records(gains: Sequence[str], lo: Mapping[str, float], hi: Mapping[str, float],
+                    caps: tuple[Mapping[str, float], Mapping[str, float]],
+                    lims: tuple[Mapping[str, float], Mapping[str, float]], why: Mapping[tuple[str, str], Any],
+                    span: float, r: Mapping[str, float]) -> list[dict[str, Any]]:
+    """:func:`find_box`'s record of where each face's search stopped, and why (before the pull-back)."""
+    cap_lo, cap_hi = caps
+    lim_lo, lim_hi = lims
+    out: list[dict[str, Any]] = []
+    for g in gains:
+        for side in ("lo", "hi"):
+            cur = lo[g] if side == "lo" else hi[g]
+            cap = cap_lo[g] if side == "lo" else cap_hi[g]
+            lim = lim_lo[g] if side == "lo" else lim_hi[g]
+            rec: dict[str, Any] = {"gain": g, "side": "lower" if side == "lo" else "upper"}
+            if cur == cap:
+                if cap == lim:
+                    rec.update(bound_by="box limit", limit=cap, condition=None,
+                               note=f"the scenario's box limit {cap:g} for {g}; no condition binds before it")
+                else:
+                    rec.update(bound_by="search limit", limit=cap, condition=None,
+                               note=f"the search stops at {span:g} x |{g}| = {span * r[g]:g} from the design "
+                                    f"point; no condition binds up to {cap:g} (the set may extend further)")
+            else:
+                w = why.get((g, side), {})
+                if w.get("condition"):
+                    rec.update(bound_by="condition", condition=w["condition"], beyond=w["beyond"],
+                               refuted=w["refuted"], witness=w["witness"] if w["refuted"] else None,
+                               note=(f"{w['condition']} is violated at a point of the box with this face at "
+                                     f"{w['beyond']:.8g}" if w["refuted"] else
+                                     f"{w['condition']} is not provable on the box with this face at "
+                                     f"{w['beyond']:.8g} (search depth limit)"))
+                else:
+                    rec.update(bound_by="search budget", condition=None, beyond=w.get("beyond"),
+                               note="the search oracle ran out of pieces beyond this face")
+            out.append(rec)
+    return out
 
 
 def face_box(box: Mapping[str, Sequence[Any]], gain: str, side: str, beyond: Any) -> Box:
