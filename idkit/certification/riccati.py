@@ -89,7 +89,8 @@ class RiccatiSolution:
     min_eigenvalue : float
         Smallest eigenvalue of ``P`` (nan without ``P``).
     x1_condition : float
-        Condition number of ``X1`` in the scaled, balanced coordinates (inf when singular).
+        1-norm condition number of ``X1`` in the scaled, balanced coordinates, as
+        estimated by LAPACK's dgecon from the LU factors (inf when singular).
     status : str
         ``"solved"`` (``exists`` True), ``"no_solution"`` (proved exactly: the
         Hamiltonian has an eigenvalue on the imaginary axis) or
@@ -254,122 +255,200 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     """
     A, M, Q = _as_problem_arrays(problem)
     n = A.shape[0]
-    H = np.block([[A, M], [-Q, -A.T]])
-    nan = float("nan")
     s, d = _scaling(A, M, Q)
     At = (A * d[None, :]) / d[:, None]
     Mt = s * M / np.outer(d, d)
     Qt = Q * np.outer(d, d) / s
-    Ht = np.block([[At, Mt], [-Qt, -At.T]])
-    heig = np.linalg.eigvals(Ht)  # similar to H: same spectrum, computed more accurately
-    scaling = {"s": s, "D_min": float(d.min()), "D_max": float(d.max())}
-    axis: dict[str, Any] | None = None
+    Ht = np.block([[At, Mt], [-Qt, -At.T]])  # similar to H: same spectrum, computed more accurately
+    v = _Verdict(A, M, Q, imag_tol, exact_max_n, {"s": s, "D_min": float(d.min()), "D_max": float(d.max())})
+    if n <= min(_EXACT_ALWAYS_N, exact_max_n):
+        v.axis_proof()
+    try:
+        _, Z, v.heig, sdim = _ordered_schur(Ht, n)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        v.heig = _eigvals_or_nan(Ht)
+        return v.refused(f"the ordered Schur form failed ({exc})")
+    if sdim != n:
+        rel = float(np.min(np.abs(v.heig.real) / np.maximum(np.abs(v.heig), 1e-300)))
+        return v.refused(f"the computed stable subspace of the Hamiltonian has dimension {sdim}, not {n} "
+                         f"(smallest |Re lam| / |lam| over its eigenvalues: {rel:.2g}; eigenvalues on or within "
+                         f"rounding error of the imaginary axis)")
+    Pt, cond = _graph(Z, n)
+    if Pt is None or not cond <= cond_max:
+        return v.refused(f"the stable subspace is numerically not a graph: X1 is singular or ill-conditioned "
+                         f"(condition number {cond:.3g} > {cond_max:.0g})", cond=cond)
+    asym = float(np.linalg.norm(Pt - Pt.T)) / max(float(np.linalg.norm(Pt)), 1e-300)
+    Pt = (Pt + Pt.T) / 2
+    if not np.all(np.isfinite(Pt)):
+        return v.refused("the computed P has non-finite entries", cond=cond, asym=asym)
+    Pt, steps, cl, fwd = _newton(At, Mt, Qt, Pt, refine)
+    return _checked(v, A, M, Q, Pt, s, d, cl, rtol=rtol, cond=cond, asym=asym, steps=steps, fwd=fwd,
+                    Acl_t=At + Mt @ Pt)
 
-    def axis_proof() -> dict[str, Any] | None:
-        nonlocal axis
-        if axis is None and n <= exact_max_n:
+
+def _checked(v: "_Verdict", A: np.ndarray, M: np.ndarray, Q: np.ndarray, Pt: np.ndarray, s: float, d: np.ndarray,
+             cl: np.ndarray | None, *, rtol: float, Acl_t: np.ndarray, **kw: Any) -> RiccatiSolution:
+    """The independent checks of a candidate ``Pt`` (scaled coordinates): residual, closed loop, near-axis test."""
+    P = s * Pt / np.outer(d, d)
+    P = (P + P.T) / 2
+    if not np.all(np.isfinite(P)):
+        return v.refused("the computed P has non-finite entries", **kw)
+    res, rres = _residuals(A, M, Q, P)[1:]
+    if cl is None:  # the Schur form of the closed loop failed inside Newton: eigenvalues on their own
+        cl = _eigvals_or_nan(Acl_t)
+    floor = 10 * _EPS * float(np.linalg.norm(Acl_t))  # Frobenius >= 2-norm: the stricter floor
+    stab = bool(np.all(cl.real < -floor))
+    margin = float(np.min(-cl.real / np.maximum(np.abs(cl), 1e-300)))
+    mineig = float(np.linalg.eigvalsh(P)[0])
+    pd = bool(mineig > 0)
+    kw = dict(kw, P=P, pd=pd, stab=stab, res=res, rres=rres, cl=cl, mineig=mineig, margin=margin)
+    if not rres <= rtol:
+        return v.refused(f"the residual is too large (relative {rres:.2g} > {rtol:.0g}, absolute {res:.3g}) "
+                         f"after {kw.get('steps', 0)} Newton step(s)", **kw)
+    if not stab:
+        return v.refused(f"A + M P is not Hurwitz (largest real part {cl.real.max():.3g}, floor {floor:.2g})", **kw)
+    note = ""
+    if margin <= v.imag_tol:
+        ax = v.axis_proof()
+        if ax is None and (why_not := _sign_axis_exclusion(A, M, Q)) is not None:
+            note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis; "
+                    f"{v.skipped()}, but {why_not}")
+        elif ax is None:
+            note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis and "
+                    f"{v.skipped()}, so an imaginary-axis eigenvalue of H (and then no stabilising solution) is not "
+                    f"excluded")
+        elif ax["on_axis"]:
+            return v.refused("A + M P is Hurwitz only to working precision", **kw)
+        else:
+            note = (f"; closed loop within {margin:.2g} (relative) of the imaginary axis, but the Hamiltonian has "
+                    f"no eigenvalue on it (proved exactly)")
+    kw.pop("P")
+    return v.solution(P, exists=True, status="solved", reason="stabilising solution found" +
+                      ("" if pd else " (not positive definite)") + note, **kw)
+
+
+class _Verdict:
+    """What :func:`solve_riccati` knows about one problem, and the two ways of reporting it."""
+
+    def __init__(self, A: np.ndarray, M: np.ndarray, Q: np.ndarray, imag_tol: float, exact_max_n: int,
+                 scaling: dict[str, float]) -> None:
+        self.A, self.M, self.Q, self.n = A, M, Q, A.shape[0]
+        self.imag_tol, self.exact_max_n, self.scaling = imag_tol, exact_max_n, scaling
+        self.heig: np.ndarray = np.full(2 * self.n, np.nan + 0j)
+        self.axis: dict[str, Any] | None = None
+
+    def skipped(self) -> str:
+        """The sentence saying that the exact test was not run and why."""
+        return (f"exact imaginary-axis test skipped: n = {self.n} above the exact limit exact_max_n = "
+                f"{self.exact_max_n}")
+
+    def axis_proof(self) -> dict[str, Any] | None:
+        """Summary of the exact imaginary-axis test (run once, for ``n <= exact_max_n`` only; else None)."""
+        if self.axis is None and self.n <= self.exact_max_n:
             from idkit.certification.exact import hamiltonian_axis_proof
 
-            full = hamiltonian_axis_proof(A, M, Q)
-            axis = {"on_axis": bool(full["on_axis"]), "roots_nonpositive": int(full["roots_nonpositive"]),
-                    "method": full["method"]}
-        return axis
+            full = hamiltonian_axis_proof(self.A, self.M, self.Q)
+            self.axis = {"on_axis": bool(full["on_axis"]), "roots_nonpositive": int(full["roots_nonpositive"]),
+                         "method": full["method"]}
+        return self.axis
 
-    def refused(why: str, **kw: Any) -> RiccatiSolution:
-        ax = axis_proof()
+    def refused(self, why: str, **kw: Any) -> RiccatiSolution:
+        """No solution: ``"no_solution"`` with the exact proof of an axis eigenvalue, else ``"inconclusive"``."""
+        ax = self.axis_proof()
         if ax is not None and ax["on_axis"]:
-            z = heig[np.argsort(np.abs(heig.real) / np.maximum(np.abs(heig), 1e-300))][:4]
+            h = self.heig
+            z = h[np.argsort(np.abs(h.real) / np.maximum(np.abs(h), 1e-300))][:4]
             shown = ", ".join(f"{w.real:+.3g}{w.imag:+.3g}j" for w in z)
             reason = (f"the Hamiltonian has eigenvalues on the imaginary axis (proved exactly: {ax['roots_nonpositive']} "
                       f"distinct root(s) of q(s^2) = det(sI - H) on s^2 <= 0; nearest computed: {shown}), so no "
                       f"stabilising solution exists")
             if kw.get("P") is not None:
                 reason += f" (the float candidate, {why}, solves a nearby problem only)"
-            status, kw = "no_solution", {k: v for k, v in kw.items() if k not in ("P", "cl")}
-        else:
-            tail = ("the Hamiltonian has no eigenvalue on the imaginary axis (proved exactly), so the failure is "
-                    "numerical or the stable subspace is not a graph" if ax is not None else
-                    f"no exact imaginary-axis test run (n = {n} > {exact_max_n})")
-            reason = f"inconclusive: {why}; {tail}"
-            status = "inconclusive"
-        return RiccatiSolution(P=kw.get("P"), exists=False, symmetric=kw.get("P") is not None,
-                               positive_definite=kw.get("pd", False), stabilizing=kw.get("stab", False),
-                               residual=kw.get("res", nan), relative_residual=kw.get("rres", nan),
-                               hamiltonian_eigenvalues=heig, closed_loop_eigenvalues=kw.get("cl"), reason=reason,
-                               min_eigenvalue=kw.get("mineig", nan), x1_condition=kw.get("cond", float("inf")),
-                               status=status, axis_proof=axis, closed_loop_margin=kw.get("margin", nan),
-                               newton_steps=kw.get("steps", 0), schur_asymmetry=kw.get("asym", nan),
-                               scaling=scaling, forward_error_estimate=kw.get("fwd", nan),
-                               near_axis=bool(kw.get("margin", 1.0) <= imag_tol))
+            kw = {k: val for k, val in kw.items() if k not in ("P", "cl")}
+            return self.solution(None, exists=False, status="no_solution", reason=reason, **kw)
+        tail = ("the Hamiltonian has no eigenvalue on the imaginary axis (proved exactly), so the failure is "
+                "numerical or the stable subspace is not a graph" if ax is not None else
+                f"{self.skipped()}, so the verdict stays inconclusive")
+        return self.solution(kw.pop("P", None), exists=False, status="inconclusive",
+                             reason=f"inconclusive: {why}; {tail}", **kw)
 
-    if n <= min(_EXACT_ALWAYS_N, exact_max_n):
-        axis_proof()
-    # ordered Schur form: the n eigenvalues with the smallest real parts first
-    re = np.sort(heig.real)
-    thr = 0.5 * (re[n - 1] + re[n]) if re[n - 1] < re[n] else 0.0
+    def solution(self, P: np.ndarray | None, *, exists: bool, status: str, reason: str, **kw: Any) -> RiccatiSolution:
+        """The :class:`RiccatiSolution` from the collected checks."""
+        nan = float("nan")
+        return RiccatiSolution(P=P, exists=exists, symmetric=P is not None, positive_definite=kw.get("pd", False),
+                               stabilizing=kw.get("stab", False), residual=kw.get("res", nan),
+                               relative_residual=kw.get("rres", nan), hamiltonian_eigenvalues=self.heig,
+                               closed_loop_eigenvalues=kw.get("cl"), reason=reason,
+                               min_eigenvalue=kw.get("mineig", nan), x1_condition=kw.get("cond", float("inf")),
+                               status=status, axis_proof=self.axis, closed_loop_margin=kw.get("margin", nan),
+                               newton_steps=kw.get("steps", 0), schur_asymmetry=kw.get("asym", nan),
+                               scaling=self.scaling, forward_error_estimate=kw.get("fwd", nan),
+                               near_axis=bool(kw.get("margin", 1.0) <= self.imag_tol))
+
+
+def _eigvals_or_nan(X: np.ndarray) -> np.ndarray:
     try:
-        T, Z, sdim = sla.schur(Ht, output="real", sort=lambda x, y: x < thr)
-        if sdim != n and thr != 0.0:
-            T, Z, sdim = sla.schur(Ht, output="real", sort="lhp")
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        return refused(f"the ordered Schur form failed ({exc})")
-    if sdim != n:
-        rel = float(np.min(np.abs(heig.real) / np.maximum(np.abs(heig), 1e-300)))
-        return refused(f"the computed stable subspace of the Hamiltonian has dimension {sdim}, not {n} "
-                       f"(smallest |Re lam| / |lam| over its eigenvalues: {rel:.2g}; eigenvalues on or within "
-                       f"rounding error of the imaginary axis)")
+        return np.linalg.eigvals(X)
+    except (np.linalg.LinAlgError, ValueError):
+        return np.full(X.shape[0], np.nan + 0j)
+
+
+def _no_select(re: float, im: float) -> int:
+    return 0
+
+
+def _real_schur(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(T, U, eigenvalues)`` with ``X = U T U^T`` (LAPACK dgees, no ordering); eigenvalues read off ``T``."""
+    work = sla.lapack.dgees(_no_select, X, lwork=-1)[-2]  # workspace query: the default minimum is unblocked
+    T, _, wr, wi, U, _, info = sla.lapack.dgees(_no_select, X, lwork=max(int(work[0]), 3 * X.shape[0], 1))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"LAPACK dgees did not converge (info {info})")
+    return T, U, wr + 1j * wi
+
+
+def _graph(Z: np.ndarray, n: int) -> tuple[np.ndarray | None, float]:
+    """``(X2 X1^-1, condition number of X1)`` for the stable basis ``Z[:, :n] = [X1; X2]`` (None, inf if singular).
+
+    One LU factorisation of ``X1`` serves both: LAPACK's dgecon estimates the
+    1-norm condition number from it, dgetrs solves ``X1^T Pt^T = X2^T``.
+    """
     X1, X2 = Z[:n, :n], Z[n:, :n]
-    sv = np.linalg.svd(X1, compute_uv=False)
-    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-    if not np.isfinite(cond) or cond > cond_max:
-        return refused(f"the stable subspace is numerically not a graph: X1 is singular or ill-conditioned "
-                       f"(condition number {cond:.3g} > {cond_max:.0g})", cond=cond)
-    Pt = np.linalg.solve(X1.T, X2.T).T
-    asym = float(np.linalg.norm(Pt - Pt.T)) / max(float(np.linalg.norm(Pt)), 1e-300)
-    Pt = (Pt + Pt.T) / 2
-    Pt, steps = _newton(At, Mt, Qt, Pt, refine)
-    fwd = _newton_correction(At, Mt, Qt, Pt)
-    P = s * Pt / np.outer(d, d)
-    P = (P + P.T) / 2
-    res, rres = _residuals(A, M, Q, P)
-    Acl_t = At + Mt @ Pt
-    cl = np.linalg.eigvals(Acl_t)  # eigenvalues of A + M P (similar matrix, balanced)
-    floor = 10 * _EPS * float(np.linalg.norm(Acl_t, 2))
-    stab = bool(np.all(cl.real < -floor))
-    margin = float(np.min(-cl.real / np.maximum(np.abs(cl), 1e-300)))
-    w = np.linalg.eigvalsh(P)
-    mineig = float(w[0])
-    pd = bool(mineig > 0)
-    kw = dict(P=P, pd=pd, stab=stab, res=res, rres=rres, cl=cl, mineig=mineig, cond=cond, margin=margin,
-              steps=steps, asym=asym, fwd=fwd)
-    if not np.all(np.isfinite(P)):
-        return refused("the computed P has non-finite entries", cond=cond, asym=asym, steps=steps)
-    if not rres <= rtol:
-        return refused(f"the residual is too large (relative {rres:.2g} > {rtol:.0g}, absolute {res:.3g}) "
-                       f"after {steps} Newton step(s)", **kw)
-    if not stab:
-        return refused(f"A + M P is not Hurwitz (largest real part {cl.real.max():.3g}, floor {floor:.2g})", **kw)
-    note = ""
-    if margin <= imag_tol:
-        ax = axis_proof()
-        if ax is None and (why_not := _sign_axis_exclusion(A, M, Q)) is not None:
-            note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis; no "
-                    f"exact axis test run (n > {exact_max_n}), but {why_not}")
-        elif ax is None:
-            note = (f" to working precision; closed loop within {margin:.2g} (relative) of the imaginary axis and "
-                    f"no exact axis test run (n > {exact_max_n}), so an imaginary-axis eigenvalue of H (and then no "
-                    f"stabilising solution) is not excluded")
-        elif ax["on_axis"]:
-            return refused("A + M P is Hurwitz only to working precision", **kw)
-        else:
-            note = (f"; closed loop within {margin:.2g} (relative) of the imaginary axis, but the Hamiltonian has "
-                    f"no eigenvalue on it (proved exactly)")
-    return RiccatiSolution(P=P, exists=True, symmetric=True, positive_definite=pd, stabilizing=True, residual=res,
-                           relative_residual=rres, hamiltonian_eigenvalues=heig, closed_loop_eigenvalues=cl,
-                           reason="stabilising solution found" + ("" if pd else " (not positive definite)") + note,
-                           min_eigenvalue=mineig, x1_condition=cond, status="solved", axis_proof=axis,
-                           closed_loop_margin=margin, newton_steps=steps, schur_asymmetry=asym, scaling=scaling,
-                           forward_error_estimate=fwd, near_axis=bool(margin <= imag_tol))
+    lu, piv, info = sla.lapack.dgetrf(X1)
+    if info != 0 or not np.all(np.isfinite(lu)):
+        return None, float("inf")
+    rcond, info = sla.lapack.dgecon(lu, float(np.linalg.norm(X1, 1)), norm="1")
+    if info != 0 or not rcond > 0:
+        return None, float("inf")
+    Y, info = sla.lapack.dgetrs(lu, piv, np.ascontiguousarray(X2.T), trans=1)
+    return (Y.T if info == 0 else None), float(1.0 / rcond)
+
+
+def _ordered_schur(Ht: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Real Schur form of ``Ht`` with its ``n`` leftmost eigenvalues first: ``(T, Z, eigenvalues, sdim)``.
+
+    One unordered Schur factorisation (its eigenvalues are the Hamiltonian's
+    spectrum, no separate eigenvalue call), then LAPACK's dtrsen moves the
+    eigenvalues left of the midpoint between the n-th and (n+1)-th real parts
+    to the top (those in the open left half plane if that midpoint is not
+    defined).  ``sdim`` is the number moved; when it is not ``n`` nothing is
+    reordered and the caller refuses.
+    """
+    T, Z, w = _real_schur(Ht)
+    re = np.sort(w.real)
+    thr = 0.5 * (re[n - 1] + re[n]) if re[n - 1] < re[n] else 0.0
+    select = w.real < thr
+    if int(select.sum()) != n and thr != 0.0:
+        select = w.real < 0
+    sdim = int(select.sum())
+    if sdim != n:
+        return T, Z, w, sdim
+    sel = select.astype(np.int32)
+    lwork, liwork, _ = sla.lapack.dtrsen_lwork(sel, T, job="N")
+    Ts, Zs, _, _, m, _, _, info = sla.lapack.dtrsen(sel, T, Z, job="N", lwork=max(int(lwork), 1),
+                                                    liwork=max(int(liwork), 1))
+    if info != 0:
+        raise np.linalg.LinAlgError("LAPACK dtrsen could not reorder the Schur form (eigenvalues too close)")
+    return Ts, Zs, w, int(m)
 
 
 def _sign_axis_exclusion(A: np.ndarray, M: np.ndarray, Q: np.ndarray) -> str | None:
@@ -424,15 +503,15 @@ def _scaling(A: np.ndarray, M: np.ndarray, Q: np.ndarray) -> tuple[float, np.nda
     return s, d
 
 
-def _residuals(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> tuple[float, float]:
-    """``(||R||_F, ||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F))``."""
+def _residuals(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """``(R, ||R||_F, ||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F))`` with ``R = A^T P + P A + P M P + Q``."""
     AtP = A.T @ P
     PA = P @ A
     PMP = P @ M @ P
     R = AtP + PA + PMP + Q
     r = float(np.linalg.norm(R))
     den = float(np.linalg.norm(AtP) + np.linalg.norm(PA) + np.linalg.norm(PMP) + np.linalg.norm(Q))
-    return r, (r / den if den > 0 else (0.0 if r == 0 else float("inf")))
+    return R, r, (r / den if den > 0 else (0.0 if r == 0 else float("inf")))
 
 
 def _line_search(R: np.ndarray, V: np.ndarray) -> float:
@@ -448,45 +527,59 @@ def _line_search(R: np.ndarray, V: np.ndarray) -> float:
     return min(cand, key=f)
 
 
-def _newton_correction(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> float:
-    """``||dP||_F / ||P||_F`` for the Newton correction at ``P`` (nan if the Lyapunov solve fails)."""
-    try:
-        dP = sla.solve_continuous_lyapunov((A + M @ P).T, -riccati_residual(A, M, Q, P))
-    except (np.linalg.LinAlgError, ValueError):
-        return float("nan")
-    pn = float(np.linalg.norm(P))
-    return float(np.linalg.norm(dP)) / pn if pn > 0 and np.all(np.isfinite(dP)) else float("nan")
+def _lyapunov_schur(T: np.ndarray, U: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``X`` with ``F X + X F^T = C`` for ``F = U T U^T`` in real Schur form (LAPACK dtrsyl on ``U^T C U``)."""
+    Y, scale, info = sla.lapack.dtrsyl(T, T, U.T @ C @ U, tranb="T")
+    if info < 0:
+        raise ValueError(f"LAPACK dtrsyl: illegal argument {-info}")
+    if info == 1:  # eigenvalues of F and -F nearly collide: the solve used perturbed values
+        raise np.linalg.LinAlgError("the closed loop has eigenvalues lam, mu with lam + mu nearly 0")
+    return U @ (Y / scale) @ U.T
 
 
-def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray, steps: int) -> tuple[np.ndarray, int]:
-    """Newton (Kleinman) steps with exact line search; each kept only if it lowers the recomputed residual."""
-    _, best = _residuals(A, M, Q, P)
-    done = 0
-    for _ in range(steps):
-        if best <= 4 * _EPS:
-            break
-        R = riccati_residual(A, M, Q, P)
-        Acl = A + M @ P
+def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray,
+            steps: int) -> tuple[np.ndarray, int, np.ndarray | None, float]:
+    """Newton (Kleinman) steps with exact line search; each kept only if it lowers the recomputed residual.
+
+    Each step solves ``(A + M P)^T dP + dP (A + M P) = -R`` through one real
+    Schur form of the closed loop.  The Schur form at the returned ``P`` also
+    gives the eigenvalues of ``A + M P`` and the next correction ``dP`` (not
+    applied), whose size ``||dP||_F / ||P||_F`` is the first-order forward
+    error estimate.
+
+    Returns
+    -------
+    tuple
+        ``(P, steps kept, eigenvalues of A + M P or None, forward error estimate or nan)``; None and nan
+        when the Schur form or the Lyapunov solve at the returned ``P`` failed.
+    """
+    R, _, best = _residuals(A, M, Q, P)
+    done, cap = 0, steps
+    while True:
         try:
-            dP = sla.solve_continuous_lyapunov(Acl.T, -R)
+            T, U, cl = _real_schur((A + M @ P).T)
         except (np.linalg.LinAlgError, ValueError):
-            break
+            return P, done, None, float("nan")
+        try:
+            dP = _lyapunov_schur(T, U, -R)
+        except (np.linalg.LinAlgError, ValueError):
+            return P, done, cl, float("nan")
+        pn = float(np.linalg.norm(P))
+        fwd = float(np.linalg.norm(dP)) / pn if pn > 0 and np.all(np.isfinite(dP)) else float("nan")
+        if done >= cap or best <= 4 * _EPS or not np.isfinite(fwd):
+            return P, done, cl, fwd
         dP = (dP + dP.T) / 2
-        if not np.all(np.isfinite(dP)):
-            break
         t = _line_search(R, dP @ M @ dP)
         if t == 0.0:
-            break
+            return P, done, cl, fwd
         Pn = P + t * dP
         Pn = (Pn + Pn.T) / 2
-        _, rn = _residuals(A, M, Q, Pn)
+        Rn, _, rn = _residuals(A, M, Q, Pn)
         if not rn < best:
-            break
-        improved = rn < 0.9 * best
-        P, best, done = Pn, rn, done + 1
-        if not improved:
-            break
-    return P, done
+            return P, done, cl, fwd
+        if not rn < 0.9 * best:
+            cap = done + 1  # kept, but converging no further: one more Schur form at the new P, then stop
+        P, R, best, done = Pn, Rn, rn, done + 1
 
 
 def matrix_sign(X: np.ndarray, tol: float = 1e-12) -> str:
