@@ -2,9 +2,9 @@
 
 :func:`write_report` is called by :func:`idkit.pipeline.run_pipeline` with the
 results of the four steps; :func:`figures` writes the PNG figures on their
-own (the notebooks use it too); :func:`markdown_to_html` is a small converter
-for the subset of Markdown the report uses (headings, paragraphs, lists,
-tables, images, links, code), so no extra dependency is needed.
+own (the notebooks use it too); :func:`markdown_to_html` renders it with
+markdown-it-py (CommonMark and tables), and :func:`pipeline_comments` reads the
+pipeline file's comments with tomlkit.
 
 The report is written for a reader who did not run the study: it starts with
 the outcome of each step, gives every number with its unit
@@ -56,7 +56,8 @@ def _unit_cell(unit: str | None) -> str:
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines = ["| " + " | ".join(h.replace("|", "\\|") for h in header) + " |",
+             "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(_fmt(c).replace("|", "\\|") for c in r) + " |" for r in rows]
     return lines
 
@@ -194,57 +195,49 @@ def figures(out_dir: str | Path, *, nominal: Any = None, mc_metrics: Mapping[str
 def pipeline_comments(path: str | Path) -> dict[str, str]:
     """Comments a pipeline file's author wrote beside (or just above) each key, as Markdown: ``"table.key" -> text``.
 
-    The file is read as text (never executed).  A key with a comment on its
-    own line gives that line quoted as code (``t_final = 2.0  # s: ...``);
-    otherwise the comment lines right above the key are joined and the
-    assignment quoted after them.  Keys without a comment are absent.
+    The file is parsed by tomlkit, which keeps the comments (data, never executed).  A key with
+    a comment on its own line gives that line quoted as code (``t_final = 2.0  # s: ...``);
+    otherwise the comment lines right above the key are joined and the assignment quoted after
+    them.  Keys without a comment, keys outside a table, and a file that cannot be read or parsed
+    give nothing.
 
     Parameters
     ----------
     path : path
         The pipeline TOML file.
     """
+    import tomlkit
+
     try:
-        lines = Path(path).read_text().splitlines()
-    except OSError:
+        doc = tomlkit.parse(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, tomlkit.exceptions.TOMLKitError):
         return {}
     out: dict[str, str] = {}
-    table = ""
-    above: list[str] = []
-    for ln in lines:
-        st = ln.strip()
-        m = re.match(r"^\[([A-Za-z0-9_.]+)\]", st)
-        if m:
-            table, above = m.group(1), []
-            continue
-        if st.startswith("#"):
-            above.append(st.lstrip("#").strip())
-            continue
-        m = re.match(r"^([A-Za-z0-9_]+)\s*=\s*(.*)$", st)
-        if m and table:
-            key = f"{table}.{m.group(1)}"
-            rest = m.group(2)
-            hash_at = _comment_start(rest)
-            if hash_at >= 0:  # the line itself, quoted: its comment often starts with the value's unit
-                out[key] = f"`{st}`"
-            elif above:
-                out[key] = " ".join(above).strip() + f" (`{st}`)"
-        above = [] if st else above
+    _table_comments(doc, "", out)
     return out
 
 
-def _comment_start(s: str) -> int:
-    """Index of a ``#`` that starts a comment (outside quotes), or -1."""
-    quote = ""
-    for i, c in enumerate(s):
-        if quote:
-            if c == quote:
-                quote = ""
-        elif c in "\"'":
-            quote = c
-        elif c == "#":
-            return i
-    return -1
+def _table_comments(container: Any, prefix: str, out: dict[str, str]) -> None:
+    """Add the comments of ``container``'s keys (``prefix.key``) to ``out``; nested tables recursively."""
+    from tomlkit.items import AoT, Comment, Table, Whitespace
+
+    above: list[str] = []
+    for key, item in container.body:
+        if isinstance(item, Table):
+            _table_comments(item.value, f"{prefix}{key.key}.", out)
+            above = []
+        elif isinstance(item, Comment):
+            above.append(item.trivia.comment.lstrip("#").strip())
+        elif isinstance(item, Whitespace):  # blank lines keep the comment above for the next key
+            continue
+        elif key is not None and prefix and not isinstance(item, AoT):
+            line = (f"{key.as_string().strip()} {key.sep.strip()} {item.as_string()}"
+                    f"{item.trivia.comment_ws}{item.trivia.comment}").strip()
+            if item.trivia.comment:  # the line itself, quoted: its comment often starts with the value's unit
+                out[prefix + key.key] = f"`{line}`"
+            elif above:
+                out[prefix + key.key] = " ".join(above).strip() + f" (`{line}`)"
+            above = []
 
 
 def certificate_lines(cert: Mapping[str, Any]) -> list[str]:
@@ -590,62 +583,29 @@ def slug(heading: str) -> str:
     return "-".join(re.findall(r"[a-z0-9]+", heading.lower()))
 
 
-def _inline(s: str) -> str:
-    s = html.escape(s, quote=False)
-    s = re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
-    s = re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", s)
-    s = re.sub(r"(?<![*\w])\*([^*\s][^*]*)\*(?![*\w])", r"<em>\1</em>", s)
-    s = re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", lambda m: f"<a href='{m.group(2)}'>{m.group(1)}</a>", s)
-    return s
-
-
 def markdown_to_html(text: str, title: str = "report") -> str:
-    """Render the Markdown subset of the report (headings, lists, tables, images, links, paragraphs) as HTML."""
-    out = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'>", f"<title>{html.escape(title)}</title>",
-           "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}"
-           "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:2px 8px}"
-           "img{max-width:100%}code{background:#f3f3f3}</style></head><body>"]
-    lines = text.splitlines()
-    i = 0
-    while i < len(lines):
-        ln = lines[i]
-        if not ln.strip():
-            i += 1
-            continue
-        m = re.match(r"^(#{1,6}) (.*)$", ln)
-        if m:
-            k = len(m.group(1))
-            out.append(f"<h{k} id='{slug(m.group(2))}'>{_inline(m.group(2))}</h{k}>")
-            i += 1
-            continue
-        m = re.match(r"^!\[([^\]]*)\]\(([^)]+)\)$", ln.strip())
-        if m:
-            out.append(f"<p><img alt='{html.escape(m.group(1))}' src='{html.escape(m.group(2))}'></p>")
-            i += 1
-            continue
-        if ln.startswith("|"):
-            rows = []
-            while i < len(lines) and lines[i].startswith("|"):
-                cells = re.split(r"(?<!\\)\|", lines[i].strip()[1:-1])
-                rows.append([c.strip().replace("\\|", "|") for c in cells])
-                i += 1
-            out.append("<table>")
-            out.append("<tr>" + "".join(f"<th>{_inline(c)}</th>" for c in rows[0]) + "</tr>")
-            for r in rows[2:]:
-                out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>")
-            out.append("</table>")
-            continue
-        if ln.startswith("- "):
-            out.append("<ul>")
-            while i < len(lines) and lines[i].startswith("- "):
-                out.append(f"<li>{_inline(lines[i][2:])}</li>")
-                i += 1
-            out.append("</ul>")
-            continue
-        para = []
-        while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\||- |!\[)", lines[i]):
-            para.append(lines[i])
-            i += 1
-        out.append(f"<p>{_inline(' '.join(para))}</p>")
-    out.append("</body></html>")
-    return "\n".join(out) + "\n"
+    """Render the report's Markdown as a standalone HTML page (markdown-it-py, CommonMark with tables).
+
+    Raw HTML in the text is escaped, not passed through (the report quotes the pipeline file's
+    comments); headings get the ids of :func:`slug`, so the table of contents links to them.
+
+    Parameters
+    ----------
+    text : str
+        The Markdown.
+    title : str
+        The page title.
+    """
+    from markdown_it import MarkdownIt
+
+    md = MarkdownIt("commonmark", {"html": False}).enable("table")
+    tokens = md.parse(text)
+    for k, tok in enumerate(tokens):
+        if tok.type == "heading_open" and k + 1 < len(tokens):
+            tok.attrSet("id", slug(tokens[k + 1].content))
+    body = md.renderer.render(tokens, md.options, {})
+    head = ["<!DOCTYPE html>", "<html><head><meta charset='utf-8'>", f"<title>{html.escape(title)}</title>",
+            "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em}"
+            "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:2px 8px}"
+            "img{max-width:100%}code{background:#f3f3f3}</style></head><body>"]
+    return "\n".join(head) + "\n" + body + "</body></html>\n"
