@@ -94,6 +94,19 @@ def test_api_certificate_records_the_override_too():
     assert plain.data["deviations"]["changes"] == [] and "modified" not in plain.summary().splitlines()[0]
 
 
+def test_assumptions_and_deviations_cannot_be_rewritten(sf_cert):
+    c = copy.deepcopy(sf_cert)
+    c["assumptions"] = ["none at all"]
+    assert any("stored assumptions" in p for p in verify_certificate(_rehash(c)))
+    c = copy.deepcopy(sf_cert)
+    c["deviations"] = {"design_file": "design/li2020_piezo_sf.toml", "changes": "none"}
+    with pytest.raises(DataError, match="deviations"):
+        verify_certificate(_rehash(c))
+    c = copy.deepcopy(sf_cert)
+    c["deviations"]["changes"] = [{"key": "gains.K", "design_file": 10.0, "certified": 10.0}]
+    assert any("has the design file's value" in p for p in verify_certificate(_rehash(c)))
+
+
 # ----------------------------------------------------------------------------------------- li2020 beta
 def _remark5b(v: dict, beta: float) -> float:
     """Remark 5(b) as printed in Li et al. 2020: c21/2 - c1 beta/2 + d1/2 - 1 - beta/2 + Kv1/2."""
