@@ -41,7 +41,8 @@ class Prepared:
     report : IdentificationReport or None
         The identification result used (``--params`` or the design's ``plant.params``).
     identified : dict or None
-        ``--params`` 95 % intervals, passed to the certification as ``idkit certify --params`` does.
+        ``--params`` 95 % intervals that change the certification problem, passed to it as
+        ``idkit certify --params`` does.
     spec : TuneSpec
         The validated ``[tune]`` table.
     samples : ParameterSamples
@@ -183,7 +184,9 @@ def prepare(path: str, *, params: str | None = None, overrides: Sequence[str] = 
                           key="scenario")
     from idkit.cli.certify import load_identified
 
-    identified = load_identified(params) if params else None
+    from idkit.certification.fromdesign import effective_identified
+
+    identified = effective_identified(mod, design, load_identified(params)) if params else None
     report = _report(mod, data, params)
     from idkit.api import identified_runs
 

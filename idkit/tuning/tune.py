@@ -127,11 +127,13 @@ def finish(prep: Prepared, rec: Any, status: str, info: Mapping[str, Any], metho
     data_t, mod_t, design_t = prep.design_with(values)
     run_t = prep.run_of(mod_t, design_t)
     check_roundtrip(run_t, values, prep.file)
-    prob_t = mod_t.certification(design_t, prep.identified)
+    from idkit.certification.fromdesign import effective_identified
+
+    # as idkit certify --params: only the identified ranges that change the problem are used and embedded
+    prob_t = mod_t.certification(design_t, effective_identified(mod_t, design_t, prep.identified))
     cert, problems = _certificate(prob_t, mod_t, design_t, prep.identified)
     tuned = measure(run_t, prob_t, prep.spec, prep.samples)
-    start = measure(prep.run_of(prep.scenario, prep.design), prep.scenario.certification(prep.design, prep.identified),
-                    prep.spec, prep.samples)
+    start = measure(prep.run_of(prep.scenario, prep.design), prep.problem({}), prep.spec, prep.samples)
     snippet = gains_snippet(prep.data, data_t, prep.spec.names,
                             f"idkit tune {prep.file}: {method}, status {status}")
     return TuneResult(
