@@ -31,7 +31,6 @@ Summary
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -40,6 +39,7 @@ from typing import Any, Mapping, Sequence, TextIO
 import numpy as np
 
 from idkit.errors import DataError, DesignError
+from idkit.progress import Progress
 from idkit.scenario import Run
 
 __all__ = ["RunSpec", "ParameterDistribution", "Samples", "MonteCarloResult", "ProgressBar",
@@ -402,8 +402,8 @@ def split_samples(samples: Samples, chunk_size: int) -> list[tuple[int, int]]:
 
 
 # ----------------------------------------------------------------------------------------------- progress
-class ProgressBar:
-    """A one-line text progress bar (on stderr by default).
+class ProgressBar(Progress):
+    """The Monte Carlo's progress bar: :class:`idkit.progress.Progress` (tqdm on a terminal, a line per tenth in a log).
 
     Parameters
     ----------
@@ -419,39 +419,7 @@ class ProgressBar:
 
     def __init__(self, total: int, label: str = "monte carlo", stream: TextIO | None = None,
                  enabled: bool = True) -> None:
-        self.total = max(int(total), 1)
-        self.label = label
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled
-        self.done = 0
-        self.t0 = time.perf_counter()
-        self._draw()
-
-    def _draw(self) -> None:
-        if not self.enabled:
-            return
-        frac = self.done / self.total
-        tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        if not tty:  # logs: a line at each tenth, no carriage returns
-            tenth = int(frac * 10)
-            if tenth == getattr(self, "_last_tenth", -1):
-                return
-            self._last_tenth = tenth
-        width = 30
-        fill = int(round(frac * width))
-        el = time.perf_counter() - self.t0
-        eta_s = f", eta {el / frac - el:.0f} s" if 0 < frac < 1 else ""
-        line = f"{self.label} [{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} {el:.1f} s{eta_s}"
-        if tty:
-            self.stream.write(f"\r{line}   " + ("\n" if self.done >= self.total else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-    def update(self, k: int) -> None:
-        """Advance by ``k`` items."""
-        self.done = min(self.total, self.done + int(k))
-        self._draw()
+        super().__init__(total, label, stream, enabled)
 
 
 # -------------------------------------------------------------------------------------------------- runs
