@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -44,19 +45,6 @@ theta1 = [0.05, 0.15]
 theta2 = [0.1, 0.3]
 d_amp = [0.1, 0.3]
 """
-SMOOTH = f"""scenario = "{ROOT / 'tests' / 'tune_lqr_scenario.py'}"
-t_final = 12.0
-dt = 1e-3
-[tune]
-seed = 3
-max_evaluations = 400
-[tune.gains]
-k1 = [2.5, 40.0]
-k2 = [0.5, 40.0]
-[tune.objective]
-ise = {{ x1a = 1.0, x2a = 0.5, x1b = 1.0, x2b = 0.5 }}
-effort = {{ ua = 0.2, ub = 0.2 }}
-"""
 
 
 def sun_robust(tmp: Path, evals: int) -> None:
@@ -75,15 +63,16 @@ def sun_robust(tmp: Path, evals: int) -> None:
     run = dataclasses.replace(res.prep.run, gains={**res.prep.run.gains, **res.gains})
     base = [worst_sample(run, res.prep.samples, i % res.prep.samples.n) for i in range(40)]
     simulate_run(base[0])  # compiled once, not timed
-    tb = time.perf_counter()
+    tb, cb = time.perf_counter(), time.process_time()
     for r in base:
         simulate_run(r)
-    per = (time.perf_counter() - tb) / len(base)
+    per, per_cpu = (time.perf_counter() - tb) / len(base), (time.process_time() - cb) / len(base)
     print(f"sun2018 robust, 2 gains, {res.prep.samples.n} samples ({res.prep.samples.source}):")
     print(f"  tune: {wall:.1f} s wall ({cpu:.1f} s CPU), {res.record.evaluations} candidates, {n_sims} simulations "
           f"in the search, status {res.status}; {res.verdict()}")
-    print(f"  baseline: one simulate_run per simulation {per * 1e3:.1f} ms -> {per * n_sims:.1f} s for the search's "
-          f"{n_sims} simulations; tune / baseline = {wall / (per * n_sims):.2f} (target: tune <= 60 s)")
+    print(f"  baseline: one simulate_run per simulation {per * 1e3:.1f} ms ({per_cpu * 1e3:.1f} ms CPU) -> "
+          f"{per * n_sims:.1f} s ({per_cpu * n_sims:.1f} s CPU) for the search's {n_sims} simulations; tune / baseline "
+          f"= {wall / (per * n_sims):.2f} wall, {cpu / (per_cpu * n_sims):.2f} CPU (target: tune <= 60 s wall)")
 
 
 def to_reach(history: list[dict], target: float) -> int | None:
@@ -98,8 +87,12 @@ def smooth(tmp: Path) -> None:
     """Part 2: gradient vs CMA-ES, simulations to the CMA-ES objective."""
     import idkit
 
+    sys.path.insert(0, str(ROOT / "tests"))
+    from tune_lqr_scenario import DESIGN_TEMPLATE
+
     design = tmp / "smooth.toml"
-    design.write_text(SMOOTH)
+    design.write_text(DESIGN_TEMPLATE.format(scenario=ROOT / "tests" / "tune_lqr_scenario.py",
+                                             head="t_final = 12.0\ndt = 1e-3", seed=3, evals=400, budget=600))
     out = {}
     for m in ("cmaes", "gradient"):
         t0 = time.perf_counter()

@@ -19,6 +19,7 @@ import pytest
 import scipy.linalg as sl
 
 from idkit.cli.main import main as cli
+from tune_lqr_scenario import DESIGN_TEMPLATE
 
 SCENARIO = Path(__file__).with_name("tune_lqr_scenario.py").resolve()
 A = np.array([[0.0, 1.0], [2.0, -1.0]])
@@ -26,24 +27,12 @@ B = np.array([[0.0], [1.0]])
 Q = np.diag([1.0, 0.5])
 R = np.array([[0.2]])
 
-TABLE = """
-[tune]
-seed = {seed}
-max_evaluations = {evals}
-budget = {budget}
-[tune.gains]
-k1 = [2.5, 40.0]
-k2 = [0.5, 40.0]
-[tune.objective]
-ise = {{ x1a = 1.0, x2a = 0.5, x1b = 1.0, x2b = 0.5 }}
-effort = {{ ua = 0.2, ub = 0.2 }}
-"""
 
 
 def _design(tmp_path: Path, *, seed: int = 3, evals: int = 300, budget: float = 300.0, extra: str = "",
             head: str = "t_final = 12.0\ndt = 1e-3\n") -> Path:
     p = tmp_path / "lqr.toml"
-    p.write_text(f'scenario = "{SCENARIO}"\n{head}{extra}' + TABLE.format(seed=seed, evals=evals, budget=budget))
+    p.write_text(DESIGN_TEMPLATE.format(scenario=SCENARIO, head=head + extra, seed=seed, evals=evals, budget=budget))
     return p
 
 

@@ -19,6 +19,22 @@ from idkit.scenario import Constraint, Run
 
 NAME = "tune_lqr_test"
 
+#: A design file for this scenario (``str.format`` fields: scenario path, head lines, seed, evaluations,
+#: budget): cost weights Q = diag(1, 0.5) on both copies, r = 0.2.
+DESIGN_TEMPLATE = """scenario = "{scenario}"
+{head}
+[tune]
+seed = {seed}
+max_evaluations = {evals}
+budget = {budget}
+[tune.gains]
+k1 = [2.5, 40.0]
+k2 = [0.5, 40.0]
+[tune.objective]
+ise = {{ x1a = 1.0, x2a = 0.5, x1b = 1.0, x2b = 0.5 }}
+effort = {{ ua = 0.2, ub = 0.2 }}
+"""
+
 
 @dataclass(frozen=True)
 class Gains:
