@@ -49,7 +49,9 @@ __all__ = ["identify_main", "predict_main", "parse_options", "write_atomic"]
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # pragma: no cover - argparse path
-        raise DataError(f"{self.prog}: {message}")
+        from idkit.cli.main import usage_hint  # "did you mean" for a mistyped option or choice
+
+        raise DataError(f"{self.prog}: {message}{usage_hint(self, message)}")
 
 
 def parse_options(items: Sequence[str] | None) -> dict[str, Any]:
