@@ -11,30 +11,13 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from idkit.text import printable
+
 __all__ = ["printable", "verdict_line", "deviation_lines", "certificate_summary",
            "MODIFIED"]
 
 #: The words of a verdict line for a design that differs from its named design file.
 MODIFIED = "for a modified design"
-
-
-def printable(text: Any) -> str:
-    """``str(text)`` with every non-printable character (control, format, line/paragraph separator) escaped.
-
-    Parameters
-    ----------
-    text : any
-        What to print.
-
-    Returns
-    -------
-    str
-        One line: a newline becomes ``\\n``, ESC ``\\x1b``, U+202E ``\\u202e``.
-    """
-    s = str(text)
-    if s.isprintable():
-        return s
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
 
 
 def _value(v: Any) -> str:

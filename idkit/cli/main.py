@@ -172,8 +172,9 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.flush()  # a full stdout (/dev/full) fails here, inside the handlers below
             return code
     except IdkitError as exc:
-        one_line = " ".join(str(exc).splitlines())  # always one line, spaces inside kept
-        print(f"idkit {cmd}: error: {one_line}", file=sys.stderr)
+        from idkit.text import one_line  # always one line, spaces kept, control characters escaped
+
+        print(f"idkit {cmd}: error: {one_line(exc)}", file=sys.stderr)
         return exc.exit_code
     except Terminated:
         print(f"idkit {cmd}: terminated (SIGTERM); nothing written", file=sys.stderr)
