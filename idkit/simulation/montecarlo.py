@@ -403,19 +403,7 @@ def split_samples(samples: Samples, chunk_size: int) -> list[tuple[int, int]]:
 
 # ----------------------------------------------------------------------------------------------- progress
 class ProgressBar(Progress):
-    """The Monte Carlo's progress bar: :class:`idkit.progress.Progress` (tqdm on a terminal, a line per tenth in a log).
-
-    Parameters
-    ----------
-    total : int
-        Number of items.
-    label : str
-        Text before the bar.
-    stream : file, optional
-        Where to write (default ``sys.stderr``).
-    enabled : bool
-        False: write nothing.
-    """
+    """The Monte Carlo's progress bar: :class:`idkit.progress.Progress` (its parameters), labelled "monte carlo"."""
 
     def __init__(self, total: int, label: str = "monte carlo", stream: TextIO | None = None,
                  enabled: bool = True) -> None:
