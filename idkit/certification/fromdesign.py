@@ -31,11 +31,11 @@ PARAMS_NEEDS_DESIGN = "--params needs --design (they are compared together with 
 def _interval(p: str, name: str, entry: Any) -> tuple[float, float]:
     """``(lo, hi)`` of one parameter entry of a result file, with its point estimate inside it."""
     if not isinstance(entry, dict):
-        raise DataError("parameter entry is not a table", file=p, column=name)
+        raise DataError("parameter entry is not a table", file=p, key=name)
     ci = entry.get("ci95")
     value = entry.get("value")
     if any(isinstance(v, bool) for v in ([value] + (ci if isinstance(ci, list) else []))):
-        raise DataError("needs numbers, not true/false", file=p, column=name)
+        raise DataError("needs numbers, not true/false", file=p, key=name)
     try:
         if ci is None or entry.get("fixed"):
             lo = hi = float(entry["value"])
@@ -44,17 +44,17 @@ def _interval(p: str, name: str, entry: Any) -> tuple[float, float]:
             if len(ci) != 2:
                 raise IndexError
     except (KeyError, TypeError, ValueError, IndexError, OverflowError):
-        raise DataError("needs 'value' or 'ci95': [lo, hi]", file=p, column=name) from None
+        raise DataError("needs 'value' or 'ci95': [lo, hi]", file=p, key=name) from None
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-        raise DataError(f"bad interval [{lo}, {hi}]", file=p, column=name)
+        raise DataError(f"bad interval [{lo}, {hi}]", file=p, key=name)
     if value is not None:
         try:
             v = float(value)
         except (TypeError, ValueError, OverflowError):
-            raise DataError("'value' is not a number", file=p, column=name) from None
+            raise DataError("'value' is not a number", file=p, key=name) from None
         if not lo <= v <= hi:  # also refuses a NaN estimate
             raise DataError(f"the estimate {v:.6g} lies outside its own 95 % interval [{lo:.6g}, {hi:.6g}]: "
-                            f"not a result identify writes", file=p, column=name)
+                            f"not a result identify writes", file=p, key=name)
     return lo, hi
 
 
@@ -80,7 +80,7 @@ def load_identified(path: str | Path) -> dict[str, tuple[float, float]]:
     data = read_json(p, what="result file")
     params = data.get("parameters") if isinstance(data, dict) else None
     if not isinstance(params, dict) or not params:
-        raise DataError("no 'parameters' table", file=p, column="parameters")
+        raise DataError("no 'parameters' table", file=p, key="parameters")
     return {name: _interval(p, name, entry) for name, entry in params.items()}
 
 

@@ -164,9 +164,9 @@ def _gain_box(args: Any) -> dict[str, Any]:
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in iv)
                 and iv[0] <= iv[1]):
             raise DataError("needs [lo, hi] with finite numbers lo <= hi", file=args.gains,
-                            column=f"gain_set.box.{n}")
+                            key=f"gain_set.box.{n}")
     if not box:
-        raise DataError("the certificate has no verified gain box to sample", file=args.gains, column="gain_set.box")
+        raise DataError("the certificate has no verified gain box to sample", file=args.gains, key="gain_set.box")
     return box
 
 

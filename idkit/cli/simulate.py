@@ -95,7 +95,7 @@ def check_gains_certificate(cert_path: str, module: Any, design: Any,
     gs = cert["gain_set"]
     if gs.get("verified") is not True or not gs.get("box_exact"):
         raise DataError(f"the certificate has no verified gain box ({gs.get('reason', 'none')})", file=cert_path,
-                        column="gain_set")
+                        key="gain_set")
     return cert
 
 
@@ -135,7 +135,7 @@ def box_corner_runs(run: Any, cert_path: str, design: Any, cert: Mapping[str, An
     names = list(gs["split_order"])
     if len(names) > 12:
         raise DataError(f"gain box has {len(names)} gains: 2^{len(names)} corners is too many to run (at most 12)",
-                        file=cert_path, column="gain_set.box")
+                        file=cert_path, key="gain_set.box")
     unknown = [n for n in names if n not in run.controller.gains and n not in run.plant.parameters]
     if unknown:
         raise DataError(f"gain {unknown[0]!r} is not a gain of {run.controller.name}", file=cert_path)
