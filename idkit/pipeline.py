@@ -151,7 +151,7 @@ def intervals_from_result(result: Mapping[str, Any], *, file: str | None = None)
             continue
         lo, hi = (float(v) for v in e["ci95"])
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise DataError(f"bad 95 % interval [{lo}, {hi}]", file=file, column=name)
+            raise DataError(f"bad 95 % interval [{lo}, {hi}]", file=file, key=name)
         out[name] = (lo, hi)
     return out
 
