@@ -222,6 +222,10 @@ class IdentificationReport:
         cn = self.identifiability.get("condition_number")
         if isinstance(cn, (int, float)):
             lines.append(f"  identifiability: condition number {cn:.3g}")
+        cm = self.info.get("covariance_method")
+        if isinstance(cm, dict) and isinstance(cm.get("method"), str):
+            bw = cm.get("bandwidth")
+            lines.append(f"  intervals from: {cm['method']}" + (f", bandwidth {bw}" if bw else ""))
         return "\n".join(lines)
 
     def __str__(self) -> str:

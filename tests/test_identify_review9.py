@@ -125,7 +125,8 @@ def test_strongly_correlated_residuals_are_warned_not_silent():
     assert pv < 1e-6 and lf["passed"]  # the lack-of-fit test alone lets it through
     assert len(res.verdict["warnings"]) == 1
     w = res.verdict["warnings"][0]
-    assert "Ljung-Box p =" in w and "understate" in w and "residuals of y" in w
+    assert "Ljung-Box p =" in w and "HAC sandwich covariance" in w and "residuals of y" in w  # issue 20
+    assert res.info["covariance_method"]["method"].startswith("sandwich")
     assert "warnings" in res.to_json()["verdict"]
     # white noise, correct model: no warning
     ok = identify(m, make_dataset(m, _decay_log(x0=0.2, n=3000), hold="zoh"), starts=1)

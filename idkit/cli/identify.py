@@ -1,22 +1,33 @@
 """``idkit identify`` and ``idkit predict``.
 
 ``idkit identify --model NAME --data LOG.csv [--data LOG2.csv ...] [--map COLUMN=signal ...]
-[--fix name=value ...] [--free name ...] [--start name=value ...] [--x0 STATE=value ...]
-[--fix-x0 STATE ...] [--free-x0 STATE ...] [--no-fit-x0] [--hold zoh|foh|bandlimited]
-[--method lm|multiple-shooting] [--starts N] [--workers N] [--noise OUTPUT=sigma ...]
-[--plots DIR] [--option key=value ...] [--allow-unidentifiable] [--out result.json]`` (the result is
-printed; ``result.json`` is written only with ``--out``)
+[--fix name=value ...] [--free name ...] [--start name=value ...] [--start-from result.json]
+[--x0 STATE=value ...] [--fix-x0 STATE ...] [--free-x0 STATE ...] [--no-fit-x0]
+[--hold zoh|foh|bandlimited] [--trim T0:T1] [--resample DT] [--lowpass HZ] [--detrend constant|linear]
+[--split FRACTION] [--method lm|multiple-shooting] [--starts N] [--max-iter N] [--workers N]
+[--noise OUTPUT=sigma ...] [--plots DIR] [--option key=value ...] [--allow-unidentifiable] [-v]
+[--out result.json]`` (the result is printed; ``result.json`` is written only with ``--out``)
 
 Several ``--data`` logs are fitted together (shared parameters, one initial
 state per log, columns may differ).  A fit that fails its acceptance checks
 (stationarity, lack of fit, the model's declared constraints, finiteness) is
 written with ``verdict.accepted: false`` and the reasons, and the command
 exits with code 5 ("fit rejected", :class:`~idkit.errors.FitRejectedError`).
+Progress goes to stderr: one line per stage and per start of the
+multi-start; ``-v`` adds the Levenberg-Marquardt iteration table.
+``--start-from`` starts the fitted parameters at an earlier result's values;
+``--split F`` fits on the first fraction ``F`` of each log and reports the fit
+on the rest (``validation`` in ``result.json``).  The preprocessing options
+(:mod:`idkit.cli.logargs`) apply to every log after reading it, and are
+recorded in ``info.preprocessing``.
 
-``idkit predict --model NAME --params result.json --data LOG.csv
-[--out pred.json]`` simulates the identified model on another log (initial
-state fitted, parameters held) and prints the RMSE per output; only with
-``--out`` does it write the JSON and a plot ``<out>.png`` next to it.
+``idkit predict --model NAME [--params result.json] [--set name=value ...] --data LOG.csv
+[--x0 STATE=value ...] [--no-fit-x0] [--out pred.json]`` simulates the identified model (or
+the given values, ``--set``, over the result's or the nominal ones) on another log (initial
+state fitted from ``--x0`` start values, or held at them with ``--no-fit-x0``; parameters held)
+and prints the RMSE, NRMSE and fit % per output; only with ``--out`` does it write the JSON,
+the series ``<out>.csv`` (``t``, ``<y>_predicted``, ``<y>_measured``, ``<y>_error``) and a
+plot ``<out>.png`` next to it.
 
 ``--option key=value`` passes build options to the model factory (e.g.
 ``--option input=u`` for ``piezo_boucwen`` driven by the logged voltage);
@@ -33,15 +44,17 @@ import os
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from idkit.identification.logs import parse_mapping, read_log
+from idkit.cli.logargs import add_log_arguments, preprocessing_record, read_preprocessed
 from idkit.errors import DataError, DesignError, FitRejectedError
-from idkit.identification.estimator import METHODS, Dataset, identify, make_dataset, fit_initial_state
 from idkit.identification.baseline import format_baseline, online_baseline
-from idkit.identification.inputs import HOLDS
+from idkit.identification.estimator import METHODS, Dataset, identify, make_dataset, resolve_free_fixed
+from idkit.identification.logs import parse_mapping
+from idkit.identification.prediction import fit_figures, series_csv, simulate_log
+from idkit.identification.preprocess import split as split_log
 from idkit.jsonio import check_output_file, file_mode, to_jsonable
 
 __all__ = ["identify_main", "predict_main", "parse_options", "write_atomic"]
@@ -149,8 +162,7 @@ def _model(name: str, options: dict[str, Any]):
         raise DataError(f"model {name}: {exc}") from None
 
 
-def identify_main(argv: Sequence[str]) -> int:
-    """``idkit identify``: fit model parameters to a CSV log and write ``result.json``."""
+def _identify_parser() -> _Parser:
     ap = _Parser(prog="idkit identify", formatter_class=argparse.RawDescriptionHelpFormatter,
                  description="Identify model parameters from one or more CSV logs (grey-box, shared parameters,\n"
                              "one initial state per log).  Prints the estimates with units, 95 % intervals and the\n"
@@ -158,15 +170,14 @@ def identify_main(argv: Sequence[str]) -> int:
                  epilog="example:\n  idkit identify --model piezo_boucwen --option input=u --data piezo.csv "
                         "--out result.json\n"
                         "  idkit identify --model ehs_pump --data run1.csv --data run2.csv --plots fit "
-                        "--out result.json")
+                        "--out result.json\n"
+                        "  idkit identify --model piezo_boucwen --option input=u --data piezo.csv --split 0.7 "
+                        "--start-from result.json --max-iter 50 -v")
     ap.add_argument("--model", required=True,
                     help="model name (see 'idkit models'), plug-in name or plant file path/to/plant.py (required)")
     ap.add_argument("--data", required=True, action="append", metavar="LOG.csv",
                     help="a log; repeat for several experiments, shared parameters, one initial state each "
                          "(required)")
-    ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal",
-                    help="read model signal from log column COLUMN; repeatable (default: columns named as the "
-                         "signals)")
     ap.add_argument("--fix", action="append", default=[], metavar="name=value",
                     help="hold a parameter at value; repeatable (default: every parameter fitted, except the few a model "
                          "holds by default, e.g. ehs_pump's manufacturer constants)")
@@ -174,7 +185,10 @@ def identify_main(argv: Sequence[str]) -> int:
                     help="fit only these parameters, the others held at nominal; repeatable (default: every parameter "
                          "not in --fix nor held by the model's default)")
     ap.add_argument("--start", action="append", default=[], metavar="name=value",
-                    help="start value of a fitted parameter (default: its nominal value)")
+                    help="start value of a fitted parameter (default: its nominal value, or --start-from)")
+    ap.add_argument("--start-from", default=None, metavar="RESULT.json",
+                    help="start the fitted parameters at the values of an earlier result of this model; --start "
+                         "overrides single values (default: nominal values)")
     ap.add_argument("--x0", action="append", default=[], metavar="STATE=value",
                     help="initial state value (start value when fitted, value when held), every log (default: "
                          "from the log, else the model's initial state)")
@@ -184,20 +198,20 @@ def identify_main(argv: Sequence[str]) -> int:
                     help="fit this initial state, with --no-fit-x0 (default: none)")
     ap.add_argument("--no-fit-x0", action="store_true", help="hold every initial state, from the log / --x0 / "
                                                               "model default (default: fitted)")
-    ap.add_argument("--hold", choices=HOLDS, default=None,
-                    help="input reconstruction between samples (default: automatic, printed: bandlimited when the log is "
-                         "uniformly sampled and the input energy above 0.75 Nyquist is below 1e-8 of the total, "
-                         "i.e. periodic and band-limited; else foh; a staircase from a DAC or sample-and-hold "
-                         "wants zoh)")
     ap.add_argument("--option", action="append", default=[], metavar="key=value",
                     help="model build option, e.g. input=u for piezo_boucwen; see 'idkit models' (default: the "
                          "build defaults)")
-    ap.add_argument("--time-column", default="t", metavar="NAME", help="time column of the logs (default: t)")
+    add_log_arguments(ap)
+    ap.add_argument("--split", type=float, default=None, metavar="FRACTION",
+                    help="fit on the first FRACTION of each log and report the fit on the rest (validation) "
+                         "(default: fit on the whole log)")
     ap.add_argument("--method", choices=METHODS, default="lm",
                     help="estimator: Levenberg-Marquardt on the simulated outputs, or multiple shooting "
                          "(default: lm)")
     ap.add_argument("--starts", type=int, default=None, metavar="N",
                     help="multi-start: most starts, 1 a single fit (default: 8)")
+    ap.add_argument("--max-iter", type=int, default=100, metavar="N",
+                    help="iterations per local fit (default: 100)")
     ap.add_argument("--workers", type=int, default=None, metavar="N",
                     help="processes for the starts (default: the available cores)")
     ap.add_argument("--noise", action="append", default=[], metavar="OUTPUT=sigma",
@@ -209,19 +223,31 @@ def identify_main(argv: Sequence[str]) -> int:
                     help="write measured-vs-simulated and residual plots here (default: none)")
     ap.add_argument("--allow-unidentifiable", action="store_true",
                     help="fit even when some parameters are not identifiable from the logs (default: exit 3)")
+    ap.add_argument("-v", "--verbose", action="store_true",
+                    help="print the iteration table of the final fits on stderr (default: one line per stage "
+                         "and per start)")
     ap.add_argument("--out", default=None, metavar="RESULT.json",
                     help="write the result here (default: not written, the result is printed)")
-    a = ap.parse_args(list(argv))
+    return ap
+
+
+def _check_identify_args(a: argparse.Namespace) -> None:
+    """Checks made before any work (nothing is read or written when they fail)."""
     if a.out is not None:
         check_output_file(a.out, inputs=[*a.data, a.model if a.model.endswith(".py") else None])  # before any
         # work; never over a log or the plant file (issue 12)
     if a.plots is not None and Path(a.plots).exists() and not Path(a.plots).is_dir():
         raise DataError(f"--plots {a.plots}: exists and is not a folder")
-    if a.starts is not None and a.starts < 1:
-        raise DataError(f"--starts {a.starts}: must be >= 1")
-    if a.workers is not None and a.workers < 1:
-        raise DataError(f"--workers {a.workers}: must be >= 1")
-    model = _model(a.model, parse_options(a.option))
+    for opt, v in (("--starts", a.starts), ("--workers", a.workers), ("--max-iter", a.max_iter)):
+        if v is not None and v < 1:
+            raise DataError(f"{opt} {v}: must be >= 1")
+    if a.split is not None and not 0 < a.split < 1:
+        raise DataError(f"--split {a.split:g}: must be a fraction in (0, 1)")
+
+
+def _identify_values(a: argparse.Namespace) -> tuple[dict[str, float], dict[str, float], dict[str, float],
+                                                     dict[str, float]]:
+    """``--fix``, ``--start``, ``--x0`` and ``--noise`` parsed, and their contradictions refused."""
     fixed = _parse_values(a.fix, "--fix")
     start = _parse_values(a.start, "--start")
     x0 = _parse_values(a.x0, "--x0")
@@ -233,18 +259,43 @@ def identify_main(argv: Sequence[str]) -> int:
     freed = sorted(set(fixed) & set(a.free))
     if freed:
         raise DataError(f"--fix {freed[0]}=... and --free {freed[0]} contradict each other")
-    mapping = parse_mapping(a.map)
-    datasets = []
+    return fixed, start, x0, noise
+
+
+def _start_from(path: str, model: Any, free: Sequence[str], fixed: Mapping[str, float]) -> dict[str, float]:
+    """Start values of the parameters this fit estimates, from an earlier result of the same model."""
+    vals, _ = _read_params(path, model)
+    free_l, _ = resolve_free_fixed(model, list(free) or None, dict(fixed), {})
+    return {n: vals[n] for n in free_l if n in vals}
+
+
+def _read_logs(a: argparse.Namespace, model: Any, mapping: dict[str, str]) -> tuple[list[Dataset], list[Dataset]]:
+    """The estimation datasets and, with ``--split``, the validation datasets (one per log)."""
+    est, val = [], []
     for path in a.data:
-        log = read_log(path, time_column=a.time_column)
-        data = _dataset(a.model, model, log, mapping, a.hold)
-        datasets.append(data)
-        print(f"idkit identify: {model.name} on {path}: {log.n} samples, hold {data.hold} ({data.hold_reason})",
-              file=sys.stderr)
-    res = identify(model, datasets, free=a.free or None, fixed=fixed, start=start, fit_x0=not a.no_fit_x0,
-                   x0=x0 or None, fix_x0=a.fix_x0, free_x0=a.free_x0, noise=noise or None, method=a.method,
-                   starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
-                   substeps=a.substeps, progress=_progress)
+        log = read_preprocessed(path, a)
+        parts = split_log(log, a.split) if a.split is not None else (log,)
+        data = _dataset(a.model, model, parts[0], mapping, a.hold)
+        est.append(data)
+        if a.split is not None:
+            val.append(_dataset(a.model, model, parts[1], mapping, data.hold if a.hold is None else a.hold))
+        print(f"idkit identify: {model.name} on {data.path}: {data.time.size} samples, hold {data.hold} "
+              f"({data.hold_reason})", file=sys.stderr)
+    return est, val
+
+
+def _validation(model: Any, res: Any, val: Sequence[Dataset]) -> list[dict[str, Any]]:
+    """The fit on the validation parts (initial state fitted, parameters held at the estimate)."""
+    p = model.parameters.vector(dict(zip(res.names, res.values)))
+    out = []
+    for d in val:
+        sim = simulate_log(model, d, p, info=res.info)
+        out.append({"data": d.path, "samples": int(d.time.size), **fit_figures(model, d, sim.outputs)})
+    return out
+
+
+def _result_doc(a: argparse.Namespace, model: Any, res: Any, mapping: dict[str, str]) -> tuple[dict[str, Any],
+                                                                                             dict[str, str]]:
     doc = res.to_json()
     from idkit.reporting.units import add_parameter_units
 
@@ -252,6 +303,29 @@ def identify_main(argv: Sequence[str]) -> int:
     doc["fit"].setdefault("units", {n: units[n] for n in doc["fit"]["rmse"] if n in units})
     doc["info"]["options"] = parse_options(a.option)
     doc["info"]["map"] = mapping
+    doc["info"]["preprocessing"] = {**preprocessing_record(a), **({"split": a.split} if a.split is not None else {})}
+    if a.start_from is not None:
+        doc["info"]["start_from"] = a.start_from
+    return doc, units
+
+
+def identify_main(argv: Sequence[str]) -> int:
+    """``idkit identify``: fit model parameters to a CSV log and write ``result.json``."""
+    a = _identify_parser().parse_args(list(argv))
+    _check_identify_args(a)
+    model = _model(a.model, parse_options(a.option))
+    fixed, start, x0, noise = _identify_values(a)
+    mapping = parse_mapping(a.map)
+    if a.start_from is not None:
+        start = {**_start_from(a.start_from, model, a.free, fixed), **start}
+    datasets, val = _read_logs(a, model, mapping)
+    res = identify(model, datasets, free=a.free or None, fixed=fixed, start=start, fit_x0=not a.no_fit_x0,
+                   x0=x0 or None, fix_x0=a.fix_x0, free_x0=a.free_x0, noise=noise or None, method=a.method,
+                   starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
+                   substeps=a.substeps, max_iter=a.max_iter, progress=_progress, verbose=a.verbose)
+    doc, units = _result_doc(a, model, res, mapping)
+    if val:
+        doc["validation"] = _validation(model, res, val)
     base = online_baseline(model, datasets[0], res) if res.accepted else None
     if base is not None:
         doc["baseline_004"] = base
@@ -266,7 +340,12 @@ def identify_main(argv: Sequence[str]) -> int:
         print(format_baseline(base, res))
     print((f"wrote {a.out}" if a.out is not None else "result not written (give --out result.json)")
           + (f"; {len(doc['plots'])} plots in {a.plots}" if a.plots is not None else ""))
-    # a rejected fit is written (for diagnosis, verdict.accepted false) and exits with FitRejectedError's code
+    _raise_if_rejected(a, res, datasets)
+    return 0
+
+
+def _raise_if_rejected(a: argparse.Namespace, res: Any, datasets: Sequence[Dataset]) -> None:
+    """A rejected fit (written, for diagnosis) exits with FitRejectedError's code, with a staircase hint."""
     try:
         res.raise_if_rejected()
     except FitRejectedError as exc:
@@ -277,7 +356,6 @@ def identify_main(argv: Sequence[str]) -> int:
         raise FitRejectedError(f"{exc}; the input of {stairs[0]} looks piecewise constant (a staircase) but was "
                                f"reconstructed with hold {datasets[a.data.index(stairs[0])].hold}: if it comes "
                                f"from a DAC or a sample-and-hold, try --hold zoh", reasons=exc.reasons) from None
-    return 0
 
 
 def looks_piecewise_constant(u: np.ndarray, *, min_repeat: float = 0.5) -> bool:
@@ -336,6 +414,11 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
         for n, v in f["rmse"].items():
             un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
             print(f"fit {n}{tag}: rmse {v:.4g}{un}, nrmse {f['nrmse_percent'][n]:.3g} %")
+    for f in doc.get("validation", []):
+        for n, v in f["rmse"].items():
+            un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
+            print(f"validation {n} ({f['data']}): rmse {v:.4g}{un}, nrmse {f['nrmse_percent'][n]:.3g} %, "
+                  f"fit {f['fit_percent'][n]:.3g} %")
     for k, row in enumerate(doc.get("initial_states", [])):
         tag = "" if len(doc["initial_states"]) == 1 else f" ({row['data']})"
         for n, e in row["states"].items():
@@ -353,6 +436,9 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
     print(f"solver: {s['status']}, success {s['success']}, {s['iterations']} iterations, {s['wall_s']:.2f} s; "
           f"condition number {doc['identifiability']['condition_number']:.3g}; starts: "
           f"{s.get('starts_reached_best', 1)} of {s.get('starts_tried', 1)} reached the best minimum")
+    cm = doc.get("info", {}).get("covariance_method") or {}
+    if str(cm.get("method", "")).startswith("sandwich"):
+        print(f"intervals: {cm['method']}, Bartlett bandwidth {cm.get('bandwidth')} samples ({cm.get('reason')})")
     for r in s.get("reasons", []):
         print(f"rejected: {r}")
     v = doc.get("verdict") or {}
@@ -404,101 +490,122 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
     return vals, doc
 
 
-def predict_main(argv: Sequence[str]) -> int:
-    """``idkit predict``: simulate identified parameters on another log, RMSE per output, plot."""
+def _predict_parser() -> _Parser:
     ap = _Parser(prog="idkit predict", formatter_class=argparse.RawDescriptionHelpFormatter,
-                 description="Simulate identified parameters on another log (initial state fitted, parameters\n"
-                             "held) and print the RMSE per output; with --out also write the JSON and a plot\n"
-                             "<out>.png beside it.",
+                 description="Simulate identified (or given) parameter values on another log (initial state\n"
+                             "fitted, parameters held) and print the RMSE per output; with --out also write the\n"
+                             "JSON, the series as a CSV and a plot .png beside it.",
                  epilog="example:\n  idkit predict --model piezo_boucwen --params result.json --data validation.csv\n"
                         "  idkit predict --model piezo_boucwen --params result.json --data validation.csv "
-                        "--out pred.json")
+                        "--out pred.json\n"
+                        "  idkit predict --model piezo_boucwen --option input=u --set D=0.15 --set F=1.0 "
+                        "--data validation.csv --no-fit-x0 --x0 x=0")
     ap.add_argument("--model", required=True,
                     help="model name (see 'idkit models'), plug-in name or plant file path/to/plant.py (required)")
-    ap.add_argument("--params", required=True, metavar="RESULT.json",
-                    help="identification result, from identify --out (required)")
+    ap.add_argument("--params", default=None, metavar="RESULT.json",
+                    help="identification result, from identify --out (default: the model's nominal values, "
+                         "with --set)")
+    ap.add_argument("--set", action="append", default=[], metavar="name=value",
+                    help="evaluate this parameter value instead of the result's; repeatable (default: none)")
     ap.add_argument("--data", required=True, metavar="LOG.csv", help="the log to predict (required)")
-    ap.add_argument("--map", action="append", default=[], metavar="COLUMN=signal",
-                    help="read model signal from log column COLUMN; repeatable (default: columns named as the "
-                         "signals)")
-    ap.add_argument("--hold", choices=HOLDS, default=None,
-                    help="input reconstruction between samples (default: automatic, printed: bandlimited when the log is "
-                         "uniformly sampled and the input energy above 0.75 Nyquist is below 1e-8 of the total, "
-                         "i.e. periodic and band-limited; else foh; a staircase from a DAC or sample-and-hold "
-                         "wants zoh)")
+    add_log_arguments(ap)
     ap.add_argument("--option", action="append", default=None, metavar="key=value",
                     help="model build option (default: those recorded in the result file)")
-    ap.add_argument("--time-column", default="t", metavar="NAME", help="time column of the log (default: t)")
+    ap.add_argument("--x0", action="append", default=[], metavar="STATE=value",
+                    help="initial state: start value of the fit, or the value with --no-fit-x0 (default: from "
+                         "the log's first samples, else the model's)")
     ap.add_argument("--no-fit-x0", action="store_true",
-                    help="start from the model's initial state (default: initial state fitted)")
+                    help="start from the model's initial state and --x0 (default: initial state fitted)")
     ap.add_argument("--out", default=None, metavar="PRED.json",
-                    help="write the prediction here and a plot beside it, .png (default: printed only)")
-    a = ap.parse_args(list(argv))
-    if a.out is not None:
-        if Path(a.out).suffix.lower() != ".json":
-            raise DesignError(f"--out {a.out!r}: predict writes JSON (and a .png next to it): give a .json file",
-                              key="--out")
-        ins = [a.data, a.params, a.model if a.model.endswith(".py") else None]  # never over an input (issue 12)
-        check_output_file(a.out, inputs=ins)  # before any work
-        check_output_file(str(Path(a.out).with_suffix(".png")), inputs=ins)
-    # model options: from the command line, else those recorded in result.json
-    pre_opts = parse_options(a.option) if a.option is not None else None
-    if pre_opts is None:
-        from idkit.jsonio import read_json
+                    help="write the prediction here, the series as .csv and a plot as .png beside it (default: "
+                         "printed only)")
+    return ap
 
-        try:
-            doc0 = read_json(a.params, what="result file")
-            info = doc0.get("info", {}) if isinstance(doc0, dict) else {}
-            recorded = info.get("options", {}) if isinstance(info, dict) else {}
-            pre_opts = recorded if isinstance(recorded, dict) else {}
-        except DataError:
-            pre_opts = {}  # _read_params reports the problem
-    model = _model(a.model, pre_opts)
-    vals, doc = _read_params(a.params, model)
-    p = model.parameters.vector(vals)
-    verdict = doc.get("verdict") if isinstance(doc, dict) else None
-    if isinstance(verdict, dict) and verdict.get("accepted") is False:
-        why = verdict.get("reasons")
-        why = "; ".join(str(r) for r in why) if isinstance(why, list) and why else "no reason recorded"
-        print(f"idkit predict: warning: {a.params} holds a rejected fit ({why}): its values are not an estimate "
-              f"idkit vouches for", file=sys.stderr)
-    log = read_log(a.data, time_column=a.time_column)
-    data = _dataset(a.model, model, log, parse_mapping(a.map), a.hold)
-    from idkit.identification.discretization import prediction_substeps
-    from idkit.identification.openloop import OpenLoop
 
-    ns = prediction_substeps(model, data, p, doc.get("info") if isinstance(doc, dict) else None)
-    x0 = model.x0 if a.no_fit_x0 else fit_initial_state(model, data, p, substeps=ns)
-    ol = OpenLoop(model, data.time, data.inputs, data.hold, ns)
-    Y = ol.outputs(p, x0)
-    bad = np.nonzero(~np.all(np.isfinite(np.asarray(Y, dtype=float)), axis=1))[0]
-    if bad.size:
-        i = int(bad[0])
-        raise DataError(f"the simulated outputs are not finite from t = {data.time[i]:g} (data row {i + 1}): an "
-                        "input or parameter value out of the model's working range", file=a.data)
-    out: dict[str, Any] = {"model": model.name, "params": a.params, "data": a.data, "hold": data.hold,
-                           "hold_reason": data.hold_reason, "substeps": ns, "x0": [float(v) for v in x0],
-                           "x0_fitted": not a.no_fit_x0, "rmse": {}, "nrmse_percent": {}}
-    for j, n in enumerate(model.output_names):
-        if n in data.outputs:
-            e = data.outputs[n] - Y[:, j]
-            out["rmse"][n] = float(np.sqrt(np.mean(e**2)))
-            sd = float(np.std(data.outputs[n]))
-            out["nrmse_percent"][n] = float(100 * out["rmse"][n] / sd) if sd > 0 else math.nan
+def _predict_outputs(a: argparse.Namespace) -> list[str]:
+    """The files predict writes (checked before any work), the JSON first."""
+    if a.out is None:
+        return []
+    if Path(a.out).suffix.lower() != ".json":
+        raise DesignError(f"--out {a.out!r}: predict writes JSON (and a .csv and a .png next to it): give a .json "
+                          f"file", key="--out")
+    outs = [a.out, str(Path(a.out).with_suffix(".csv")), str(Path(a.out).with_suffix(".png"))]
+    ins = [a.data, a.params, a.model if a.model.endswith(".py") else None]  # never over an input (issue 12)
+    for f in outs:
+        check_output_file(f, inputs=ins)
+    return outs
+
+
+def _recorded_options(path: str | None) -> dict[str, Any]:
+    """The model build options recorded in a result file (empty when none or unreadable)."""
+    if path is None:
+        return {}
+    from idkit.jsonio import read_json
+
+    try:
+        doc0 = read_json(path, what="result file")
+    except DataError:
+        return {}  # _read_params reports the problem
+    info = doc0.get("info", {}) if isinstance(doc0, dict) else {}
+    recorded = info.get("options", {}) if isinstance(info, dict) else {}
+    return recorded if isinstance(recorded, dict) else {}
+
+
+def _predict_parameters(a: argparse.Namespace, model: Any) -> tuple[np.ndarray, dict[str, Any] | None]:
+    """The parameter vector to evaluate: the result's values (or nominal ones) with ``--set`` applied, checked."""
+    doc = None
+    vals: dict[str, float] = {}
+    if a.params is not None:
+        vals, doc = _read_params(a.params, model)
+        verdict = doc.get("verdict") if isinstance(doc, dict) else None
+        if isinstance(verdict, dict) and verdict.get("accepted") is False:
+            why = verdict.get("reasons")
+            why = "; ".join(str(r) for r in why) if isinstance(why, list) and why else "no reason recorded"
+            print(f"idkit predict: warning: {a.params} holds a rejected fit ({why}): its values are not an estimate "
+                  f"idkit vouches for", file=sys.stderr)
+    elif not a.set:
+        raise DataError("give --params RESULT.json, or parameter values with --set name=value")
+    given = _parse_values(a.set, "--set")
+    for n, v in given.items():
+        if n not in model.parameters:
+            raise DataError(f"--set {n}: unknown parameter of model {model.name} (known: "
+                            f"{', '.join(model.parameters.names)})")
+        lo, hi = model.parameters[n].lower, model.parameters[n].upper
+        if not lo <= v <= hi:
+            raise DataError(f"--set {n}={v:g}: outside the declared bounds [{lo:g}, {hi:g}]")
+    return model.parameters.vector({**vals, **given}), doc
+
+
+def predict_main(argv: Sequence[str]) -> int:
+    """``idkit predict``: simulate identified or given parameters on another log, RMSE per output, series, plot."""
+    a = _predict_parser().parse_args(list(argv))
+    outs = _predict_outputs(a)
+    opts = parse_options(a.option) if a.option is not None else _recorded_options(a.params)
+    model = _model(a.model, opts)
+    p, doc = _predict_parameters(a, model)
+    x0 = _parse_values(a.x0, "--x0")
+    data = _dataset(a.model, model, read_preprocessed(a.data, a), parse_mapping(a.map), a.hold)
+    info = doc.get("info") if isinstance(doc, dict) else None
+    sim = simulate_log(model, data, p, info=info, x0=x0 or None, fit_x0=not a.no_fit_x0)
+    fig = fit_figures(model, data, sim.outputs)
+    out: dict[str, Any] = {"model": model.name, "params": a.params, "set": _parse_values(a.set, "--set"),
+                           "data": a.data, "hold": data.hold, "hold_reason": data.hold_reason,
+                           "substeps": sim.substeps, "x0": [float(v) for v in sim.x0], "x0_fitted": sim.x0_fitted,
+                           "preprocessing": preprocessing_record(a), **fig}
     from idkit.reporting.units import model_units
 
     units = model_units(model)
     out["units"] = {n: units[n] for n in out["rmse"] if n in units}  # unit of each output's rmse
-    if a.out is not None:
-        png = str(Path(a.out).with_suffix(".png"))
-        out["plot"] = png
-        _plot(png, data, model, Y)
+    if outs:
+        out["series"], out["plot"] = outs[1], outs[2]
+        write_atomic(outs[1], lambda fh: series_csv(model, data, sim.outputs, fh))
+        _plot(outs[2], data, model, sim.outputs)
         write_atomic(a.out, lambda fh: json.dump(to_jsonable(out), fh, indent=2, allow_nan=False))
     print(f"predict: input hold {data.hold}" + (f" ({data.hold_reason})" if data.hold_reason else ""))
     for n, v in out["rmse"].items():
         un = f" {out['units'][n]}" if out["units"].get(n) not in (None, "", "-") else ""
-        print(f"predict {n}: rmse {v:.4g}{un}, nrmse {out['nrmse_percent'][n]:.3g} %")
-    print(f"wrote {a.out} and {out['plot']}" if a.out is not None else "prediction not written (give --out pred.json)")
+        print(f"predict {n}: rmse {v:.4g}{un}, nrmse {out['nrmse_percent'][n]:.3g} %, fit {out['fit_percent'][n]:.3g} %")
+    print(f"wrote {a.out}, {outs[1]} and {outs[2]}" if outs else "prediction not written (give --out pred.json)")
     return 0
 
 

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
 from idkit.errors import DataError
+from idkit.identification.frames import as_log
 from idkit.identification.inputs import HOLDS, choose_hold
-from idkit.identification.logs import Log, signal_columns
+from idkit.identification.logs import MIN_SAMPLES, Log, signal_columns
 from idkit.model import Model
 
 __all__ = ["Dataset", "make_dataset", "estimate_noise"]
@@ -49,12 +50,26 @@ class Dataset:
     hold_reason: str
 
 
-def make_dataset(model: Model, log: Log, mapping: Mapping[str, str] | None = None,
+def make_dataset(model: Model, log: Log | Any, mapping: Mapping[str, str] | None = None,
                  hold: str | None = None) -> Dataset:
     """Map a log's columns to ``model``'s inputs and outputs.
 
     Every model input must have a column; at least one output must.  Outputs
-    without a column are treated as unmeasured.
+    without a column are treated as unmeasured.  Missing output samples
+    (``nan``) are kept and masked out of the cost by the estimator.
+
+    Parameters
+    ----------
+    model : Model
+        Plant.
+    log : Log, DataFrame, mapping or ndarray
+        The log; an in-memory table is read by
+        :func:`~idkit.identification.frames.as_log` (time column ``t`` or the
+        index; a 2-D array in the order time, inputs, outputs).
+    mapping : mapping, optional
+        ``{signal: column}`` renames.
+    hold : str, optional
+        Input reconstruction (default: chosen from the data).
 
     Raises
     ------
@@ -64,6 +79,8 @@ def make_dataset(model: Model, log: Log, mapping: Mapping[str, str] | None = Non
         signals, or a signal that has both a column of its own name and a
         mapped column), a zero-order hold on a model driven by the input rate.
     """
+    if not isinstance(log, Log):
+        log = as_log(log, model=model, name=f"<{type(log).__name__}>")
     mapping = dict(mapping or {})
     used: dict[str, str] = {}
     for sig in list(model.input_names) + list(model.output_names):
@@ -92,6 +109,7 @@ def make_dataset(model: Model, log: Log, mapping: Mapping[str, str] | None = Non
         raise DataError(f"no column for any output of model {model.name} "
                         f"(outputs: {', '.join(model.output_names)}; use --map COLUMN=output)", file=log.path)
     u = np.column_stack([ins[n] for n in model.input_names]) if model.nu else np.zeros((log.n, 0))
+    _check_missing(model, log, u, outs, mapping)
     if hold is None:
         h, why = choose_hold(log.time, u)
     else:
@@ -109,14 +127,40 @@ def make_dataset(model: Model, log: Log, mapping: Mapping[str, str] | None = Non
     return Dataset(log.path, log.time, u, outs, h, why)
 
 
+def _check_missing(model: Model, log: Log, u: np.ndarray, outs: Mapping[str, np.ndarray],
+                   mapping: Mapping[str, str]) -> None:
+    """Missing samples (nan) are allowed in outputs (masked out of the cost), not in inputs (the simulation needs them).
+
+    Raises
+    ------
+    DataError
+        A missing input sample (naming its column and row), or an output with
+        fewer than ``MIN_SAMPLES`` samples present.
+    """
+    bad = ~np.isfinite(u)
+    if np.any(bad):
+        i, j = (int(v) for v in np.argwhere(bad)[0])
+        name = model.input_names[j]
+        raise DataError(f"row {i + 1}: input {name} is missing or not finite (an input must be known at every "
+                        f"sample: fill it, or trim the log)", file=log.path, column=mapping.get(name, name))
+    for name, y in outs.items():
+        present = int(np.sum(np.isfinite(y)))
+        if present < MIN_SAMPLES:
+            raise DataError(f"output {name} has {present} samples present (at least {MIN_SAMPLES} needed)",
+                            file=log.path, column=mapping.get(name, name))
+
+
 def estimate_noise(y: np.ndarray) -> float:
     """Noise standard deviation of a sampled signal from its third differences.
 
-    ``median(|Delta^3 y|) / (0.6745 sqrt(20))``, floored at ``1e-9`` of the
-    signal's RMS (noise-free logs).
+    ``median(|Delta^3 y|) / (0.6745 sqrt(20))`` over the differences whose four
+    samples are present (missing samples are ``nan``), floored at ``1e-9`` of
+    the signal's RMS (noise-free logs).
     """
     y = np.asarray(y, dtype=float)
     d3 = np.diff(y, 3)
+    d3 = d3[np.isfinite(d3)]
+    y = y[np.isfinite(y)]
     s = float(np.median(np.abs(d3)) / (0.6745 * math.sqrt(20.0)))
     floor = 1e-9 * max(float(np.sqrt(np.mean(y**2))), 1e-300)
     return max(s, floor)

@@ -72,7 +72,7 @@ def discretization_shift(model: Model, prob: StackedProblem, theta: np.ndarray, 
         fine = OpenLoop(model, q.data.time, q.data.inputs, q.data.hold, 2 * q.ol.substeps, horizon=q.ol.n)
         Yf = fine.outputs(p, x0k)[:, q.out_idx]
         Yc = q.simulate(thk)
-        D = (Yc - Yf) * q.weights[None, :]  # r_fine - r_coarse, in noise levels
+        D = (Yc - Yf) * q.sample_weights.T  # r_fine - r_coarse, in noise levels (missing samples 0)
         diffs.append(D.T.ravel())  # output-major, as the residual
         change.append(float(np.max(np.abs(D))) if D.size else 0.0)
     e = np.concatenate(diffs)

@@ -44,15 +44,23 @@ After fitting, the Gauss-Newton covariance ``s^2 (J'J)^{-1}`` gives standard
 deviations and 95 % intervals (on the scaled variable, mapped back, so log
 parameters get multiplicative intervals; clipped to the declared bounds); a
 parameter along a direction the data do not determine gets an infinite
-standard deviation (see :func:`idkit.identification.lm.covariance`).  The
-residual analysis (:mod:`idkit.identification.residuals`) is in
-``result.residuals``.
+standard deviation (see :func:`idkit.identification.lm.covariance`).  When
+the residual analysis (:mod:`idkit.identification.residuals`, in
+``result.residuals``) rejects whiteness, the covariance is the HAC sandwich
+of :mod:`idkit.identification.robust` instead (``info.covariance_method``).
+Missing output samples (``nan``) are masked out of the cost (zero rows of the
+residual and the Jacobian; ``s^2`` and the fit figures count the samples
+present).  The steps of :func:`identify` are the functions below, in order:
+``_setup``, ``_identifiability_at_start``, ``_continuation_stages``,
+``_LocalFit`` run by ``_multistart`` from ``_start_points``, ``_polish``,
+``_reweight``, ``_settle_x0_bounds``, ``_identifiability_at_estimate``,
+:func:`~idkit.identification.result.build_result`, ``_refine_substeps``.
 """
 from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping, Sequence
 
 import casadi as ca
@@ -66,6 +74,8 @@ from idkit.identification.dataset import Dataset, estimate_noise, make_dataset
 from idkit.identification.discretization import SHIFT_WARN_SD
 from idkit.identification.identifiability import identifiability, only_kind, unidentifiable_message
 from idkit.identification.initial import InitialState, initial_bounds, resolve_initial_state
+from idkit.identification.inputs import NYQUIST_TOLERANCE, near_nyquist_fraction
+from idkit.identification.intersample import AMBIGUOUS_FACTOR
 from idkit.identification.lm import covariance as _covariance  # noqa: F401  (re-exported for callers of the old layout)
 from idkit.identification.lm import levenberg_marquardt as _lm
 from idkit.identification.multistart import default_workers, run_starts, sobol_starts
@@ -176,7 +186,7 @@ def _prefit_unmeasured(model: Model, data: Dataset, init: InitialState, p: np.nd
 def _at_noise_level(prob: StackedProblem, r: np.ndarray, sig0: Sequence[np.ndarray]) -> bool:
     """Whether every log's every output passes the lack-of-fit test at the stacked residual ``r``."""
     for q, B, s0 in zip(prob.parts, prob.residual_blocks(r), sig0):
-        rms = np.sqrt(np.mean((B / q.weights[:, None]) ** 2, axis=1))
+        rms = q.output_rms(B)
         if not np.all(rms / s0 <= 1.0 + lack_of_fit_tolerance(q.ol.n)):
             return False
     return True
@@ -314,7 +324,18 @@ def _multistart(st: _Setup, local: _LocalFit, start_list: list[np.ndarray], work
     if progress is not None and len(start_list) > 1:
         progress(f"identify: multi-start, up to {len(start_list)} starts on {min(nw, len(start_list))} "
                  f"process(es), stopping once {agree} agree")
-    return run_starts(local, start_list, workers=nw, agree=max(1, min(agree, len(start_list))))
+    t0 = _time.perf_counter()
+
+    def report(k: int, summary: dict[str, Any]) -> None:
+        if progress is None:
+            return
+        cost = summary.get("cost", math.inf)
+        what = (f"cost {cost:.6g}" if math.isfinite(cost) else "no finite fit") + f", {summary.get('status')}"
+        level = ", at the noise level" if summary.get("at_noise_level") else ""
+        progress(f"identify: start {k + 1}/{len(start_list)}: {what}, {summary.get('iterations', 0)} iterations"
+                 f"{level} ({_time.perf_counter() - t0:.1f} s)")
+
+    return run_starts(local, start_list, workers=nw, agree=max(1, min(agree, len(start_list))), on_result=report)
 
 
 def _polish(st: _Setup, ms: dict[str, Any], max_iter: int, progress: Callable[[str], None] | None,
@@ -343,8 +364,7 @@ def _reweight(st: _Setup, theta: np.ndarray, info: dict[str, Any], noise: Mappin
     for k, (q, B) in enumerate(zip(st.prob.parts, st.prob.residual_blocks(info["r"]))):
         if len(st.measured[k]) < 2:
             continue
-        res_out = B / q.weights[:, None]
-        s2k = np.maximum(np.sqrt(np.mean(res_out**2, axis=1)), 1e-12 * st.sig0[k])
+        s2k = np.maximum(q.output_rms(B), 1e-12 * st.sig0[k])
         s2k = np.where([n in noise for n in st.measured[k]], st.sig0[k], s2k)
         if np.any(np.abs(np.log(s2k / st.sig0[k])) > math.log(1.5)):
             q.weights = 1.0 / s2k
@@ -390,6 +410,68 @@ def _identifiability_at_estimate(st: _Setup, info: dict[str, Any], ident: dict[s
     return ident_est
 
 
+def _near_threshold(datasets: Sequence[Dataset]) -> bool:
+    """Whether the automatic hold rule was decided within ``AMBIGUOUS_FACTOR`` of its threshold on some log."""
+    for d in datasets:
+        if d.hold_reason == "user" or not d.inputs.shape[1] or d.hold not in ("bandlimited", "foh"):
+            continue
+        try:
+            frac = float(np.max(near_nyquist_fraction(d.inputs)))
+        except (ValueError, FloatingPointError):
+            continue
+        if NYQUIST_TOLERANCE / AMBIGUOUS_FACTOR < frac < NYQUIST_TOLERANCE * AMBIGUOUS_FACTOR:
+            return True
+    return False
+
+
+def _check_hold(model: Model, datasets: list[Dataset], res: IdentificationResult, t_start: float,
+                options: dict[str, Any], substeps: Any) -> IdentificationResult:
+    """Keep the better-fitting input reconstruction when the automatic one is in doubt.
+
+    In doubt: the intersample check (:mod:`idkit.identification.intersample`)
+    finds a shift above ``SHIFT_WARN_SD`` with the other hold, or the hold rule
+    was decided within a factor ``AMBIGUOUS_FACTOR`` of its threshold (so a
+    factor of two in the input's energy near Nyquist does not flip the
+    decision: the fit does).  Then the fit is repeated with the other hold
+    from the estimate (substeps chosen again for it, unless the user gave
+    them) and the one with the lower weighted cost is kept.  A
+    hold the user gave is kept (the check's warning stands).
+    """
+    rec = res.info.get("intersample")
+    if not rec or any(d.hold_reason == "user" for d in datasets):
+        return res
+    near = _near_threshold(datasets)
+    shift = rec.get("max_shift_sd")
+    doubt = near or (shift is not None and shift > SHIFT_WARN_SD)
+    if not (doubt and math.isfinite(rec.get("cost_alternative", math.nan)) and rec["cost_alternative"] < rec["cost"]):
+        if near:
+            res.info["intersample"]["decision"] = "kept: the other hold fits worse (rule near its threshold)"
+        return res
+    progress = options.get("progress")
+    other = [replace(d, hold=a, hold_reason=f"fits better than {d.hold} (intersample check)") if a else d
+             for d, a in zip(datasets, rec["alternatives"])]
+    if progress is not None:
+        progress(f"identify: input reconstruction in doubt; refitting with hold {', '.join(d.hold for d in other)}")
+    alt = identify(model, other, start={n: res.value(n) for n in options["free"]},
+                   substeps=substeps, continuation=False, starts=1, check_hold=False, **options)
+    if not alt.info.get("s2", math.inf) < res.info.get("s2", math.inf):
+        res.info["intersample"]["decision"] = "kept: the refit with the other hold fits worse"
+        return res
+    alt.info["intersample"] = {**(alt.info.get("intersample") or {}), "decision": "switched",
+                               "switched_from": {"holds": [d.hold for d in datasets], "s2": res.info["s2"],
+                                                 "shift_sd": rec.get("shift_sd"), "near_threshold": near}}
+    for k in ("starts_tried", "starts_reached_best"):
+        alt.solver[k] = res.solver[k]
+    alt.solver["iterations"] += res.solver["iterations"]
+    alt.solver["wall_s"] = float(_time.perf_counter() - t_start)
+    alt.verdict["multistart"] = res.verdict.get("multistart")
+    alt.verdict.setdefault("notes", []).append(
+        f"input reconstruction: hold {', '.join(d.hold for d in other)} instead of "
+        f"{', '.join(d.hold for d in datasets)}: it fits better (weighted residual variance {alt.info['s2']:.6g} "
+        f"against {res.info['s2']:.6g})")
+    return alt
+
+
 def _refine_substeps(model: Model, datasets: list[Dataset], res: IdentificationResult, t_start: float,
                      options: dict[str, Any]) -> IdentificationResult:
     """Refit with twice the substeps (from the estimate, one start) while doubling them would move an estimate.
@@ -412,7 +494,7 @@ def _refine_substeps(model: Model, datasets: list[Dataset], res: IdentificationR
                      f"refitting with {', '.join(map(str, nxt))} RK4 substeps per sample")
         prev = res
         res = identify(model, datasets, start={n: prev.value(n) for n in options["free"]}, substeps=nxt,
-                       continuation=False, starts=1, **options)
+                       continuation=False, starts=1, check_hold=False, **options)
         for k in ("starts_tried", "starts_reached_best"):
             res.solver[k] = prev.solver[k]
         res.solver["iterations"] += prev.solver["iterations"]
@@ -430,7 +512,8 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
              progress: Callable[[str], None] | None = None, continuation: bool = True,
              compile: bool | None = None, starts: int | None = None, workers: int | None = None,
              agree: int = 3, spread: float = 1.0, seed: int = 0, noise: Mapping[str, float] | None = None,
-             method: str = "lm", **method_options: Any) -> IdentificationResult:
+             method: str = "lm", verbose: bool = False, check_hold: bool = True,
+             **method_options: Any) -> IdentificationResult:
     """Fit the free parameters of ``model`` to one or several logs by simulation error.
 
     Parameters
@@ -469,7 +552,7 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     max_iter : int
         Levenberg-Marquardt iterations per local fit.
     progress : callable, optional
-        Called with progress lines.
+        Called with progress lines (the stages, and one line per start of the multi-start).
     continuation : bool
         Horizon continuation for a start that fits badly on a long log.
     compile : bool, optional
@@ -491,6 +574,15 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     method : {"lm", "multiple-shooting"}
         Estimator; ``"multiple-shooting"`` dispatches to
         :func:`idkit.identification.shooting.identify_multiple_shooting`.
+    verbose : bool
+        Also send the Levenberg-Marquardt iteration table (one line per
+        iteration of the final fits) to ``progress``.
+    check_hold : bool
+        When the input hold was chosen automatically and is in doubt (the
+        intersample check moves an estimate by more than ``SHIFT_WARN_SD``, or
+        the rule was decided near its threshold), refit with the next
+        admissible hold and keep the better-fitting one
+        (:mod:`idkit.identification.intersample`).
     **method_options
         Passed on to the multiple-shooting estimator.
 
@@ -523,20 +615,21 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     t_check = _time.perf_counter()
     local = _LocalFit(st, _continuation_stages(st, compile) if continuation else [], max_iter, t_start)
     ms = _multistart(st, local, _start_points(st, starts, spread, seed), workers, agree, progress)
-    theta, info, iters = _polish(st, ms, max_iter, progress, t_start)
-    theta, info, more, sig = _reweight(st, theta, info, noise, max_iter, progress, t_start)
+    table = progress if verbose else None  # the iteration table only when asked for
+    theta, info, iters = _polish(st, ms, max_iter, table, t_start)
+    theta, info, more, sig = _reweight(st, theta, info, noise, max_iter, table, t_start)
     iters += more
-    theta, info, more = _settle_x0_bounds(st, theta, info, max_iter, progress, t_start)
+    theta, info, more = _settle_x0_bounds(st, theta, info, max_iter, table, t_start)
     iters += more
     ident = _identifiability_at_estimate(st, info, ident, practical_at_start, allow_unidentifiable)
     res = build_result(FitState(model, datasets, st.prob, theta, info, free, ident, st.measured, st.sig0, sig,
                                 st.subs, st.inits, ms, iters, t_start, t_check, fit_x0, allow_unidentifiable, noise))
-    if substeps is not None:
-        return res
-    return _refine_substeps(model, datasets, res, t_start, dict(
-        free=free, fixed=fixed, fit_x0=fit_x0, x0=x0, fix_x0=fix_x0, free_x0=free_x0,
-        allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress, compile=compile,
-        workers=workers, noise=noise or None))
+    options = dict(free=free, fixed=fixed, fit_x0=fit_x0, x0=x0, fix_x0=fix_x0, free_x0=free_x0,
+                   allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress, compile=compile,
+                   workers=workers, noise=noise or None, verbose=verbose)
+    if substeps is None:
+        res = _refine_substeps(model, datasets, res, t_start, options)
+    return _check_hold(model, datasets, res, t_start, options, substeps) if check_hold else res
 
 
 def fit_initial_state(model: Model, data: Dataset, params: np.ndarray, *, x0: Any = None,

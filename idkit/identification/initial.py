@@ -92,7 +92,7 @@ def resolve_initial_state(model: Model, outputs: Mapping[str, np.ndarray], *,
     x0 = model.x0.copy()
     src = ["model default"] * model.nx
     for s, o in measured_states(model).items():
-        if o in outputs:
+        if o in outputs and math.isfinite(float(np.asarray(outputs[o])[0])):  # a missing first sample: default
             x0[names.index(s)] = float(np.asarray(outputs[o])[0])
             src[names.index(s)] = f"log:{o}"
     if values is not None and not isinstance(values, Mapping):

@@ -36,7 +36,7 @@ import numpy as np
 from idkit.errors import DataError
 
 __all__ = ["HOLDS", "Hold", "choose_hold", "evaluate", "stage_values", "bandlimited_fine",
-           "near_nyquist_fraction"]
+           "near_nyquist_fraction", "NYQUIST_TOLERANCE"]
 
 Hold = Literal["zoh", "foh", "bandlimited"]
 #: Accepted reconstruction names.
@@ -44,6 +44,8 @@ HOLDS: tuple[str, ...] = ("zoh", "foh", "bandlimited")
 
 _NYQ_BAND = 0.75
 _NYQ_TOL = 1e-8
+#: The automatic rule's threshold on the input energy above 0.75 Nyquist (fraction of the total).
+NYQUIST_TOLERANCE = _NYQ_TOL
 
 
 def _as2d(u: np.ndarray) -> np.ndarray:

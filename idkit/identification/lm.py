@@ -127,7 +127,7 @@ def levenberg_marquardt(prob: Any, theta: np.ndarray, *, max_iter: int,
     max_iter : int
         Iteration limit.
     progress : callable, optional
-        Called with one line per iteration once the fit has run for 2 s.
+        Called with one line per iteration (the iteration table).
     t_start : float, optional
         ``perf_counter`` time the caller started (for the progress lines).
     first : tuple, optional
@@ -156,13 +156,15 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
     it = 0
     dec = math.inf
     step = math.inf
-    announced = False
     rel = math.inf
     nonfinite = 0
     if not (math.isfinite(cost) and np.all(np.isfinite(J))):
         return theta, {"status": "non-finite", "iterations": 0, "gn_decrement": math.inf, "last_step": math.inf,
                        "cost": math.inf, "J": J, "r": r, "active": np.zeros(theta.size, dtype=bool),
                        "rejected_nonfinite": 0}
+    if progress is not None:
+        progress("identify: fitting (Levenberg-Marquardt, simulation error)")
+        progress(f"  iter   0  cost {cost:.6e}  {_time.perf_counter() - t_start:.1f} s")
     for it in range(1, max_iter + 1):
         g = J.T @ r  # gradient of |r|^2 / 2 (J = dr/dtheta)
         act = active_set(theta, g, prob.lb, prob.ub)
@@ -176,7 +178,7 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
             dec = math.inf
         # stationary when the Gauss-Newton step would remove less than 1e-8 of the cost, or would move the
         # estimate by less than 1 % of a standard deviation (Mahalanobis: decrement < 1e-4 s^2)
-        s2 = cost / max(r.size - theta.size, 1)
+        s2 = cost / max(getattr(prob, "m_valid", r.size) - theta.size, 1)  # missing samples are zero rows
         if dec < 1e-8 or dec * cost < 1e-4 * s2 or (step < 1e-8 and it > 1):
             status = "converged"
             break
@@ -241,15 +243,14 @@ def _lm(prob: Any, theta: np.ndarray, max_iter: int, progress: Callable[[str], N
         r, J = new
         cost = float(r @ r)
         el = _time.perf_counter() - t_start
-        if progress is not None and el > 2.0:
-            if not announced:
-                progress("identify: fitting (Levenberg-Marquardt, simulation error)")
-                announced = True
+        if progress is not None:  # the iteration table (identify sends it only when asked for, -v)
             progress(f"  iter {it:3d}  cost {cost:.6e}  lambda {lam:.1e}  step {step:.1e}  "
                      f"rel.decrease {rel:.1e}  {el:.1f} s")
         if rel < 1e-12 and step < 1e-10:
             status = "converged"
             break
+    if progress is not None:
+        progress(f"  {status} after {it} iterations, Gauss-Newton decrement {dec:.1e}")
     act = active_set(theta, J.T @ r, prob.lb, prob.ub)
     return theta, {"status": status, "iterations": it, "gn_decrement": dec, "last_step": step, "cost": cost,
                    "J": J, "r": r, "active": act, "rejected_nonfinite": nonfinite}

@@ -120,7 +120,8 @@ def _stop_pool(pool: Any, timeout: float = 5.0) -> None:
 
 
 def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]], starts: Sequence[np.ndarray], *,
-               workers: int = 1, agree: int = 3) -> dict[str, Any]:
+               workers: int = 1, agree: int = 3,
+               on_result: Callable[[int, dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Run ``local`` from each start, stopping once ``agree`` of them reach the best cost.
 
     Parameters
@@ -135,6 +136,8 @@ def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]],
         Processes (1: in this process).
     agree : int
         Early stop once this many starts reached the best cost (or the best fits at the noise level).
+    on_result : callable, optional
+        ``on_result(k, summary)`` in this process as each start's result is taken (a progress line).
 
     Returns
     -------
@@ -157,6 +160,8 @@ def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]],
     if workers <= 1 or len(starts) <= 1 or "fork" not in mp.get_all_start_methods():
         for k, th in enumerate(starts):
             results[k] = local(np.asarray(th, dtype=float))
+            if on_result is not None:
+                on_result(k, results[k][1])
             if done():
                 stopped = k < len(starts) - 1
                 break
@@ -181,6 +186,8 @@ def run_starts(local: Callable[[np.ndarray], tuple[np.ndarray, dict[str, Any]]],
                         except StopIteration:
                             break
                         results[k] = (theta, summ)
+                        if on_result is not None:
+                            on_result(k, summ)
                         if done():
                             stopped = len(results) < len(starts)
                             break

@@ -75,7 +75,11 @@ class ExperimentProblem:
         self.out_names = [n for n in model.output_names if n in data.outputs]
         self.out_idx = [model.output_names.index(n) for n in self.out_names]
         N = self.ol.n
-        self.Ymeas = np.column_stack([data.outputs[n][:N] for n in self.out_names])  # (N, no)
+        self.Ymeas = np.column_stack([data.outputs[n][:N] for n in self.out_names])  # (N, no), nan = missing
+        self.valid = np.isfinite(self.Ymeas)  # missing samples are masked out of the cost
+        self._Yfill = np.where(self.valid, self.Ymeas, 0.0)
+        self._mask = self.valid.T.astype(float)  # (no, N)
+        self.m_valid = int(self.valid.sum())
         self.weights = np.asarray(weights, dtype=float)
         self.pbase = self.table.vector(fixed)
         nf, nx, npar = len(self.free), model.nx, len(self.table)
@@ -106,6 +110,17 @@ class ExperimentProblem:
         plb, pub = parameter_bounds(model, self.free)
         self.lb = np.concatenate([plb, np.full(k, -math.inf)])
         self.ub = np.concatenate([pub, np.full(k, math.inf)])
+
+    @property
+    def sample_weights(self) -> np.ndarray:
+        """``(no, N)`` weight of every residual entry: ``1/sigma`` of its output, 0 for a missing sample."""
+        return self.weights[:, None] * self._mask
+
+    def output_rms(self, block: np.ndarray) -> np.ndarray:
+        """Per output, the RMS of the unweighted residual over the samples present (``block``: ``(no, N)`` weighted)."""
+        E = block / self.weights[:, None]
+        n = np.maximum(self.valid.sum(axis=0), 1)
+        return np.sqrt(np.sum(np.where(self.valid.T, E, 0.0) ** 2, axis=1) / n)
 
     @property
     def n_x0(self) -> int:
@@ -141,15 +156,15 @@ class ExperimentProblem:
     def eval(self, theta: np.ndarray, with_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """Weighted residual (output-major, length no*N) and, optionally, its Jacobian."""
         no, N, nth = len(self.out_idx), self.ol.n, self.n_theta
-        W = self.weights[:, None]
+        W = self.sample_weights
         if not with_jac:
             Y = self._fast.outputs(theta, self.aux)[self.out_idx]
-            return ((self.Ymeas.T - Y) * W).ravel(), None
+            return ((self._Yfill.T - Y) * W).ravel(), None
         Y, dY = self._fast.sensitivities(theta, self.aux)
         Y = Y[self.out_idx]
         ny = self.model.ny
         dY = np.array(dY).reshape(nth, ny, N)[:, self.out_idx, :]  # (nth, no, N)
-        r = ((self.Ymeas.T - Y) * W).ravel()
+        r = ((self._Yfill.T - Y) * W).ravel()
         J = -(dY * W[None]).reshape(nth, no * N).T
         return r, J
 
@@ -179,6 +194,7 @@ class StackedProblem:
             off += q.n_x0
         self.n_theta = off
         self.m = sum(q.m for q in self.parts)
+        self.m_valid = sum(q.m_valid for q in self.parts)
         self.lb = np.concatenate([p0.lb[:self.nf]] + [q.lb[self.nf:] for q in self.parts])
         self.ub = np.concatenate([p0.ub[:self.nf]] + [q.ub[self.nf:] for q in self.parts])
 

@@ -82,7 +82,7 @@ def output_analysis(y: np.ndarray, ysim: np.ndarray, inputs: np.ndarray, input_n
     Parameters
     ----------
     y, ysim : ndarray (N,)
-        Measured and simulated output.
+        Measured (``nan`` where a sample is missing) and simulated output.
     inputs : ndarray (N, nu)
         The log's inputs.
     input_names : sequence of str
@@ -91,15 +91,19 @@ def output_analysis(y: np.ndarray, ysim: np.ndarray, inputs: np.ndarray, input_n
         Largest lag.
     """
     e = np.asarray(y, float) - np.asarray(ysim, float)
-    N = e.size
+    ok = np.isfinite(e)
+    if not np.all(ok):  # missing samples: the statistics over the samples present, the gaps at the mean error
+        e = np.where(ok, e, float(np.mean(e[ok])) if np.any(ok) else 0.0)
+    N = int(np.sum(ok))
     M = int(min(max_lag, max(1, N // 4)))
     r = autocorrelation(e, M)
-    band = _Z99 / math.sqrt(N)
+    band = _Z99 / math.sqrt(max(N, 1))
     Q, pv = ljung_box(r, N)
+    e_present = e[ok]
     out: dict[str, Any] = {
-        "fit_percent": fit_percent(np.asarray(y, float), np.asarray(ysim, float)),
-        "rmse": float(np.sqrt(np.mean(e**2))),
-        "mean": float(np.mean(e)),
+        "fit_percent": fit_percent(np.asarray(y, float)[ok], np.asarray(ysim, float)[ok]),
+        "rmse": float(np.sqrt(np.mean(e_present**2))),
+        "mean": float(np.mean(e_present)),
         "autocorrelation": {"lags": list(range(M + 1)), "values": [float(v) for v in r], "bound99": band,
                             "outside": int(np.sum(np.abs(r[1:]) > band))},
         "whiteness": {"test": "Ljung-Box", "Q": Q, "dof": M, "p_value": pv, "white": bool(pv > 0.01)},
@@ -128,6 +132,7 @@ def information_criteria(residuals: Sequence[np.ndarray], d: int) -> dict[str, A
     aic = 2.0 * d
     fpe = []
     for E in residuals:
+        E = E[np.all(np.isfinite(E), axis=1)]  # rows with a missing sample left out
         N, no = E.shape
         S = E.T @ E / N
         sign, logdet = np.linalg.slogdet(S)

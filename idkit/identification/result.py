@@ -4,7 +4,10 @@
 returns (``to_json`` gives the ``result.json`` layout).  :func:`build_result`
 turns an estimator's final point (:class:`FitState`) into one, in named steps:
 
-1. the Gauss-Newton covariance ``s^2 (J'J)^{-1}`` (:func:`idkit.identification.lm.covariance`);
+1. the Gauss-Newton covariance ``s^2 (J'J)^{-1}`` (:func:`idkit.identification.lm.covariance`),
+   replaced, when the residual analysis rejects whiteness (Ljung-Box ``p <= 0.01`` on
+   any output), by the HAC sandwich of :mod:`idkit.identification.robust` (recorded in
+   ``info.covariance_method`` and ``covariance.method``);
 2. the parameters' standard deviations and 95 % intervals (on the scaled
    variable, mapped back; a parameter on a bound gets ``bound +- 1.96 sd`` cut
    to the bounds, and is refused when its unconstrained estimate lies more
@@ -12,8 +15,9 @@ turns an estimator's final point (:class:`FitState`) into one, in named steps:
 3. the covariance in physical units of the determined parameters;
 4. the initial states with their intervals and declared bounds;
 5. the fit quality and the residual analysis per log;
-6. the verdict (:mod:`idkit.identification.verdict`) with its warnings, and
-   the integration-error check (:mod:`idkit.identification.discretization`);
+6. the verdict (:mod:`idkit.identification.verdict`) with its warnings, the
+   integration-error check (:mod:`idkit.identification.discretization`) and the
+   input intersample check (:mod:`idkit.identification.intersample`, in ``info.intersample``);
 7. the ``solver``, ``identifiability`` and ``info`` records.
 """
 from __future__ import annotations
@@ -28,11 +32,14 @@ import numpy as np
 from idkit.identification.dataset import Dataset
 from idkit.identification.discretization import SHIFT_WARN_SD, discretization_shift
 from idkit.identification.initial import InitialState, initial_bounds
+from idkit.identification.intersample import intersample_shift
 from idkit.identification.lm import covariance as gn_covariance
 from idkit.identification.lm import gauss_newton_step
 from idkit.identification.problem import ExperimentProblem, StackedProblem
 from idkit.identification.residuals import correlation_matrix, information_criteria, output_analysis
-from idkit.identification.verdict import constraint_margins, decide, lack_of_fit, whiteness_warnings
+from idkit.identification.robust import sandwich
+from idkit.identification.verdict import (constraint_margins, decide, given_noise_whiteness, lack_of_fit,
+                                          whiteness_warnings)
 from idkit.model import Model
 
 __all__ = ["IdentificationResult", "FitState", "build_result", "x0_names", "Z95", "Z_REFUTE"]
@@ -214,6 +221,8 @@ class _Covariance:
     finite: bool
     s2: float
     nth: int
+    method: dict[str, Any] = field(default_factory=lambda: {"method": "gauss-newton"})
+    gn_cov: np.ndarray | None = None  # the Gauss-Newton covariance when ``cov`` is the sandwich
 
 
 @dataclass
@@ -283,13 +292,59 @@ def _covariance_step(fs: FitState) -> _Covariance:
     J, r, theta = fs.info["J"], fs.info["r"], fs.theta
     nf = len(fs.free)
     finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)) and np.all(np.isfinite(theta)))
-    m, nth = J.shape
+    nth = J.shape[1]
+    m = fs.prob.m_valid  # the residual entries present (a missing sample is a zero row)
     s2 = float(r @ r) / max(m - nth, 1)
     held = np.asarray(fs.info["active"], dtype=bool).copy()
     held[:nf] = False
     cov, undetermined = gn_covariance(J, s2, held)
     finite = finite and bool(np.all(np.isfinite(np.diag(cov)[~held & ~undetermined])))
     return _Covariance(cov, undetermined, held, finite, s2, nth)
+
+
+def _not_white(fq: "_FitQuality") -> list[str]:
+    """``"output (log)"`` for every output whose residuals fail the Ljung-Box test at 1 %."""
+    out = []
+    for a in fq.analyses:
+        for name, o in (a.get("outputs") or {}).items():
+            w = o.get("whiteness") or {}
+            if w.get("white") is False:
+                out.append(f"{name} ({a.get('data')}, p = {w.get('p_value'):.2g})")
+    return out
+
+
+def _robust_covariance(fs: FitState, cv: _Covariance, fq: "_FitQuality") -> _Covariance:
+    """Step 1b: when whiteness is rejected, the HAC sandwich covariance replaces the Gauss-Newton one.
+
+    Every downstream number (intervals, the stored covariance, corners, Monte
+    Carlo draws) then comes from it; the record says which was used and why.
+    """
+    failing = _not_white(fq)
+    if not (cv.finite and failing):
+        cv.method = {"method": "gauss-newton", "reason": "residuals white (Ljung-Box p > 0.01 on every output)"
+                     if cv.finite else "not finite"}
+        return cv
+    det = ~cv.held & ~cv.undetermined
+    if not np.any(det) or cv.s2 <= 0:
+        return cv
+    idx = np.flatnonzero(det)
+    bread = cv.cov[np.ix_(idx, idx)] / cv.s2
+    blocks = [(len(q.out_idx), q.ol.n) for q in fs.prob.parts]
+    hac, rec = sandwich(fs.info["J"], fs.info["r"], blocks, bread, det)
+    if not np.all(np.isfinite(np.diag(hac))):
+        return cv
+    gn_sd = np.sqrt(np.maximum(np.diag(cv.cov)[idx], 0.0))
+    cov = cv.cov.copy()
+    cov[np.ix_(idx, idx)] = hac
+    rec["reason"] = "residuals not white: " + "; ".join(failing)
+    rec["sd_ratio_to_gauss_newton"] = {i: float(math.sqrt(max(hac[k, k], 0.0)) / gn_sd[k]) if gn_sd[k] > 0
+                                       else None for k, i in enumerate(idx.tolist())}
+    return _Covariance(cov, cv.undetermined, cv.held, cv.finite, cv.s2, cv.nth, rec, cv.cov)
+
+
+def _physical_sd(par: Any, value: float, ss: float) -> float:
+    """A scaled standard deviation in the parameter's units (log scale: relative, first order)."""
+    return value * math.log(10.0) * ss if par.scale == "log" else par.typical * ss
 
 
 def _bound_finding(fs: FitState, cv: _Covariance, iv: _Intervals, i: int, ss: float, beyond: np.ndarray,
@@ -301,6 +356,8 @@ def _bound_finding(fs: FitState, cv: _Covariance, iv: _Intervals, i: int, ss: fl
     par = table[n]
     lower = theta[i] <= prob.lb[i] + 1e-9 * max(1.0, abs(theta[i]))
     side = "lower" if lower else "upper"
+    # how far the data push, in Gauss-Newton sd: the residual structure at a bound comes from the bound itself
+    ss = math.sqrt(max(cv.gn_cov[i, i], 0.0)) if cv.gn_cov is not None else ss
     excess = ((prob.lb[i] - beyond[i]) if lower else (beyond[i] - prob.ub[i])) / ss if ss > 0 else math.inf
     unc = par.from_scaled(beyond[i]) if math.isfinite(beyond[i]) else math.nan
     if not (math.isfinite(excess) and excess <= Z_REFUTE):
@@ -310,7 +367,7 @@ def _bound_finding(fs: FitState, cv: _Covariance, iv: _Intervals, i: int, ss: fl
         iv.at_bound.append(f"{n} (on its {side} bound {p_hat[k]:.6g}; " + (
             "the data push it far beyond, where the linearised model does not reach)" if far else
             f"the unconstrained estimate {unc:.6g} is {excess:.3g} of its standard deviations "
-            f"({iv.std[k]:.3g}) beyond it)"))
+            f"({_physical_sd(par, p_hat[k], ss):.3g}) beyond it)"))
         iv.lo[k] = iv.hi[k] = math.nan
     else:
         iv.on_bound.append(n)
@@ -353,7 +410,7 @@ def _covariance_json(fs: FitState, cv: _Covariance, iv: _Intervals, p_hat: np.nd
                       else table[free[i]].typical for i in det])
     C = cv.cov[np.ix_(det, det)] * np.outer(dpdth, dpdth)
     C = 0.5 * (C + C.T)
-    return {"names": [free[i] for i in det], "matrix": C.tolist()}
+    return {"names": [free[i] for i in det], "matrix": C.tolist(), "method": cv.method["method"]}
 
 
 def _fitted_state_entry(e: dict[str, Any], fs: FitState, cv: _Covariance, j: int, value: float, lo: float,
@@ -409,16 +466,18 @@ def _fit_quality(fs: FitState, finite: bool) -> _FitQuality:
         Ysim = q.simulate(thk) if finite else np.full_like(q.Ymeas, np.nan)
         rmse, nrmse, outs = {}, {}, {}
         for j, n in enumerate(fs.measured[k]):
-            e = q.Ymeas[:, j] - Ysim[:, j]
+            ok = q.valid[:, j]  # the samples present
+            e = q.Ymeas[ok, j] - Ysim[ok, j]
             rmse[n] = float(np.sqrt(np.mean(e**2)))
-            sd = float(np.std(q.Ymeas[:, j]))
+            sd = float(np.std(q.Ymeas[ok, j]))
             nrmse[n] = float(100.0 * rmse[n] / sd) if sd > 0 else math.nan
             if finite:
                 outs[n] = output_analysis(q.Ymeas[:, j], Ysim[:, j], q.ol.inputs, fs.model.input_names)
         fq.fits.append({"data": d.path, "rmse": rmse, "nrmse_percent": nrmse})
         fq.analyses.append({"data": d.path, "outputs": outs})
         label = d.path if len(fs.datasets) == 1 else f"log {k + 1} ({d.path})"
-        fq.lack.append((label, lack_of_fit(rmse, dict(zip(fs.measured[k], fs.sig0[k])), q.ol.n)))
+        n_present = int(np.min(q.valid.sum(axis=0))) if q.valid.size else q.ol.n
+        fq.lack.append((label, lack_of_fit(rmse, dict(zip(fs.measured[k], fs.sig0[k])), n_present)))
         fq.residuals.append(q.Ymeas - Ysim)
     return fq
 
@@ -430,8 +489,14 @@ def _verdict(fs: FitState, cv: _Covariance, iv: _Intervals, fq: _FitQuality, p_h
     cons = constraint_margins(fs.model, p_hat)
     verdict = decide(status=fs.info["status"], finite=cv.finite, lack=fq.lack, constraints=cons,
                      x0_violations=x0_viol, at_bound=iv.at_bound, undetermined=iv.undetermined)
+    noisy = given_noise_whiteness(fq.analyses, fs.noise, len(fs.datasets)) if cv.finite else []
+    if noisy:  # a stated noise level with residuals far from white: not "at the noise level"
+        verdict["reasons"].extend(noisy)
+        verdict["accepted"] = False
+    verdict["checks"]["whiteness_with_given_noise"] = {"passed": not noisy, "tested": sorted(fs.noise)}
     verdict["multistart"] = {k: fs.ms[k] for k in ("reached_best", "tried", "stopped_early", "runs", "best")}
-    verdict["warnings"] = whiteness_warnings(fq.analyses, len(fs.datasets))
+    verdict["warnings"] = whiteness_warnings(fq.analyses, len(fs.datasets),
+                                             robust=cv.method.get("method", "").startswith("sandwich"))
     disc = (discretization_shift(fs.model, fs.prob, fs.theta, fs.info["J"], cv.cov, names_theta, cv.held, nf)
             if cv.finite else None)
     if disc is not None and disc["max_shift_sd"] is not None and disc["max_shift_sd"] > SHIFT_WARN_SD:
@@ -439,7 +504,18 @@ def _verdict(fs: FitState, cv: _Covariance, iv: _Intervals, fq: _FitQuality, p_h
             f"integration error: with twice the RK4 substeps per sample ({', '.join(map(str, disc['substeps']))} "
             f"now) the estimate of {disc['worst']} would move by {disc['max_shift_sd']:.2g} of its standard "
             f"deviations; refit with --substeps {max(disc['checked_with'])} (or more)")
+    inter = (intersample_shift(fs.model, fs.prob, fs.theta, fs.info["J"], fs.info["r"], cv.cov, names_theta,
+                               cv.held, nf) if cv.finite else None)
+    if inter is not None and inter["max_shift_sd"] is not None and inter["max_shift_sd"] > SHIFT_WARN_SD:
+        pairs = ", ".join(f"{a} instead of {h}" for h, a in zip(inter["holds"], inter["alternatives"]) if a)
+        better = inter["cost_alternative"] < inter["cost"]
+        verdict["warnings"].append(
+            f"input intersample error: reconstructing the input with {pairs} would move the estimate of "
+            f"{inter['worst']} by {inter['max_shift_sd']:.2g} of its standard deviations (the other hold fits "
+            f"{'better' if better else 'worse'}: weighted cost {inter['cost_alternative']:.6g} against "
+            f"{inter['cost']:.6g}); give the hold that matches how the input was generated (--hold)")
     verdict["notes"] = iv.notes
+    verdict["intersample"] = inter
     return verdict, disc
 
 
@@ -465,6 +541,16 @@ def _identifiability_json(ident: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _method_json(fs: FitState, cv: _Covariance) -> dict[str, Any]:
+    """The covariance record with the variables named (``sd_ratio_to_gauss_newton`` by name)."""
+    rec = dict(cv.method)
+    ratio = rec.pop("sd_ratio_to_gauss_newton", None)
+    if ratio is not None:
+        names = list(fs.free) + x0_names(fs.model, fs.prob.parts)
+        rec["sd_ratio_to_gauss_newton"] = {names[i]: v for i, v in ratio.items()}
+    return rec
+
+
 def _info_json(fs: FitState, cv: _Covariance, iv: _Intervals, disc: dict[str, Any] | None) -> dict[str, Any]:
     """The ``info`` record: data, hold, substeps, samples, noise levels, options, timing."""
     ds, prob = fs.datasets, fs.prob
@@ -479,6 +565,7 @@ def _info_json(fs: FitState, cv: _Covariance, iv: _Intervals, disc: dict[str, An
             "allow_unidentifiable": bool(fs.allow_unidentifiable), "at_bound": iv.refused,
             "on_bound": iv.on_bound,
             "undetermined": iv.undetermined, "compile": prob.parts[0].compile_info, "discretization": disc,
+            "covariance_method": _method_json(fs, cv),
             "timing_s": {"setup": float(fs.t_check - fs.t_start), "fit": float(_time.perf_counter() - fs.t_check)}}
 
 
@@ -499,11 +586,12 @@ def build_result(fs: FitState) -> IdentificationResult:
     p_hat = prob.params(fs.theta)
     x0s = prob.x0s(fs.theta)
     cv = _covariance_step(fs)
+    fq = _fit_quality(fs, cv.finite)
+    names_theta = list(fs.free) + x0_names(model, prob.parts)
+    cv = _robust_covariance(fs, cv, fq)
     iv = _parameter_intervals(fs, cv, p_hat)
     cov_json = _covariance_json(fs, cv, iv, p_hat)
     x0_rows, x0_viol = _initial_state_rows(fs, cv, p_hat, x0s, iv.notes)
-    fq = _fit_quality(fs, cv.finite)
-    names_theta = list(fs.free) + x0_names(model, prob.parts)
     residuals: dict[str, Any] = {"datasets": fq.analyses,
                                  "parameter_correlation": correlation_matrix(cv.cov, names_theta)}
     if cv.finite:
@@ -511,6 +599,7 @@ def build_result(fs: FitState) -> IdentificationResult:
     verdict, disc = _verdict(fs, cv, iv, fq, p_hat, x0_viol, names_theta)
     solver = _solver_json(fs, verdict)
     info_json = _info_json(fs, cv, iv, disc)
+    info_json["intersample"] = verdict.pop("intersample")
     fit = {"rmse": fq.fits[0]["rmse"], "nrmse_percent": fq.fits[0]["nrmse_percent"], "per_log": fq.fits}
     return IdentificationResult(model.name, model.parameters.names, p_hat, list(fs.free), iv.std, iv.lo, iv.hi,
                                 x0s[0], _identifiability_json(fs.ident), fit, solver, info_json, cov_json, x0_rows,

@@ -293,6 +293,10 @@ def identify_multiple_shooting(
     datasets = [data] if isinstance(data, Dataset) else list(data)
     if not datasets:
         raise DataError("no data: give at least one log")
+    for d in datasets:
+        if any(not np.all(np.isfinite(y)) for y in d.outputs.values()):
+            raise DataError("missing samples (nan) in the outputs: method multiple-shooting needs every sample "
+                            "(use --method lm, which masks them out of the cost, or trim the log)", file=d.path)
     if hessian not in HESSIANS:
         raise DataError(f"unknown hessian {hessian!r} (choose from {', '.join(HESSIANS)})")
     if nodes_every is not None and int(nodes_every) < 1:

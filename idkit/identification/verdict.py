@@ -29,10 +29,19 @@
   lower bound of 0) puts the unconstrained estimate beyond it half the time,
   and 1.96 would refuse 2.5 % of such correct fits per parameter.
 
+* **whiteness with a given noise level**: for an output whose noise level the
+  user gave (``--noise``), residuals that fail the Ljung-Box test at
+  ``p < WHITENESS_WARN_P`` reject the fit (``given_noise_whiteness``): against
+  a stated level the lack-of-fit test cannot see structure (a level set high
+  enough passes any fit), so the fit is not "at the noise level" and the
+  verdict names the whiteness test.
+
 Warnings (printed, stored in ``verdict.warnings``, exit code unchanged): residuals
 far from white (Ljung-Box ``p < WHITENESS_WARN_P`` on any output), i.e. unmodelled
-dynamics or an unmodelled disturbance; the Gauss-Newton intervals assume white
-residuals and then understate the uncertainty.  Under a correct model the test's
+dynamics or an unmodelled disturbance.  The Gauss-Newton intervals assume white
+residuals; whenever the residual analysis rejects whiteness (``p <= 0.01``) the
+intervals come from the HAC sandwich covariance instead
+(:mod:`idkit.identification.robust`), and the warning says so.  Under a correct model the test's
 p-value is uniform, so ``p < 1e-6`` is a false alarm once in a million fits; it
 is a warning and not a rejection because the lack-of-fit test already bounds the
 residual size and a small coloured disturbance can leave the estimates usable.
@@ -49,7 +58,7 @@ import numpy as np
 from idkit.model import Model
 
 __all__ = ["lack_of_fit_tolerance", "lack_of_fit", "constraint_margins", "decide", "whiteness_warnings",
-           "WHITENESS_WARN_P"]
+           "given_noise_whiteness", "WHITENESS_WARN_P"]
 
 #: Ljung-Box p-value below which the residuals are called "far from white" (a warning, not a rejection)
 WHITENESS_WARN_P = 1e-6
@@ -137,17 +146,8 @@ def decide(*, status: str, finite: bool, lack: Sequence[tuple[str, Mapping[str, 
                        "x0_violations": list(x0_violations)}}
 
 
-def whiteness_warnings(analyses: Sequence[Mapping[str, Any]], n_logs: int) -> list[str]:
-    """Warnings for outputs whose residuals fail the Ljung-Box test strongly (``p < WHITENESS_WARN_P``).
-
-    Parameters
-    ----------
-    analyses : sequence of mapping
-        Per log ``{"data": path, "outputs": {name: output_analysis(...)}}``.
-    n_logs : int
-        Number of logs (the log is named when there are several).
-    """
-    out = []
+def _strongly_correlated(analyses: Sequence[Mapping[str, Any]], n_logs: int):
+    """``(output, where, p, extra)`` for every output whose Ljung-Box p-value is below ``WHITENESS_WARN_P``."""
     for k, a in enumerate(analyses):
         for name, o in (a.get("outputs") or {}).items():
             w = o.get("whiteness") or {}
@@ -158,6 +158,45 @@ def whiteness_warnings(analyses: Sequence[Mapping[str, Any]], n_logs: int) -> li
             outside, lags = ac.get("outside"), len(ac.get("lags", [])) - 1
             extra = f", {outside}/{lags} lags outside the 99 % band" if outside is not None and lags > 0 else ""
             where = "" if n_logs == 1 else f" of log {k + 1} ({a.get('data')})"
-            out.append(f"residuals of {name}{where} are correlated (Ljung-Box p = {pv:.2g}{extra}): unmodelled "
-                       f"dynamics or disturbance; the Gauss-Newton intervals understate the uncertainty")
-    return out
+            yield name, where, pv, extra
+
+
+def given_noise_whiteness(analyses: Sequence[Mapping[str, Any]], noise: Mapping[str, float],
+                          n_logs: int) -> list[str]:
+    """Rejection reasons: an output whose noise level the user gave, with residuals far from white.
+
+    The lack-of-fit test against a stated level cannot see structure in the
+    residuals (a level set high enough passes any fit), so with ``--noise``
+    the whiteness test decides: residuals that fail Ljung-Box at
+    ``p < WHITENESS_WARN_P`` are not "at the noise level".
+
+    Parameters
+    ----------
+    analyses : sequence of mapping
+        Per log ``{"data": path, "outputs": {name: output_analysis(...)}}``.
+    noise : mapping
+        The user's ``{output: sigma}``.
+    n_logs : int
+        Number of logs.
+    """
+    return [f"whiteness test failed for {name}{where} (Ljung-Box p = {pv:.2g}{extra}) with its noise level given "
+            f"(--noise {name}={noise[name]:g}): the residuals hold unmodelled structure, so the fit is not at the "
+            f"stated noise level" for name, where, pv, extra in _strongly_correlated(analyses, n_logs) if name in noise]
+
+
+def whiteness_warnings(analyses: Sequence[Mapping[str, Any]], n_logs: int, robust: bool = False) -> list[str]:
+    """Warnings for outputs whose residuals fail the Ljung-Box test strongly (``p < WHITENESS_WARN_P``).
+
+    Parameters
+    ----------
+    analyses : sequence of mapping
+        Per log ``{"data": path, "outputs": {name: output_analysis(...)}}``.
+    n_logs : int
+        Number of logs (the log is named when there are several).
+    robust : bool
+        Whether the intervals come from the HAC sandwich covariance (said in the warning).
+    """
+    tail = ("the intervals come from the HAC sandwich covariance (info.covariance_method), which allows for it"
+            if robust else "the Gauss-Newton intervals understate the uncertainty")
+    return [f"residuals of {name}{where} are correlated (Ljung-Box p = {pv:.2g}{extra}): unmodelled dynamics or "
+            f"disturbance; {tail}" for name, where, pv, extra in _strongly_correlated(analyses, n_logs)]
