@@ -237,7 +237,7 @@ def parameter_distribution(result: Mapping[str, Any], names: Sequence[str] | Non
     """
     params = result.get("parameters") if isinstance(result, Mapping) else None
     if not isinstance(params, Mapping) or not params:
-        raise DataError("no 'parameters' table", file=file, column="parameters")
+        raise DataError("no 'parameters' table", file=file, key="parameters")
     fixed = {n: float(e["value"]) for n, e in params.items() if isinstance(e, Mapping) and e.get("fixed")}
     if names is None:
         names = [n for n, e in params.items() if isinstance(e, Mapping) and not e.get("fixed")
@@ -246,7 +246,7 @@ def parameter_distribution(result: Mapping[str, Any], names: Sequence[str] | Non
     for n in names:
         e = params.get(n)
         if not isinstance(e, Mapping):
-            raise DataError("parameter not in the identification result", file=file, column=n)
+            raise DataError("parameter not in the identification result", file=file, key=n)
         if e.get("fixed"):
             raise DataError("parameter was fixed in the identification (no uncertainty to sample)", file=file,
                             column=n)
@@ -259,7 +259,7 @@ def parameter_distribution(result: Mapping[str, Any], names: Sequence[str] | Non
         M = np.asarray(cov_tab["matrix"], dtype=float)
         if M.shape != (len(cn), len(cn)):
             raise DataError(f"covariance matrix shape {M.shape} does not match {len(cn)} names", file=file,
-                            column="covariance")
+                            key="covariance")
         if all(n in cn for n in names):
             idx = [cn.index(n) for n in names]
             cov = M[np.ix_(idx, idx)]
@@ -269,17 +269,17 @@ def parameter_distribution(result: Mapping[str, Any], names: Sequence[str] | Non
         for n in names:
             s = params[n].get("std")
             if s is None or not math.isfinite(float(s)) or float(s) < 0:
-                raise DataError("no finite std to sample from", file=file, column=n)
+                raise DataError("no finite std to sample from", file=file, key=n)
             std.append(float(s))
         cov = np.diag(np.square(std))
     if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-8, atol=0.0):
-        raise DataError("covariance is not finite and symmetric", file=file, column="covariance")
+        raise DataError("covariance is not finite and symmetric", file=file, key="covariance")
     cov = 0.5 * (cov + cov.T)
     if names:
         w = np.linalg.eigvalsh(cov)
         if w.min() < -1e-10 * max(w.max(), 0.0):
             raise DataError(f"covariance is not positive semi-definite (min eigenvalue {w.min():.3g})", file=file,
-                            column="covariance")
+                            key="covariance")
     lo = hi = None
     if bounds:
         lo = np.array([float(bounds[n][0]) if n in bounds else -np.inf for n in names])
