@@ -249,7 +249,7 @@ def parameter_distribution(result: Mapping[str, Any], names: Sequence[str] | Non
             raise DataError("parameter not in the identification result", file=file, key=n)
         if e.get("fixed"):
             raise DataError("parameter was fixed in the identification (no uncertainty to sample)", file=file,
-                            column=n)
+                            key=n)
     mean = np.array([float(params[n]["value"]) for n in names])
     cov_tab = result.get("covariance")
     source = "std"
