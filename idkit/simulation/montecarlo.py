@@ -438,6 +438,13 @@ class MonteCarloResult:
     chunks: int
     backend: str
 
+    def __repr__(self) -> str:  # short: the metrics are arrays of every sample
+        from idkit.reporting.display import short_repr
+
+        fin = np.asarray(self.metrics.get("finite", []), dtype=bool)
+        return short_repr("MonteCarloResult", [f"{self.n} samples", f"{self.chunks} chunks", self.backend,
+                                               f"{self.wall_s:.2f} s", fin.size and f"finite {100 * fin.mean():.1f} %"])
+
 
 def _run_chunk(spec: RunSpec | Run, params: Mapping[str, np.ndarray], gains: Mapping[str, np.ndarray],
                compile: bool | None, threads: int, n: int | None = None) -> dict[str, Any]:
