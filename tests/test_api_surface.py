@@ -88,6 +88,7 @@ def test_public_montecarlo_matches_single_runs():
     met = mc.stats["tracking"]["e"]["fraction_met"]
     assert met == pytest.approx(float(np.mean(table["max_after_transient:e"] <= 0.5)))
     assert "3 samples" in repr(mc) and "<table" in mc._repr_html_()
+    assert len(repr(mc.result)) < 200 and "3 samples" in repr(mc.result)
     assert mc.plot() is not None
     with pytest.raises(idkit.errors.DesignError, match="no tracking error"):
         idkit.montecarlo(ROOT / "design/sun2018_blf.toml", samples=2, seed=1, tracking_bounds={"nope": 1.0},
