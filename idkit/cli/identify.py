@@ -460,11 +460,11 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
     if doc.get("model") != model.name:
         raise DataError(f"this result is for model {doc.get('model')!r}, not {model.name!r}" if
                         isinstance(doc.get("model"), str) else "no 'model' name (not an idkit identify result)",
-                        file=path, key=="model")
+                        file=path, key="model")
     missing = [n for n in model.parameters.names if n not in params]
     if missing:
         raise DataError(f"the result lacks parameter(s) {', '.join(missing)} of model {model.name} (neither "
-                        f"identified nor listed as fixed)", file=path, key=="parameters")
+                        f"identified nor listed as fixed)", file=path, key="parameters")
     vals: dict[str, float] = {}
     for n, entry in params.items():
         if n not in model.parameters:
@@ -478,7 +478,7 @@ def _read_params(path: str, model) -> tuple[dict[str, float], dict[str, Any]]:
         except OverflowError:
             fv = math.inf
         if not math.isfinite(fv):
-            raise DataError("value is not a finite number", file=path, key==f"parameters.{n}.value")
+            raise DataError("value is not a finite number", file=path, key=f"parameters.{n}.value")
         lo, hi = model.parameters[n].lower, model.parameters[n].upper
         if not lo <= fv <= hi:
             raise DataError(f"{fv:g} is outside the declared bounds [{lo:g}, {hi:g}] of {model.name}", file=path,
