@@ -17,7 +17,10 @@ from idkit.tuning.evaluate import Evaluator, condition_margins
 from idkit.tuning.samples import ParameterSamples
 from idkit.tuning.spec import TuneSpec
 
-__all__ = ["measure", "worst_sample"]
+__all__ = ["measure", "worst_sample", "TOL_HALF_STEP"]
+
+#: Largest relative change of a reported figure from ``dt`` to ``dt / 2`` for a reliable integration.
+TOL_HALF_STEP = 1e-2
 
 
 def _num(x: float) -> float | None:
@@ -45,17 +48,19 @@ def measure(run: Any, problem: Any, spec: TuneSpec, samples: ParameterSamples, t
     dict
         ``gains``, ``objective`` (risk measure), ``objective_nominal``, ``objective_worst``,
         ``terms`` (label -> nominal, worst), ``constraints`` (name -> nominal and worst margin),
-        ``conditions`` (id -> float margin), ``feasible``, ``binding``, ``worst_sample``, ``finite_samples``,
-        ``simulations``.
+        ``conditions`` (id -> float margin), ``feasible`` (which needs ``integration.reliable``: every
+        term and constrained maximum within :data:`TOL_HALF_STEP` of its value at ``dt / 2``, at every
+        sample), ``binding``, ``worst_sample``, ``finite_samples``, ``simulations``, ``integration``.
     """
     g = run_gains(run)
-    ev = Evaluator(run, spec, samples, lambda _values: problem)
+    ev = Evaluator(run, spec, samples, lambda _values: problem, threads=threads)
     G = np.array([[g[n] for n in spec.names]], float)
     res = ev.evaluate(G)
+    integration = _half_step_check(run, spec, samples, G, res, threads)
     per = res.per_sample[0]
     worst = int(np.argmax(np.where(np.isfinite(per), per, math.inf)))
     margins = condition_margins(problem)
-    feasible = bool(res.feasible()[0])
+    feasible = bool(res.feasible()[0]) and integration["reliable"]
     name, margin = res.binding(0)
     return {
         "gains": {n: g[n] for n in spec.names},
@@ -68,8 +73,26 @@ def measure(run: Any, problem: Any, spec: TuneSpec, samples: ParameterSamples, t
         "conditions": {k: _num(v) for k, v in margins.items()},
         "feasible": feasible, "binding": {"name": name, "margin": _num(margin)},
         "worst_sample": worst, "finite_samples": int(np.sum(np.isfinite(per))), "samples": samples.n,
-        "simulations": ev.simulations,
+        "simulations": ev.simulations + integration["simulations"], "integration": integration,
     }
+
+
+def _half_step_check(run: Any, spec: TuneSpec, samples: ParameterSamples, G: np.ndarray, res: Any,
+                     threads: int) -> dict[str, Any]:
+    """The same figures at ``dt / 2``: reliable when every term and constrained maximum agrees within 1 %."""
+    from dataclasses import replace
+
+    half = Evaluator(replace(run, dt=run.dt / 2), spec, samples, None, threads=threads).evaluate(G)
+    worst = 0.0
+    pairs = [(res.terms[k], half.terms[k]) for k in res.terms]
+    pairs += [(1.0 - res.constraints[k], 1.0 - half.constraints[k]) for k in res.constraints]
+    for a, b in pairs:
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            worst = math.inf
+            break
+        worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), 1e-300))))
+    return {"checked_dt": run.dt / 2, "max_relative_difference": _num(worst), "tolerance": TOL_HALF_STEP,
+            "reliable": bool(worst <= TOL_HALF_STEP), "simulations": samples.n}
 
 
 def worst_sample(run: Any, samples: ParameterSamples, i: int) -> Any:

@@ -86,6 +86,10 @@ class TuneResult:
             head = f"NOT CERTIFIED: feasible gains, but the certificate is {self.cert.get('verdict')}"
             if self.verify_problems:
                 head += f" and does not re-verify ({self.verify_problems[0]})"
+        elif not self.tuned["integration"]["reliable"]:
+            i = self.tuned["integration"]
+            head = (f"NOT RELIABLE: the tuned figures change by {_fmt(i['max_relative_difference'])} (relative) at "
+                    f"dt / 2 = {i['checked_dt']:g} s, more than {i['tolerance']:g}: refine simulation.dt")
         else:
             b = self.tuned["binding"]
             head = (f"INFEASIBLE within the bounds: best point violates {b['name']} "
