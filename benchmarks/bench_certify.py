@@ -15,7 +15,15 @@
   li2020 design and of teleop, against the code of commit ``c7d6a6e`` (exported by ``git archive``
   into a temporary folder and run the same way, in the same run); the boxes found are compared.
 
-Run: ``.venv/bin/python benchmarks/bench_certify.py [--carex20] [--certificates-only] [--no-baseline]``
+* ``--riccati-scale`` (this table only): the exact imaginary-axis test
+  (:func:`idkit.certification.exact.hamiltonian_axis_proof`) at n = 10..60 against the rational Sturm count it
+  replaced (run on the same q, n <= 30), and ``solve_riccati`` at n = 20..150 on random stabilisable LQR problems and
+  on a near-uncontrollable n = 30 case against ``scipy.linalg.solve_continuous_are`` (same data, interleaved, best
+  of 3) and against the solver of commit ``10dd65e`` (loaded from git, same run).  The BLAS thread setting
+  (``OPENBLAS_NUM_THREADS``) is printed: on a loaded machine multi-threaded BLAS calls vary by 10x and more.
+
+Run: ``.venv/bin/python benchmarks/bench_certify.py [--carex20] [--certificates-only] [--no-baseline]``,
+``.venv/bin/python benchmarks/bench_certify.py --riccati-scale``
 """
 from __future__ import annotations
 
@@ -145,7 +153,143 @@ def certificate_table(baseline: bool = True) -> None:
                   f"{diff:>14.2g}  new {new['verdict']} (verify rc {rc_ver}), old {v_old}")
 
 
+RICCATI_BASELINE = "10dd65e"
+
+
+def _old_module(rel: str, name: str):
+    """Module ``rel`` (a path in the repository) of commit :data:`RICCATI_BASELINE`, imported as ``name``."""
+    import importlib.util
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    src = subprocess.run(["git", "show", f"{RICCATI_BASELINE}:{rel}"], cwd=root, capture_output=True, text=True,
+                         check=True).stdout
+    path = Path(tempfile.mkdtemp(prefix="idkit-bench-")) / f"{name}.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _old_solver():
+    """``solve_riccati`` of commit :data:`RICCATI_BASELINE`, calling that commit's exact axis test (Sturm count)."""
+    ric = _old_module("idkit/certification/riccati.py", "riccati_old")
+    ex = _old_module("idkit/certification/exact.py", "exact_old")
+    key = "idkit.certification.exact"
+
+    def solve(p: RiccatiProblem):
+        new = sys.modules[key]
+        sys.modules[key] = ex  # the old solver imports the axis test inside the call
+        try:
+            return ric.solve_riccati(p)
+        finally:
+            sys.modules[key] = new
+
+    return solve
+
+
+def _random_lqr(n: int, m: int, seed: int):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n)) / np.sqrt(n)
+    B = rng.standard_normal((n, m))
+    C = rng.standard_normal((n // 2 + 1, n))
+    return A, B, C.T @ C / n + 1e-2 * np.eye(n)
+
+
+def _near_uncontrollable(n: int, delta: float):
+    rng = np.random.default_rng(0)
+    A = np.zeros((n, n))
+    A[:n - 1, :n - 1] = rng.standard_normal((n - 1, n - 1)) / np.sqrt(n) - 1.5 * np.eye(n - 1)
+    A[-1, -1] = 1.0
+    B = np.zeros((n, 2))
+    B[:n - 1] = rng.standard_normal((n - 1, 2))
+    B[-1, 0] = delta
+    return A, B, np.eye(n)
+
+
+def _rel_residual(A, M, Q, P) -> float:
+    terms = (A.T @ P, P @ A, P @ M @ P, Q)
+    return float(np.linalg.norm(sum(terms)) / sum(np.linalg.norm(t) for t in terms))
+
+
+def _interleaved(fs: dict, reps: int = 3) -> dict:
+    """Best time of each callable over ``reps`` interleaved rounds (load changes hit all of them alike)."""
+    best = {k: float("inf") for k in fs}
+    for _ in range(reps):
+        for k, f in fs.items():
+            if best[k] > 5.0 and best[k] < float("inf"):
+                continue  # one run of a slow case is enough
+            t0 = time.perf_counter()
+            try:
+                f()
+            except Exception:  # noqa: BLE001 - scipy raises LinAlgError on hard cases; the time still counts
+                pass
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
+
+
+def axis_scale_table() -> None:
+    """hamiltonian_axis_proof at n = 10..60; the rational Sturm count it replaced, on the same q, for n <= 30."""
+    import flint
+
+    from idkit.certification import exact
+
+    print(f"\n{'n':>4} {'axis proof [s]':>15} {'on_axis':>8} {'old Sturm count [s]':>20} {'old/new':>8}")
+    for n in (10, 20, 30, 40, 60):
+        A, B, Q = _random_lqr(n, max(1, n // 10), n)
+        t0 = time.perf_counter()
+        ax = exact.hamiltonian_axis_proof(A, -B @ B.T, Q)
+        tn = time.perf_counter() - t0
+        to = float("nan")
+        if n <= 30:
+            q = flint.fmpq_poly([flint.fmpq(*map(int, (c.split("/") + ["1"])[:2])) for c in ax["q"]])
+            g = q.gcd(q.derivative())
+            t0 = time.perf_counter()
+            count = exact._sturm_count_nonpositive(q // g if g.degree() > 0 else q)
+            to = time.perf_counter() - t0
+            assert count == ax["roots_nonpositive"]
+        print(f"{n:>4} {tn:>15.3f} {str(ax['on_axis']):>8} {to:>20.3f} {to / tn:>8.0f}")
+
+
+def riccati_scale_table() -> None:
+    """solve_riccati vs scipy.linalg.solve_continuous_are and vs the solver of RICCATI_BASELINE, same data."""
+    import os
+
+    old = _old_solver()
+    print(f"\nBLAS threads: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"{'case':<22} {'ours [s]':>9} {'scipy [s]':>10} {'ours/scipy':>11} {RICCATI_BASELINE + ' [s]':>12} "
+          f"{'old/scipy':>10} {'status':>13} {'rel.res':>8} {'scipy rel.res':>14}")
+    cases = [(f"random n={n} m={m} #{k}", *_random_lqr(n, m, 100 * n + k)) for n, m in
+             ((20, 3), (50, 5), (100, 10), (100, 25), (150, 15)) for k in range(2)]
+    cases.append(("near-uncontr. n=30", *_near_uncontrollable(30, 1e-12)))
+    ratios = []
+    for name, A, B, Q in cases:
+        M = -B @ B.T
+        p = RiccatiProblem(name, A, M, Q)
+        R = np.eye(B.shape[1])
+        t = _interleaved({"ours": lambda: solve_riccati(p), "scipy": lambda: sla.solve_continuous_are(A, B, Q, R),
+                          "old": lambda: old(p)})
+        s = solve_riccati(p)
+        try:
+            srr = f"{_rel_residual(A, M, Q, sla.solve_continuous_are(A, B, Q, R)):.1e}"
+        except np.linalg.LinAlgError:
+            srr = "raises"
+        ours_rr = "-" if s.P is None else f"{_rel_residual(A, M, Q, s.P):.1e}"
+        ratios.append(t["ours"] / t["scipy"])
+        print(f"{name:<22} {t['ours']:>9.4f} {t['scipy']:>10.4f} {t['ours'] / t['scipy']:>11.2f} {t['old']:>12.4f} "
+              f"{t['old'] / t['scipy']:>10.2f} {s.status:>13} {ours_rr:>8} {srr:>14}")
+    print(f"ours/scipy: min {min(ratios):.2f}, max {max(ratios):.2f}")
+
+
 if __name__ == "__main__":
+    if "--riccati-scale" in sys.argv:
+        axis_scale_table()
+        riccati_scale_table()
+        sys.exit(0)
     if "--certificates-only" not in sys.argv:
         main()
     certificate_table(baseline="--no-baseline" not in sys.argv)

@@ -88,14 +88,26 @@ def rationalize(X: Any, *, symmetric: bool = False) -> flint.fmpq_mat:
     """
     A = np.atleast_2d(np.asarray(X, dtype=float))
     n, m = A.shape
-    rows = [[to_fraction(A[i, j]) for j in range(m)] for i in range(n)]
+    if not np.all(np.isfinite(A)):
+        bad = A[~np.isfinite(A)][0]
+        raise CertificateError(f"cannot rationalise a non-finite number {float(bad)!r}")
+    rows = [[_float_fmpq(v) for v in row] for row in A.tolist()]
     if symmetric:
         if n != m:
             raise CertificateError("cannot symmetrise a non-square matrix")
         for i in range(n):
             for j in range(i):
                 rows[i][j] = rows[j][i]
-    return fmpq_matrix(rows)
+    return flint.fmpq_mat(n, m, [v for r in rows for v in r])
+
+
+def _float_fmpq(x: float) -> flint.fmpq:
+    """The shortest round-trip decimal of a finite float as an exact ``fmpq`` (what ``Fraction(repr(x))`` gives)."""
+    mant, _, exp = repr(x).partition("e")
+    whole, _, frac = mant.partition(".")
+    e = (int(exp) if exp else 0) - len(frac)
+    digits = int(whole + frac)
+    return flint.fmpq(digits * 10**e) if e >= 0 else flint.fmpq(digits, 10**-e)
 
 
 def _is_symmetric(S: flint.fmpq_mat) -> bool:

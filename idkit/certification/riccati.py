@@ -504,13 +504,15 @@ def _scaling(A: np.ndarray, M: np.ndarray, Q: np.ndarray) -> tuple[float, np.nda
 
 
 def _residuals(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """``(R, ||R||_F, ||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F))`` with ``R = A^T P + P A + P M P + Q``."""
-    AtP = A.T @ P
-    PA = P @ A
+    """``(R, ||R||_F, ||R||_F / (||A^T P||_F + ||P A||_F + ||P M P||_F + ||Q||_F))``, ``R = A^T P + P A + P M P + Q``.
+
+    ``P`` must be exactly symmetric (every caller symmetrises it first).
+    """
+    AtP = A.T @ P  # P is exactly symmetric here, so P A = (A^T P)^T and ||P A||_F = ||A^T P||_F
     PMP = P @ M @ P
-    R = AtP + PA + PMP + Q
+    R = AtP + AtP.T + PMP + Q
     r = float(np.linalg.norm(R))
-    den = float(np.linalg.norm(AtP) + np.linalg.norm(PA) + np.linalg.norm(PMP) + np.linalg.norm(Q))
+    den = float(2 * np.linalg.norm(AtP) + np.linalg.norm(PMP) + np.linalg.norm(Q))
     return R, r, (r / den if den > 0 else (0.0 if r == 0 else float("inf")))
 
 
