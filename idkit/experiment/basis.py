@@ -129,6 +129,10 @@ class MultisineBasis:
         """Coefficients of the same input with its variation about the centre scaled by ``factor``."""
         return np.asarray(z, float) * factor
 
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Least-squares coefficients of the samples ``u`` (exact for a multisine of this basis)."""
+        return np.linalg.lstsq(self.Phi, np.asarray(u, float) - self.limits.center, rcond=None)[0]
+
     def start(self, rng: np.random.Generator) -> np.ndarray:
         """Coefficients of a random-phase multisine that meets the limits on the grid."""
         ph = rng.uniform(0, 2 * np.pi, self.k.size)
@@ -188,6 +192,17 @@ class PiecewiseConstantBasis:
         """Levels with their variation about the centre scaled by ``factor``."""
         c = self.limits.center
         return c + (np.asarray(z, float) - c) * factor
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """Mean of the samples ``u`` over each level, clipped to the limits (exact for a PRBS on these levels)."""
+        u = np.asarray(u, float)
+        z = np.bincount(self.index, weights=u, minlength=self.n) / np.maximum(np.bincount(self.index, minlength=self.n), 1)
+        z = np.clip(z, self.limits.u_min, self.limits.u_max)
+        if self.limits.rate_max is not None:
+            r = self.limits.rate_max * self.dt
+            for i in range(1, self.n):
+                z[i] = np.clip(z[i], z[i - 1] - r, z[i - 1] + r)
+        return z
 
     def start(self, rng: np.random.Generator) -> np.ndarray:
         """Random levels inside the amplitude limits that meet the rate limit."""

@@ -47,6 +47,8 @@ from idkit.model import Model, linearize
 
 __all__ = ["DesignRequest", "design", "slowest_time_constant", "physical_sd"]
 
+_FINE = 8  # points per sample interval at which the reconstructed input is checked against its limits
+
 
 class DesignRequest:
     """A checked design request (see :func:`design` for the meaning of the arguments)."""
@@ -163,14 +165,17 @@ def _state_limits(model: Model, given: Mapping[str, tuple[float, float]]) -> lis
 def slowest_time_constant(model: Model, p: np.ndarray, x0: np.ndarray, u0: float) -> float:
     """Largest ``1/|lambda|`` over the linearisation's eigenvalues at the start, integrators excluded.
 
-    Eigenvalues below ``1e-9`` of the largest modulus (pure integrators, e.g. a
-    rate-independent hysteresis state at rest) have no time constant.
+    Modes more than 1000 times slower than the fastest one count as
+    integrators (a pure integrator such as a rate-independent hysteresis
+    state at rest, or the EHS's leakage drift at -3.8e-4 1/s beside its
+    925 rad/s hydraulic mode): a record sampled fast enough for the fast mode
+    cannot also last for them, and identification sees them as drift.
     """
     A = linearize(model, x0, [u0], p)[0]
     lam = np.abs(np.linalg.eigvals(np.asarray(A, float)))
     if lam.size == 0 or not np.all(np.isfinite(lam)) or np.max(lam) == 0:
         return 0.0
-    keep = lam[lam > 1e-9 * np.max(lam)]
+    keep = lam[lam >= 1e-3 * np.max(lam)]
     return float(1.0 / np.min(keep)) if keep.size else 0.0
 
 
@@ -234,7 +239,7 @@ def _candidate(req: DesignRequest, name: str, u: np.ndarray, hold: str, substeps
 def _margins(req: DesignRequest, u: np.ndarray, hold: str, substeps: int, X: np.ndarray) -> dict[str, float]:
     from idkit.identification.inputs import stage_values
 
-    v, dv = stage_values(req.time, u[:, None], hold, 2 * substeps)
+    v, dv = stage_values(req.time, u[:, None], hold, _FINE)
     m = {"u_min": float(np.min(v) - req.limits.u_min), "u_max": float(req.limits.u_max - np.max(v))}
     if req.limits.rate_max is not None:
         m["rate_max"] = float(req.limits.rate_max - np.max(np.abs(dv)))
@@ -300,10 +305,10 @@ def design(req: DesignRequest, *, max_iter: int = 60, progress: Callable[[str], 
         progress(f"design-experiment: {len(req.free)} free parameters, {basis.n} input coefficients, "
                  f"{req.time.size} samples, {s0} RK4 substeps, {1 + req.robust} parameter point(s)")
     prob = DesignProblem(_engine(req, basis.hold, s0), basis, req.points(), req.x0, req.kind, req.state_limits)
-    z0 = _start(req, basis, prob, rng, s0)
+    z0 = _start(req, basis, ms if basis.hold == "bandlimited" else pr, s0)
     lbz, ubz = basis.bounds()
     A, lo, hi = basis.linear_constraints()
-    sol = ipopt_minimize(prob, prob.n_constraints, z0, lbz, ubz, A, lo, hi, max_iter=max_iter,
+    sol = ipopt_minimize(prob.values, prob.jacobian, prob.n_constraints, z0, lbz, ubz, A, lo, hi, max_iter=max_iter,
                          on_iteration=(bar.update if bar is not None else None))
     z = _repair(req, basis, sol["z"], s0)
     des = _candidate(req, "designed", basis.samples(z), basis.hold)
@@ -312,10 +317,10 @@ def design(req: DesignRequest, *, max_iter: int = 60, progress: Callable[[str], 
                             baseline_scale={"random-phase multisine": f_ms, "PRBS": f_pr})
 
 
-def _start(req: DesignRequest, basis: Any, prob: DesignProblem, rng: np.random.Generator, substeps: int) -> np.ndarray:
-    """A feasible start: the basis's random start scaled until the state limits hold."""
-    z = basis.start(rng)
-    u, f = _fit_state_limits(req, basis.samples(z), basis.hold, substeps)
+def _start(req: DesignRequest, basis: Any, baseline: np.ndarray, substeps: int) -> np.ndarray:
+    """The baseline of the basis's kind (multisine or PRBS) in the basis, slightly inside every limit."""
+    z = basis.from_samples_scale(basis.project(baseline), 0.97)
+    _, f = _fit_state_limits(req, basis.samples(z), basis.hold, substeps)
     return basis.from_samples_scale(z, 0.97 * f) if f < 1.0 else z
 
 
@@ -326,12 +331,12 @@ def _repair(req: DesignRequest, basis: Any, z: np.ndarray, substeps: int) -> np.
     u = basis.samples(z)
     from idkit.identification.inputs import stage_values
 
-    v, dv = stage_values(req.time, u[:, None], basis.hold, 2 * substeps)
+    v, dv = stage_values(req.time, u[:, None], basis.hold, _FINE)
     c, h = req.limits.center, req.limits.half
     f = min(1.0, h / max(float(np.max(np.abs(v - c))), 1e-300))
     if req.limits.rate_max is not None:
         f = min(f, req.limits.rate_max / max(float(np.max(np.abs(dv))), 1e-300))
     if f < 1.0:
-        z = basis.from_samples_scale(z, f * (1 - 1e-9))
+        z = basis.from_samples_scale(z, f * (1 - 1e-6))
     _, g = _fit_state_limits(req, basis.samples(z), basis.hold, 2 * substeps)
     return basis.from_samples_scale(z, g) if g < 1.0 else z

@@ -136,9 +136,13 @@ class FisherEngine:
         xa0 = ca.vertcat(x0e, ca.vec(ca.jacobian(x0e, th)))
         t0, u0 = ca.SX.sym("t0"), ca.SX.sym("u0", m.nu)
         init = ca.Function("ed_fisher0", [th, aux, t0, u0, wt], [xa0, ca.reshape(finfo(t0, xa0, u0, th, aux, wt, 1.0), nth, nth)])
-        fns = {"blk": blk, "rev": rev, "init": init, "init_rev": init.reverse(1)}
+        X = ca.MX.sym("x", m.nx)
+        pf = ca.Function("ed_p", [th, aux], [p])
+        Xs = self._ol.step.mapaccum("ed_state_acc", B)(X, W, ca.repmat(pf(TH, AX), 1, B))
+        sblk = ca.Function("ed_state_blk", [X, W, TH, AX], [Xs[:, B - 1], Xs])
+        fns = {"blk": blk, "rev": rev, "init": init, "init_rev": init.reverse(1), "srev": sblk.reverse(1)}
         if compile is not False:
-            for k in ("blk", "rev"):
+            for k in ("blk", "rev", "srev"):
                 fns[k], _ = compiled(fns[k])
         return fns
 
@@ -242,6 +246,38 @@ class FisherEngine:
         gv = adj_st[2:2 + (L + 1), :n1].T  # (N-1, L+1)
         gd = adj_st[2 + (L + 1):, :n1].T
         return adj_u[:self.n] + self._stage_adjoint(gv, gd)
+
+    def state_gradient(self, fw: dict[str, object], GX: np.ndarray) -> np.ndarray:
+        """Gradient with respect to the input samples of ``sum(GX * X)`` (states only: a cheaper adjoint).
+
+        Parameters
+        ----------
+        fw : dict
+            A :meth:`forward` pass.
+        GX : ndarray (N, nx)
+            Adjoint seed of the states.
+
+        Returns
+        -------
+        ndarray (N,)
+        """
+        m, L, nx = self.model, 2 * self.substeps, self.model.nx
+        th, aux = fw["th"], fw["aux"]
+        nb = len(fw["blocks"])
+        GXp = np.zeros((nb * _B + 1, nx))
+        GXp[:self.n] = GX
+        adj_x = np.zeros(nx)
+        adj_st = np.zeros((self._ol._stage.shape[0], nb * _B))
+        for k in range(nb - 1, -1, -1):
+            W = fw["blocks"][k][0]
+            xin = np.array(fw["entries"][k]).ravel()[:nx]
+            xend, Xb, _ = fw["outs"][k]
+            res = self._fns["srev"](xin, W, th, aux, np.array(xend).ravel()[:nx], Xb, adj_x,
+                                    GXp[1 + k * _B:1 + (k + 1) * _B].T)
+            adj_x = np.array(res[0]).ravel()
+            adj_st[:, k * _B:(k + 1) * _B] = np.array(res[1])
+        n1 = self.n - 1
+        return self._stage_adjoint(adj_st[2:2 + (L + 1), :n1].T, adj_st[2 + (L + 1):, :n1].T)
 
     def _stage_adjoint(self, gv: np.ndarray, gd: np.ndarray) -> np.ndarray:
         """Transpose of the linear map ``u -> stage values`` applied to ``(gv, gd)``.

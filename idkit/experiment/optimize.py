@@ -17,7 +17,7 @@ import numpy as np
 
 __all__ = ["ipopt_minimize"]
 
-FunJac = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+FunJac = Callable[[np.ndarray], np.ndarray]
 
 
 class _Jacobian(ca.Callback):
@@ -39,7 +39,7 @@ class _Jacobian(ca.Callback):
         return ca.Sparsity.dense(self.nout, self.nz)
 
     def eval(self, arg: list) -> list:
-        return [ca.DM(self.fun_jac(np.array(arg[0]).ravel())[1])]
+        return [ca.DM(self.fun_jac(np.array(arg[0]).ravel()))]
 
 
 class _Values(ca.Callback):
@@ -62,7 +62,7 @@ class _Values(ca.Callback):
         return ca.Sparsity.dense(self.nout, 1)
 
     def eval(self, arg: list) -> list:
-        return [ca.DM(self.fun_jac(np.array(arg[0]).ravel())[0])]
+        return [ca.DM(self.fun_jac(np.array(arg[0]).ravel()))]
 
     def has_jacobian(self) -> bool:
         return True
@@ -72,16 +72,16 @@ class _Values(ca.Callback):
         return self._jac
 
 
-def ipopt_minimize(fun_jac: FunJac, n_nonlinear: int, z0: np.ndarray, lbz: np.ndarray, ubz: np.ndarray,
+def ipopt_minimize(fun: FunJac, jac: FunJac, n_nonlinear: int, z0: np.ndarray, lbz: np.ndarray, ubz: np.ndarray,
                    A: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, max_iter: int = 60,
                    on_iteration: Callable[[], None] | None = None) -> dict[str, object]:
     """Minimise ``v[0]`` subject to ``v[1:] <= 0`` and ``lo <= A z <= hi``, ``lbz <= z <= ubz``.
 
     Parameters
     ----------
-    fun_jac : callable
-        ``z -> (v, dv/dz)`` with ``v = [objective, nonlinear constraints...]``
-        of length ``1 + n_nonlinear``.
+    fun, jac : callable
+        ``z -> v`` with ``v = [objective, nonlinear constraints...]`` of length
+        ``1 + n_nonlinear``, and ``z -> dv/dz``.
     n_nonlinear : int
         Number of nonlinear constraints ``v[1:] <= 0``.
     z0 : ndarray
@@ -103,12 +103,12 @@ def ipopt_minimize(fun_jac: FunJac, n_nonlinear: int, z0: np.ndarray, lbz: np.nd
     """
     nz = int(z0.size)
 
-    def jac_counted(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def jac_counted(z: np.ndarray) -> np.ndarray:
         if on_iteration is not None:
             on_iteration()
-        return fun_jac(z)
+        return jac(z)
 
-    core = _Values("ed_core", nz, 1 + n_nonlinear, fun_jac, jac_counted)
+    core = _Values("ed_core", nz, 1 + n_nonlinear, fun, jac_counted)
     z = ca.MX.sym("z", nz)
     v = core(z)
     g = [v[1:]] if n_nonlinear else []

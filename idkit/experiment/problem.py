@@ -5,7 +5,8 @@ One :class:`DesignProblem` holds the experiment's Fisher engine
 the robust samples), the input basis and the state limits.  For a coefficient
 vector ``z`` it returns ``[criterion, state-limit constraints...]`` and their
 exact Jacobian: one forward pass per parameter point, one reverse pass per
-point for the criterion and one per point and limited state for the limits.
+point for the criterion and one (of the states alone) per point and limited
+state for the limits.
 
 A state limit ``lo <= x_j(t_k) <= hi`` at every sample is aggregated into one
 smooth constraint, the Kreisselmeier-Steinhauser envelope
@@ -82,7 +83,7 @@ class DesignProblem:
         self.limits = list(limits)
         self.nf = len(engine.free)
         self.n_constraints = len(self.limits) * len(self.points)
-        self._memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._memo: dict[bytes, list[dict]] = {}
 
     def information(self, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(F, X)`` of input samples ``u`` at parameters ``p``."""
@@ -93,31 +94,34 @@ class DesignProblem:
         """Average criterion of the input samples ``u`` over the parameter points."""
         return float(np.mean([criterion(self.information(u, p)[0], self.nf, self.kind)[0] for p in self.points]))
 
-    def __call__(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(v, dv/dz)`` with ``v = [criterion, KS of each limit at each point]``."""
+    def _passes(self, z: np.ndarray) -> list[dict]:
         key = np.asarray(z, float).tobytes()
-        if key in self._memo:
-            return self._memo[key]
-        u = self.basis.samples(z)
+        if key not in self._memo:
+            if len(self._memo) > 4:
+                self._memo.clear()
+            u = self.basis.samples(z)
+            self._memo[key] = [self.engine.forward(u, p, self.x0) for p in self.points]
+        return self._memo[key]
+
+    def values(self, z: np.ndarray) -> np.ndarray:
+        """``[criterion, KS of each limit at each point]`` (forward passes only)."""
+        vals = [0.0]
+        for fw in self._passes(z):
+            c, _ = criterion(fw["F"], self.nf, self.kind)
+            vals[0] += (c if np.isfinite(c) else 1e30) / len(self.points)
+            vals += [_ks(fw["X"], lim)[0] for lim in self.limits]
+        return np.array(vals)
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        """Jacobian of :meth:`values` (one reverse pass per point and per limit)."""
         Phi = self.basis.Phi
-        vals, jac = [0.0], [np.zeros(Phi.shape[1])]
-        for p in self.points:
-            fw = self.engine.forward(u, p, self.x0)
+        rows = [np.zeros(Phi.shape[1])]
+        for fw in self._passes(z):
             c, G = criterion(fw["F"], self.nf, self.kind)
-            if not np.isfinite(c):
-                vals[0] = 1e30
-                continue
-            vals[0] += c / len(self.points)
-            jac[0] = jac[0] + Phi.T @ self.engine.gradient(fw, G / len(self.points))
-            for lim in self.limits:
-                ks, GX = _ks(fw["X"], lim)
-                vals.append(ks)
-                jac.append(Phi.T @ self.engine.gradient(fw, np.zeros_like(G), GX))
-        out = (np.array(vals), np.vstack(jac))
-        if len(self._memo) > 8:
-            self._memo.clear()
-        self._memo[key] = out
-        return out
+            if np.isfinite(c):
+                rows[0] = rows[0] + Phi.T @ self.engine.gradient(fw, G / len(self.points))
+            rows += [Phi.T @ self.engine.state_gradient(fw, _ks(fw["X"], lim)[1]) for lim in self.limits]
+        return np.vstack(rows)
 
 
 def _ks(X: np.ndarray, lim: StateLimit) -> tuple[float, np.ndarray]:
