@@ -342,6 +342,9 @@ def report_from_json(doc: Mapping[str, Any], path: str | None = None) -> Identif
             if not (isinstance(ci, (list, tuple)) and len(ci) == 2):
                 raise DataError("ci95 must be [lo, hi]", file=path, key=str(n))
             lo, hi = _finite_or_none(ci[0]), _finite_or_none(ci[1])
+            if lo is not None and hi is not None and lo <= hi and not lo <= v <= hi:  # as certify --params
+                raise DataError(f"bad 95 % interval: the estimate {v:.6g} lies outside its own 95 % interval "
+                                f"[{lo:.6g}, {hi:.6g}]: not a result identify writes", file=path, key=str(n))
             if lo is None or hi is None or not lo <= v <= hi:
                 raise DataError(f"bad 95 % interval {list(ci)} for value {v}", file=path, key=str(n))
             civ = (lo, hi)
