@@ -208,6 +208,23 @@ class PipelineResult:
         lines.append("  time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.timings.items()))
         return "\n".join(lines)
 
+    def to_pandas(self) -> Any:
+        """One row per step: what it concluded and its wall time [s]."""
+        import pandas as pd
+
+        mc = (self.montecarlo or {}).get("summary") or {}
+        nm = self.nominal or {}
+        rows = [("identify", self.identified.rejection or "accepted"),
+                ("certify", str(self.certificate.get("verdict"))),
+                ("simulate", "finite" if nm.get("finite", True) else f"diverged at {nm.get('diverged_at_s')} s"),
+                ("montecarlo", f"finite {100 * float(mc.get('finite', 0.0)):.1f} %" if mc else "not run")]
+        return pd.DataFrame([{"step": s, "outcome": o, "wall_s": self.timings.get(f"{s}_s")} for s, o in rows]
+                            ).set_index("step")
+
+    def plot(self) -> Any:
+        """The identified parameters with their 95 % intervals (the report's other figures are files in ``out``)."""
+        return self.identified.plot()
+
     def __repr__(self) -> str:
         from idkit.reporting.display import short_repr
 
