@@ -29,6 +29,14 @@ and prints the RMSE, NRMSE and fit % per output; only with ``--out`` does it wri
 the series ``<out>.csv`` (``t``, ``<y>_predicted``, ``<y>_measured``, ``<y>_error``) and a
 plot ``<out>.png`` next to it.
 
+Closed loop: ``--controller CTRL.py[:factory] [--gains name=value ...]`` fits a
+log taken under that known feedback (:mod:`idkit.identification.closedloop`):
+the reference columns are the input, the logged actuator column (named as
+the plant's input) is fitted as an output, the controller's states are held
+at their initial values; ``result.json`` is the plant's (``info.closed_loop``
+records the controller and gains), and ``predict --controller`` simulates
+the loop again.
+
 ``--option key=value`` passes build options to the model factory (e.g.
 ``--option input=u`` for ``piezo_boucwen`` driven by the logged voltage);
 values are parsed as bool/int/float literals or kept as strings, never
@@ -202,6 +210,7 @@ def _identify_parser() -> _Parser:
                     help="model build option, e.g. input=u for piezo_boucwen; see 'idkit models' (default: the "
                          "build defaults)")
     add_log_arguments(ap)
+    _add_loop_arguments(ap)
     ap.add_argument("--split", type=float, default=None, metavar="FRACTION",
                     help="fit on the first FRACTION of each log and report the fit on the rest (validation) "
                          "(default: fit on the whole log)")
@@ -229,6 +238,33 @@ def _identify_parser() -> _Parser:
     ap.add_argument("--out", default=None, metavar="RESULT.json",
                     help="write the result here (default: not written, the result is printed)")
     return ap
+
+
+def _add_loop_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--controller", default=None, metavar="CTRL.py[:factory]",
+                    help="the log was taken under this known feedback (a file whose controller(plant) returns a "
+                         "Controller): the loop is simulated, the reference columns are the input and the logged "
+                         "actuator column is an output to fit (default: open loop)")
+    ap.add_argument("--gains", action="append", default=[], metavar="name=value",
+                    help="gain of the --controller; repeatable (default: its nominal gains)")
+
+
+def _loop_model(a: argparse.Namespace, plant: Any) -> tuple[Any, dict[str, Any] | None]:
+    """The model to fit: the plant, or the closed loop with ``--controller`` (and its record)."""
+    if a.controller is None:
+        if a.gains:
+            raise DataError("--gains needs --controller")
+        return plant, None
+    from idkit.identification.closedloop import closed_loop_model, controller_state_names, load_controller
+
+    ctrl = load_controller(a.controller, plant)
+    gains = _parse_values(a.gains, "--gains")
+    loop = closed_loop_model(plant, ctrl, gains)
+    rec = {"controller": a.controller, "controller_name": ctrl.name,
+           "gains": dict(zip(ctrl.gains.names, ctrl.gains.vector(gains).tolist())) if len(ctrl.gains) else {},
+           "controller_states": controller_state_names(ctrl), "references": loop.input_names,
+           "actuator_outputs": plant.input_names, "plant": plant.name}
+    return loop, rec
 
 
 def _check_identify_args(a: argparse.Namespace) -> None:
@@ -313,20 +349,27 @@ def identify_main(argv: Sequence[str]) -> int:
     """``idkit identify``: fit model parameters to a CSV log and write ``result.json``."""
     a = _identify_parser().parse_args(list(argv))
     _check_identify_args(a)
-    model = _model(a.model, parse_options(a.option))
+    plant = _model(a.model, parse_options(a.option))
+    model, loop = _loop_model(a, plant)
     fixed, start, x0, noise = _identify_values(a)
     mapping = parse_mapping(a.map)
     if a.start_from is not None:
-        start = {**_start_from(a.start_from, model, a.free, fixed), **start}
+        start = {**_start_from(a.start_from, plant, a.free, fixed), **start}
     datasets, val = _read_logs(a, model, mapping)
+    held_xc = [s_ for s_ in (loop or {}).get("controller_states", []) if s_ not in a.free_x0]  # known: held
     res = identify(model, datasets, free=a.free or None, fixed=fixed, start=start, fit_x0=not a.no_fit_x0,
-                   x0=x0 or None, fix_x0=a.fix_x0, free_x0=a.free_x0, noise=noise or None, method=a.method,
+                   x0=x0 or None, fix_x0=list(a.fix_x0) + held_xc, free_x0=a.free_x0, noise=noise or None,
+                   method=a.method,
                    starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
                    substeps=a.substeps, max_iter=a.max_iter, progress=_progress, verbose=a.verbose)
     doc, units = _result_doc(a, model, res, mapping)
+    if loop is not None:  # the result is the plant's: usable by predict, certify and simulate as any other
+        doc["model"] = plant.name
+        doc["info"]["closed_loop"] = {**loop, "x0": doc["x0"]}
+        doc["x0"] = doc["x0"][:plant.nx]
     if val:
         doc["validation"] = _validation(model, res, val)
-    base = online_baseline(model, datasets[0], res) if res.accepted else None
+    base = online_baseline(model, datasets[0], res) if res.accepted and loop is None else None
     if base is not None:
         doc["baseline_004"] = base
     if a.plots is not None:
@@ -509,6 +552,7 @@ def _predict_parser() -> _Parser:
                     help="evaluate this parameter value instead of the result's; repeatable (default: none)")
     ap.add_argument("--data", required=True, metavar="LOG.csv", help="the log to predict (required)")
     add_log_arguments(ap)
+    _add_loop_arguments(ap)
     ap.add_argument("--option", action="append", default=None, metavar="key=value",
                     help="model build option (default: those recorded in the result file)")
     ap.add_argument("--x0", action="append", default=[], metavar="STATE=value",
@@ -581,8 +625,9 @@ def predict_main(argv: Sequence[str]) -> int:
     a = _predict_parser().parse_args(list(argv))
     outs = _predict_outputs(a)
     opts = parse_options(a.option) if a.option is not None else _recorded_options(a.params)
-    model = _model(a.model, opts)
-    p, doc = _predict_parameters(a, model)
+    plant = _model(a.model, opts)
+    p, doc = _predict_parameters(a, plant)
+    model, _ = _loop_model(a, plant)  # the closed loop with --controller (same parameters)
     x0 = _parse_values(a.x0, "--x0")
     data = _dataset(a.model, model, read_preprocessed(a.data, a), parse_mapping(a.map), a.hold)
     info = doc.get("info") if isinstance(doc, dict) else None
