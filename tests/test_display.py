@@ -158,3 +158,21 @@ def test_residual_figure_has_a_cross_correlation_column_per_input():
     assert fig.axes[0].get_ylabel() == "residual y1 [m]" and fig.axes[4].get_ylabel() == "residual y2 [V]"
     assert "with u2" in fig.axes[3].get_title()
     assert len(plot_residuals(t, meas, pred, analysis=ana).axes) == 4  # without cross: residual and autocorrelation
+
+
+def test_pipeline_result_display(tmp_path):
+    from idkit.pipeline import PipelineResult
+
+    ident = json.loads(_piezo_result(tmp_path).read_text())
+    cert = {"verdict": "refuted", "design": "x", "conditions": [{"id": "c1", "expression": "k > 0", "value": -1.0,
+                                                                 "holds": False}], "riccati": []}
+    res = PipelineResult(tmp_path, tmp_path / "report.md", ident, cert, {"finite": True},
+                         {"n": 4, "summary": {"finite": 0.75, "constraints": {}}},
+                         {"identify_s": 1.5, "certify_s": 0.5})
+    table = res.to_pandas()
+    assert list(table.index) == ["identify", "certify", "simulate", "montecarlo"]
+    assert table.loc["certify", "outcome"] == "refuted" and table.loc["montecarlo", "outcome"] == "finite 75.0 %"
+    assert table.loc["identify", "wall_s"] == 1.5
+    assert "certificate refuted" in repr(res) and "4 samples, finite 75.0 %" in res.summary()
+    assert "<table" in res._repr_html_() and isinstance(res.plot(), Figure)
+    assert res.cert.verdict == "refuted" and not res.cert.conditions_table().loc[0, "holds (rigorous)"]
