@@ -353,6 +353,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     """
     from idkit.certification.certify import certify
     from idkit.simulation.montecarlo import RunSpec, draw_samples, parameter_distribution, run_dask, run_local, summarize
+    from idkit.simulation.montecarlo import scenario_data
     from idkit.simulation.montecarlo import write_samples_csv
     from idkit.reporting.report import write_report
     from idkit.simulation.runner import simulate_run
@@ -385,7 +386,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     if not isinstance(name, str):
         raise DesignError("missing value", file=design_file, key="scenario")
     mod = load_scenario(name, file=design_file)
-    parse_design(design_data, mod.Design, file=design_file)
+    parse_design(scenario_data(design_data, mod), mod.Design, file=design_file)
     # and every file the pipeline or its design names (a plant file, a CSV reference, a result file)
     from idkit.userfiles import referenced_files
 
@@ -426,10 +427,13 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     t0 = time.perf_counter()
     for dotted in cfg.design.identified_into:
         _set_dotted(design_data, dotted, values, str(path))
-    design = parse_design(design_data, mod.Design, file=design_file)
+    design = parse_design(scenario_data(design_data, mod), mod.Design, file=design_file)
     from idkit.certification.verify import effective_identified  # only ranges that change the problem are embedded
 
     problem = mod.certification(design, identified=effective_identified(mod, design, intervals))
+    from idkit.certification.fromdesign import with_file_deviations  # overrides, identified values: as certify --set
+
+    problem = with_file_deviations(problem, design_file, overrides=cfg.design.overrides)
     cert = certify(problem)
     timings["certify_s"] = time.perf_counter() - t0
     box = cert.get("gain_set", {}).get("box") or {}

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -486,3 +487,85 @@ def test_concurrent_fills_of_a_fresh_cache_do_not_warn(tmp_path):
     assert all(p.returncode == 0 for p in procs), [e for _, e in outs]
     assert not [e for _, e in outs if "warning" in e], [e for _, e in outs]
     assert len({o for o, _ in outs}) == 1  # the same numbers in every process
+
+
+# ------------------------------------------------------------------------------ (h) Dask clusters lost
+def _dask_run(kill: str) -> tuple[Any, float]:
+    """Run 24 one-sample chunks on a 2-worker in-process cluster; after the first chunk, lose the workers or
+    the scheduler.  Returns the error and the seconds from the loss to it."""
+    import threading
+
+    distributed = pytest.importorskip("dask.distributed")
+    from idkit.simulation.montecarlo import RunSpec, draw_varied, parse_vary, run_dask
+
+    spec = RunSpec.from_file(str(SUN), t_final=2.0)
+    smp, _ = draw_varied(24, 1, spec, [parse_vary("plant.theta1=uniform:0.05:0.15")])
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None)
+    box: dict = {}
+    started = threading.Event()
+
+    class Stream:  # the progress bar's first line: a chunk is done, the rest are queued or running
+        def write(self, text: str) -> int:
+            started.set()
+            return len(text)
+
+        def flush(self) -> None:
+            pass
+
+    def go() -> None:
+        try:
+            box["result"] = run_dask(spec, smp, scheduler=cluster.scheduler_address, chunk_size=1, progress=True,
+                                     stream=Stream(), compile=False, lost_timeout=1.0)
+        except BaseException as exc:  # noqa: BLE001
+            box["error"] = exc
+        box["end"] = time.monotonic()
+
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    try:
+        assert started.wait(60), box
+        assert th.is_alive(), box
+        lost = time.monotonic()
+        cluster.scale({"workers": 0, "one": 1}[kill]) if kill != "scheduler" else cluster.close()
+        th.join(60)
+        assert not th.is_alive(), "run_dask still waiting a minute after the cluster was lost"
+    finally:
+        cluster.close()
+    return box.get("error", box.get("result")), box["end"] - lost
+
+
+@pytest.mark.parametrize("kill, phrase", [("workers", "has had no worker for 1 s"),
+                                          ("scheduler", "Dask cluster at")])
+def test_a_lost_dask_cluster_is_reported_within_the_timeout(kill, phrase):
+    from idkit.errors import DesignError
+
+    err, after = _dask_run(kill)
+    assert isinstance(err, DesignError) and phrase in str(err) and "chunks not run" in str(err), err
+    assert after < 15  # the stated timeout (1 s here, LOST_CLUSTER_TIMEOUT_S = 30 s by default) plus polling
+
+
+def test_one_lost_dask_worker_is_recovered_with_the_local_numbers():
+    from idkit.simulation.montecarlo import RunSpec, draw_varied, parse_vary, run_local
+
+    res, _ = _dask_run("one")
+    spec = RunSpec.from_file(str(SUN), t_final=2.0)
+    smp, _ = draw_varied(24, 1, spec, [parse_vary("plant.theta1=uniform:0.05:0.15")])
+    local = run_local(spec, smp, chunk_size=24, progress=False, compile=False)
+    np.testing.assert_array_equal(res.metrics["tracking_rmse"]["e"], local.metrics["tracking_rmse"]["e"])
+
+
+def test_a_scheduler_port_that_never_answers_is_one_line_within_the_connect_timeout(tmp_path, capsys):
+    import socket
+
+    pytest.importorskip("dask.distributed")
+    with socket.socket() as srv:  # accepts every connection, never says a word
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(16)
+        t0 = time.monotonic()
+        rc = idkit_main(["montecarlo", str(SUN), "--samples", "2", "--seed", "1", "--t-final", "0.2",
+                         "--no-progress", "--no-plots", "--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}",
+                         "--out", str(tmp_path / "mc")])
+        elapsed = time.monotonic() - t0
+    lines = _err_lines(capsys)
+    assert rc == 2 and len(lines) == 1 and "did not answer within 5 s" in lines[0], lines
+    assert elapsed < 20 and not (tmp_path / "mc").exists()

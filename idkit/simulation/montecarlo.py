@@ -30,6 +30,7 @@ Summary
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -42,16 +43,19 @@ from idkit.errors import DataError, DesignError
 from idkit.progress import Progress
 from idkit.scenario import Run
 
-__all__ = ["RunSpec", "ParameterDistribution", "Samples", "MonteCarloResult", "ProgressBar",
+__all__ = ["RunSpec", "scenario_data", "ParameterDistribution", "Samples", "MonteCarloResult", "ProgressBar",
            "parameter_distribution", "draw_samples", "split_samples", "run_local", "run_dask", "summarize",
            "QUANTILES", "metric_quantiles", "samples_table", "write_samples_csv", "VarySpec", "parse_vary",
-           "resolve_vary", "draw_varied", "estimate_montecarlo", "check_seed", "CONNECT_TIMEOUT_S"]
+           "resolve_vary", "draw_varied", "estimate_montecarlo", "check_seed", "CONNECT_TIMEOUT_S",
+           "LOST_CLUSTER_TIMEOUT_S"]
 
 #: Peak extra memory of writing one samples.csv cell (measured with tracemalloc: about 61 B a cell
 #: for write_csv on 200,000 x 20 cells; 96 are counted), on top of the arrays themselves.
 _SAMPLES_CSV_BYTES_PER_CELL = 96
 #: Seconds to wait for a Dask scheduler before "cannot reach scheduler".
 CONNECT_TIMEOUT_S = 5.0
+#: Seconds a Dask run may have no worker (or no scheduler) before it is stopped as lost.
+LOST_CLUSTER_TIMEOUT_S = 30.0
 
 
 def check_seed(seed: Any, *, option: str = "seed") -> int:
@@ -105,6 +109,22 @@ def estimate_montecarlo(run: Run, samples: int, *, threads: int = 1, extra_colum
 
 
 # ------------------------------------------------------------------------------------------------ run spec
+def scenario_data(data: Mapping[str, Any], module: Any) -> dict[str, Any]:
+    """Design data without the tables the scenario does not read (the ``[tune]`` table of ``idkit tune``).
+
+    Parameters
+    ----------
+    data : mapping
+        Parsed design data.
+    module : module
+        The scenario module (its ``Design`` schema).
+    """
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(module.Design)}
+    return {k: v for k, v in data.items() if k != "tune" or "tune" in fields}
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """A picklable recipe of one closed-loop run: validated design data plus the run's label.
@@ -154,7 +174,7 @@ class RunSpec:
         if not isinstance(name, str):
             raise DesignError("missing value", file=self.file, key="scenario")
         mod = load_scenario(name, file=self.file)
-        design = parse_design(dict(self.design_data), mod.Design, file=self.file)
+        design = parse_design(scenario_data(self.design_data, mod), mod.Design, file=self.file)
         runs = list(mod.runs(design))
         if self.label is None:
             run = runs[0]
@@ -573,7 +593,8 @@ def run_local(spec: RunSpec | Run, samples: Samples, *, chunk_size: int | None =
 def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_size: int | None = None,
              n_workers: int = 2, processes: bool = True, progress: bool = True, compile: bool | None = None,
              threads: int = 1, stream: TextIO | None = None,
-             connect_timeout: float = CONNECT_TIMEOUT_S) -> MonteCarloResult:
+             connect_timeout: float = CONNECT_TIMEOUT_S, lost_timeout: float = LOST_CLUSTER_TIMEOUT_S
+             ) -> MonteCarloResult:
     """Run the samples as chunks on a :mod:`dask.distributed` cluster.
 
     Parameters
@@ -599,16 +620,23 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
     stream : TextIO, optional
         Where the progress bar goes (stderr).
     connect_timeout : float
-        Seconds to wait for the scheduler at ``scheduler`` (an address).
+        Seconds to wait for the scheduler at ``scheduler`` (an address), also for one that
+        accepts the connection and never answers.
+    lost_timeout : float
+        Seconds the cluster may have no worker, or the client no scheduler, before the run is
+        stopped.  A chunk whose worker dies is re-run on another worker by Dask; when every
+        worker is gone (or the scheduler is) for longer than this, the run stops with the
+        chunks that were not run named.
 
     Raises
     ------
     DesignError
-        When ``dask.distributed`` is not installed, or the scheduler cannot be reached within
-        ``connect_timeout``.
+        When ``dask.distributed`` is not installed, the scheduler cannot be reached within
+        ``connect_timeout``, or the cluster is lost (no worker or no scheduler for ``lost_timeout``,
+        or a chunk that killed its workers again and again).
     """
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, LocalCluster
     except ImportError:
         raise DesignError("the Dask path needs dask[distributed] (pip install 'idkit[dask]')") from None
     if not isinstance(spec, RunSpec):
@@ -621,11 +649,7 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
         client = Client(cluster)
         owned = [client, cluster]
     elif isinstance(scheduler, str):
-        try:
-            client = Client(scheduler, timeout=connect_timeout)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise DesignError(f"cannot reach scheduler {scheduler} within {connect_timeout:g} s "
-                              f"({type(exc).__name__})") from None
+        client = _connect(Client, scheduler, connect_timeout)
         owned = [client]
     else:
         client = scheduler
@@ -642,17 +666,108 @@ def run_dask(spec: RunSpec, samples: Samples, *, scheduler: Any = None, chunk_si
             futures.append(fut)
             index[fut.key] = i
         parts: list[Any] = [None] * len(bounds)
-        for fut in as_completed(futures):
+        address = getattr(getattr(client, "scheduler", None), "address", None) or "local cluster"
+        watch = _ClusterWatch(client, address, lost_timeout, len(bounds))
+        for fut, result in _completed(futures, watch):
             i = index[fut.key]
-            parts[i] = fut.result()
+            parts[i] = result
+            watch.done += 1
             bar.update(bounds[i][1] - bounds[i][0])
-        address = getattr(client, "scheduler", None)
-        address = getattr(address, "address", None) or "local cluster"
     finally:
         for obj in owned:
-            obj.close()
+            with contextlib.suppress(Exception):  # a dead scheduler: closing must not hide the message
+                obj.close(timeout=2)
     return MonteCarloResult(samples.n, _merge(parts), samples, time.perf_counter() - t0, len(bounds),
                             f"dask ({address})")
+
+
+def _connect(client_class: Any, address: str, timeout: float) -> Any:
+    """A Client of ``address`` within ``timeout`` seconds, also when the port accepts and never answers.
+
+    The connection is made in a helper thread with a hard deadline: Dask's own ``timeout`` does not
+    cover a peer that accepts the TCP connection and then stays silent (it hung past 90 s).
+    """
+    import threading
+
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = client_class(address, timeout=timeout)
+        except BaseException as exc:  # noqa: BLE001 - reported below, in the caller's thread
+            box["error"] = exc
+
+    th = threading.Thread(target=connect, name="idkit-dask-connect", daemon=True)
+    th.start()
+    th.join(timeout + 2.0)
+    if th.is_alive():
+        raise DesignError(f"scheduler {address} accepted the connection but did not answer within {timeout:g} s "
+                          "(not a Dask scheduler, or a hung one)")
+    if "error" in box:
+        raise DesignError(f"cannot reach scheduler {address} within {timeout:g} s "
+                          f"({type(box['error']).__name__})") from None
+    return box["client"]
+
+
+class _ClusterWatch:
+    """Stops a Dask run whose cluster is gone: no worker, or no scheduler, for ``timeout`` seconds."""
+
+    def __init__(self, client: Any, address: str, timeout: float, chunks: int) -> None:
+        self.client, self.address, self.timeout, self.chunks = client, address, float(timeout), chunks
+        self.done = 0
+        self._since: dict[str, float] = {}
+
+    def _lost(self, what: str, now: bool) -> None:
+        if not now:
+            self._since.pop(what, None)
+            return
+        t0 = self._since.setdefault(what, time.monotonic())
+        if time.monotonic() - t0 > self.timeout:
+            raise DesignError(f"the Dask cluster at {self.address} has {what} for {self.timeout:g} s: "
+                              f"{self.chunks - self.done} of {self.chunks} chunks not run; nothing written")
+
+    def check(self) -> None:
+        """Raise :class:`DesignError` when the scheduler or every worker has been gone for ``timeout``."""
+        status = str(getattr(self.client, "status", "running"))
+        self._lost("lost its scheduler (client " + status + ")", status not in ("running", "newly-created"))
+        if status == "running":
+            try:
+                workers = len((self.client.scheduler_info() or {}).get("workers", {}))
+            except Exception:  # noqa: BLE001 - a client between reconnections
+                workers = 0
+            self._lost("had no worker", workers == 0)
+
+
+def _completed(futures: Sequence[Any], watch: _ClusterWatch, poll: float = 0.5) -> Any:
+    """Yield ``(future, result)`` as chunks finish, checking the cluster between polls."""
+    from concurrent.futures import CancelledError
+
+    from dask.distributed import wait
+
+    pending = set(futures)
+    while pending:
+        try:
+            done, pending = wait(pending, timeout=poll, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            done = set()
+        except (OSError, CancelledError) as exc:
+            raise DesignError(f"lost the Dask cluster at {watch.address} ({type(exc).__name__}): "
+                              f"{watch.chunks - watch.done} of {watch.chunks} chunks not run; nothing written"
+                              ) from None
+        for fut in done:
+            try:
+                yield fut, fut.result()
+            except CancelledError:
+                raise DesignError(f"the Dask cluster at {watch.address} cancelled a chunk (scheduler lost?): "
+                                  f"{watch.chunks - watch.done} of {watch.chunks} chunks not run; nothing written"
+                                  ) from None
+            except Exception as exc:  # noqa: BLE001 - KilledWorker: a chunk that keeps killing its workers
+                if type(exc).__name__ != "KilledWorker":
+                    raise
+                raise DesignError(f"the Dask cluster at {watch.address} lost the workers of a chunk again and "
+                                  f"again ({' '.join(str(exc).split())[:120]}); nothing written") from None
+        if not done:
+            watch.check()
 
 
 # ------------------------------------------------------------------------------------------------ summary
