@@ -383,21 +383,23 @@ def test_temporary_files_of_killed_writers_are_removed_next_time(tmp_path):
 # ------------------------------------------------------------------------------ (f) memory budget
 _PEAK = r"""
 import json, resource, sys
+from pathlib import Path
 from idkit.cli.main import main
 from idkit.scenario import load_design
 from idkit.simulation.budget import estimate_refinement
 design, out, sets = sys.argv[1], sys.argv[2], sys.argv[3:]
+rc = main(["simulate", design, "--out", out] + [a for s in sets for a in ("--set", s)])
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 mod, d = load_design(design, sets)
-est = max(estimate_refinement(r).total for r in mod.runs(d))
-argv = ["simulate", design, "--out", out] + [a for s in sets for a in ("--set", s)]
-rc = main(argv)
-print(json.dumps({"rc": rc, "estimate": est, "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+runs = json.loads((Path(out) / "metrics.json").read_text())["runs"]
+est = max(estimate_refinement(r, k).total for r in mod.runs(d)  # every halving the refinement ran
+          for k in range(1, runs[r.label]["step_refinement"]["halvings"] + 1))
+print(json.dumps({"rc": rc, "estimate": est, "peak": peak}))
 """
 
 
 @pytest.mark.parametrize("design, sets", [
-    (LI_SF, ["simulation.dt=0.01", "simulation.transient=1", "tde.h=0.01", "tde.extra_h=[]", "baselines.pid=false",
-             "baselines.bounded_disturbance=false"]),  # a coarse step: the fixed part dominates (was 83 vs 93 MiB)
+    (SUN, ["simulation.dt=0.01"]),  # a coarse step: the fixed part dominates (was 83 vs 93 MiB)
     (SUN, ["simulation.t_final=60"]),  # the recorded trajectory and the delay histories dominate
 ])
 def test_memory_estimate_bounds_the_measured_process_peak(tmp_path, design, sets):
