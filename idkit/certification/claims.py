@@ -171,6 +171,11 @@ def _face_sentence(faces: Sequence[Mapping[str, Any]], box: Box) -> str:
     return "Faces of the box and what bounds them: " + "; ".join(parts) + "."
 
 
+def _g(x: Any) -> str:
+    """A stored number for a finding; a non-finite one (stored as JSON null) reads ``nan`` as when it was computed."""
+    return format(x, ".6g") if isinstance(x, (int, float)) and not isinstance(x, bool) else "nan"
+
+
 def certificate_findings(conds_out: Sequence[Mapping[str, Any]], ric_out: Sequence[Mapping[str, Any]],
                          gain_set: Mapping[str, Any], problem_findings: Sequence[str]) -> list[str]:
     """The ``findings`` sentences of a certificate, from its condition, Riccati and box entries.
@@ -193,10 +198,10 @@ def certificate_findings(conds_out: Sequence[Mapping[str, Any]], ric_out: Sequen
     for d in conds_out:
         if d["holds"] is False:
             findings.append(f"Condition {d['id']} ({d['expression']}) fails at the design point: margin "
-                            f"{d['value']:.6g} (rigorous enclosure [{d['lower']:.6g}, {d['upper']:.6g}]).")
+                            f"{_g(d['value'])} (rigorous enclosure [{_g(d['lower'])}, {_g(d['upper'])}]).")
         elif d["holds"] is None:
             findings.append(f"Condition {d['id']} ({d['expression']}) could not be decided at the design point: "
-                            f"margin {d['value']:.6g}, enclosure [{d['lower']:.6g}, {d['upper']:.6g}] contains 0.")
+                            f"margin {_g(d['value'])}, enclosure [{_g(d['lower'])}, {_g(d['upper'])}] contains 0.")
     for e in ric_out:
         st, sentence = riccati_status(e)
         if st is not True:

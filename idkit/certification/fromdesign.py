@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 from idkit.errors import DataError, DesignError
 
 __all__ = ["load_identified", "effective_identified", "problem_from_design", "design_data_from_file",
-           "file_deviations", "PARAMS_NEEDS_DESIGN"]
+           "file_deviations", "with_file_deviations", "PARAMS_NEEDS_DESIGN"]
 
 #: The error of ``idkit verify --params`` (and :func:`idkit.verify`) without a design file.
 PARAMS_NEEDS_DESIGN = "--params needs --design (they are compared together with the certificate)"
@@ -207,7 +207,6 @@ def problem_from_design(path: str, overrides: Sequence[str], identified: Mapping
         Bad design file, unknown scenario, or a scenario without ``certification``.
     """
     from idkit.design import apply_overrides, read_toml
-    from idkit.jsonio import to_jsonable
     from idkit.scenario import design_from_data
 
     data = apply_overrides(read_toml(path), list(overrides), file=path)
@@ -217,7 +216,34 @@ def problem_from_design(path: str, overrides: Sequence[str], identified: Mapping
         raise DesignError(f"scenario {name!r} has no certification conditions", file=path, key="scenario")
     # only the identified ranges that change the problem are used (and embedded in the certificate)
     problem = mod.certification(design, identified=effective_identified(mod, design, identified))
-    if problem.origin is not None:
-        devs = file_deviations(path, to_jsonable(problem.origin.design), file_overrides, overrides)
-        problem = dataclasses.replace(problem, origin=dataclasses.replace(problem.origin, deviations=devs))
-    return name, problem
+    return name, with_file_deviations(problem, path, file_overrides, overrides)
+
+
+def with_file_deviations(problem: Any, path: str, file_overrides: Sequence[str] = (),
+                         overrides: Sequence[str] = ()) -> Any:
+    """``problem`` with every deviation of its certified design from the design file ``path`` recorded.
+
+    What ``idkit certify --set`` does, for any caller that builds the certification problem itself (an
+    ``idkit run`` pipeline, whose design overrides and identified values differ from the design file):
+    the certificate then says "certified for a modified design" and lists each value.
+
+    Parameters
+    ----------
+    problem : CertificationProblem
+        A scenario's problem (its ``origin`` holds the certified design; without one it is returned as is).
+    path : str
+        The design file the certified design was derived from.
+    file_overrides, overrides : sequence of str
+        As for :func:`file_deviations`.
+
+    Returns
+    -------
+    CertificationProblem
+        The problem with ``origin.deviations`` set.
+    """
+    from idkit.jsonio import to_jsonable
+
+    if problem.origin is None:
+        return problem
+    devs = file_deviations(str(path), to_jsonable(problem.origin.design), file_overrides, overrides)
+    return dataclasses.replace(problem, origin=dataclasses.replace(problem.origin, deviations=devs))

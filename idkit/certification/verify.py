@@ -158,7 +158,7 @@ def _check_field_types(cert: Mapping[str, Any], source: str | None) -> None:
         if not isinstance(c, dict):
             raise _bad(f"conditions[{i}] is not a table", source)
         for k in _BOOL_FIELDS:
-            if k in c and not isinstance(c[k], bool):
+            if k in c and not isinstance(c[k], bool) and not (k == "holds" and c[k] is None):  # null: not decided
                 raise _bad(f"conditions[{i}].{k} must be true or false, got {c[k]!r}"[:140], source)
         for k in _NUMBER_FIELDS:
             v = c.get(k)

@@ -165,4 +165,26 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
     ]
     return CertificationProblem(design=NAME, point=point, conditions=conditions(), box_gains=("k1", "k2", "gamma"),
                                 box_limits={"k1": (0.0, 20.0), "k2": (0.0, 20.0), "gamma": (0.0, 20.0)},
-                                findings=findings, extra={"alpha1_max": alpha_max, "z2_0": z2_0})
+                                findings=findings, extra={"alpha1_max": alpha_max, "z2_0": z2_0},
+                                assumptions=_assumptions(design, alpha_max))
+
+
+def _assumptions(design: Design, alpha_max: float) -> list[str]:
+    """What Theorem 1's conditions here assume rather than prove (stated on the verdict line).
+
+    The constants of c in (33) are not derived from the plant: the approximation errors eps_i and
+    Theta bound fuzzy approximations of functions that contain the plant's theta_i, d_i (Assumption 1's
+    mu_i) and delays, and a21, a22 are the Young constants of (14), (17) whose smallness those functions
+    pay for; ``x*_10`` (``blf.kb2``) is measured on one simulated run, not bounded.
+    """
+    bd, pl = design.bounds, design.plant
+    return [
+        f"the unknown constants of (33) take the design's [bounds] values eps1 = {bd.eps1:g}, eps2 = {bd.eps2:g}, "
+        f"Theta = {bd.Theta:g}, a21 = {bd.a21:g}, a22 = {bd.a22:g} (not derived from the plant's theta1 = "
+        f"{pl.theta1:g}, theta2 = {pl.theta2:g}, d_amp = {pl.d_amp:g}, tau1 = {pl.tau1:g} s, tau2 = {pl.tau2:g} s; "
+        f"eps_i = Theta = 0 is the most favourable value, so sqrt(2c/b) is a lower bound of the theorem's bound)",
+        f"x*_10 = max|alpha1| = {alpha_max:.4f} is measured on one {design.simulation.t_final:g} s simulated run, "
+        f"not bounded (blf.kb2)" if math.isfinite(alpha_max) else
+        f"x*_10 = max|alpha1| is not finite on the {design.simulation.t_final:g} s simulated run (it diverged): "
+        f"blf.kb2 is not decided",
+    ]

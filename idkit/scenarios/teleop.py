@@ -313,5 +313,26 @@ def certification(design: Design, identified: dict | None = None) -> Certificati
                 True, "ultimate set (31)/(56) against the claimed error order", tuple(point)))
     box = ("K_s1", "K_s2", "K_m1", "K_m2")
     limits = {k: (0.0, 1e4) for k in box}
+    assumptions, notes = _assumptions(design)
     return CertificationProblem(design=NAME, point=point, conditions=conds, box_gains=box, box_limits=limits,
-                                findings=findings, extra=extra)
+                                findings=findings + notes, extra=extra, assumptions=assumptions)
+
+
+def _assumptions(design: Design) -> tuple[list[str], list[str]]:
+    """The unknown bounds ``eq31/eq56.radius_below_claim`` rests on (stated on the verdict line), and findings.
+
+    Only those conditions read ``||W||`` and ``alpha`` (Assumption 1); they are not derived from the
+    plant.  ``alpha_0`` bounds at least ``sup|Delta|``, the plant's disturbance amplitude ``delta_amp``.
+    """
+    b, amp = design.bounds, design.plant.delta_amp
+    if not b.claim_check:
+        return [], []
+    fmt = ", ".join
+    text = (f"Assumption 1's unknown bounds take the design's [bounds] values ||W_s|| = {b.W_s_norm:g}, alpha_s = "
+            f"({fmt(f'{a:g}' for a in b.alpha_s)}), ||W_m|| = {b.W_m_norm:g}, alpha_m = "
+            f"({fmt(f'{a:g}' for a in b.alpha_m)}) in the radii of (31), (56) (not derived from the plant; "
+            f"alpha_0 >= sup|Delta| >= delta_amp = {amp:g} N m at least)")
+    notes = [f"{side}: alpha_{side}0 = {getattr(b, f'alpha_{side}')[0]:g} is below the plant's disturbance amplitude "
+             f"delta_amp = {amp:g} N m, so it does not bound |Delta|: the radius is understated"
+             for side in ("s", "m") if getattr(b, f"alpha_{side}")[0] < amp]
+    return [text], notes

@@ -1,0 +1,182 @@
+"""Issue 21, section 2, second hostile review: what the first round left open.
+
+* certificates made by ``idkit run`` pipelines record their deviations from the design file (design
+  overrides and identified values), as ``idkit certify --set`` does;
+* the conditions of sun2018, teleop, do2020 and the generic scenario against the plant a design's
+  ``[plant]`` table declares: read (re-derived here by hand or by brute force), or stated on the
+  verdict line as an assumption;
+* every consumer of a result.json (``load_result``) refuses an estimate outside its own 95 % interval;
+* forged certificates: printed strings bounded, verdict lines that say what ``verify`` compared.
+
+Reference figures are computed here independently (a plain formula, a grid), never read from idkit.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from idkit.certification.certify import canonical_hash
+from idkit.cli.main import main as idkit_main
+from idkit.errors import DataError
+
+ROOT = Path(__file__).resolve().parent.parent
+SINE = str(ROOT / "design" / "ehs_ibs_sine.toml")
+SUN = str(ROOT / "design" / "sun2018_blf.toml")
+TELEOP = str(ROOT / "design" / "teleop_bnftsmc.toml")
+DO1 = str(ROOT / "design" / "do2020_seat_control1.toml")
+DO2 = str(ROOT / "design" / "do2020_seat_control2.toml")
+
+
+def _run(argv: list[str], capsys) -> tuple[int, str, str]:
+    code = idkit_main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _rehash(c: dict) -> dict:
+    c = copy.deepcopy(c)
+    c["integrity"]["sha256"] = canonical_hash(c)
+    return c
+
+
+# ----------------------------------------------------------------------------------------- (a) pipelines
+def test_pipeline_style_problem_records_overrides_and_identified_values():
+    """What run_pipeline does to the design (overrides, identified values into [plant]) is recorded."""
+    from idkit.certification.certify import certify
+    from idkit.certification.fromdesign import with_file_deviations
+    from idkit.certification.verify import verify_certificate
+    from idkit.scenario import load_design
+
+    overrides = ["simulation.dt=5e-5", "plant.V10=4.342e-4"]
+    mod, design = load_design(SINE, overrides)
+    problem = with_file_deviations(mod.certification(design), SINE, overrides=overrides)
+    cert = certify(problem, box=False, lmi=False)
+    changes = {c["key"]: (c["design_file"], c["certified"]) for c in cert["deviations"]["changes"]}
+    assert changes == {"simulation.dt": (1e-5, 5e-5), "plant.V10": (None, 4.342e-4)}
+    assert cert["deviations"]["design_file"] == SINE
+    assert verify_certificate(cert) == []
+    from idkit.certification.summary import verdict_line
+
+    assert "for a modified design (2 values differ" in verdict_line(cert)
+
+
+@pytest.mark.slow
+def test_run_pipeline_certificate_says_modified_design(tmp_path, capsys):
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_pipeline import _small
+
+    pipe = _small(tmp_path)
+    out = tmp_path / "out"
+    assert idkit_main(["run", str(pipe), "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    cert = json.loads((out / "certificate.json").read_text())
+    ident = json.loads((out / "identification.json").read_text())
+    changes = {c["key"]: c for c in cert["deviations"]["changes"]}
+    assert changes["simulation.dt"]["certified"] == 5e-5 and changes["simulation.dt"]["design_file"] == 1e-5
+    for k in ("V10", "V20", "D1", "beta_e"):  # identified_into = ["plant", ...]: the estimates became the plant
+        assert changes[f"plant.{k}"]["certified"] == ident["parameters"][k]["value"]
+    code, text, _ = _run(["verify", str(out / "certificate.json")], capsys)
+    assert code == 0 and "for a modified design" in text.splitlines()[0]
+    assert f"modified: plant.V10 = {ident['parameters']['V10']['value']!r}" in text
+
+
+# ----------------------------------------------------------------------------------------- (c) results
+def _bad_result(tmp_path: Path, model: str, name: str, value: float, ci: list[float]) -> Path:
+    p = tmp_path / "result.json"
+    p.write_text(json.dumps({"model": model, "parameters": {name: {"value": value, "std": 1e-6, "ci95": ci}}}))
+    return p
+
+
+def test_load_result_refuses_an_estimate_outside_its_own_interval(tmp_path):
+    from idkit.results import load_result
+
+    p = _bad_result(tmp_path, "ehs_pump", "V10", 5e-4, [4.0e-4, 4.5e-4])
+    with pytest.raises(DataError, match=r"V10.*outside its own 95 % interval") as e:
+        load_result(p)
+    assert "\n" not in str(e.value)
+    ok = _bad_result(tmp_path, "ehs_pump", "V10", 4.2e-4, [4.0e-4, 4.5e-4])
+    assert load_result(ok).parameters["V10"].ci95 == (4.0e-4, 4.5e-4)
+
+
+def test_simulate_params_refuses_an_estimate_outside_its_own_interval(tmp_path, capsys):
+    p = _bad_result(tmp_path, "ehs_pump", "V10", 5e-4, [4.0e-4, 4.5e-4])
+    code, out, err = _run(["simulate", SINE, "--params", str(p), "--out", str(tmp_path / "sim")], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "'V10'" in err and "outside its own 95 % interval" in err
+    assert not (tmp_path / "sim").exists()
+
+
+# ----------------------------------------------------------------------------------------- (b) sun2018
+def test_sun2018_reads_the_constraints_and_states_the_unknown_constants(tmp_path, capsys):
+    """kc1, kc2 come from [plant] (blf.kb1 re-derived by hand); eps, Theta, a21, a22 and x*_10 are assumptions."""
+    cert = str(tmp_path / "sun.json")
+    sets = ["--set", "plant.kc1=2.0", "--set", "plant.theta1=0.5", "--set", "simulation.t_final=4",
+            "--set", "simulation.transient=1", "--no-box", "--no-lmi"]
+    code, out, _ = _run(["certify", SUN, *sets, "--out", cert], capsys)
+    c = json.loads(Path(cert).read_text())
+    kb1 = next(d for d in c["conditions"] if d["id"] == "blf.kb1")
+    assert kb1["value"] == pytest.approx(2.0 - 0.5 - 1.0, rel=1e-12)  # kc1 - |y_r| (0.5 cos 2t) - kb1
+    first = out.splitlines()[0]
+    assert "under 2 assumptions" in first and "eps1 = 0, eps2 = 0, Theta = 0, a21 = 1, a22 = 1" in first
+    assert "theta1 = 0.5" in first  # the plant value the constants are not derived from is named
+    assert f"x*_10 = max|alpha1| = {c['extra']['alpha1_max']:.4f} is measured on one 4 s simulated run" in first
+    assert _run(["verify", cert], capsys)[0] == 0
+
+
+def test_an_undecided_condition_certificate_is_not_malformed(tmp_path, capsys):
+    """a1 = a2 = 0.1 drives the simulated run to infinity: x*_10 is nan, blf.kb2 undecided (holds null)."""
+    cert = str(tmp_path / "sun.json")
+    sets = ["--set", "gains.a1=0.1", "--set", "gains.a2=0.1", "--set", "gains.gamma=10",
+            "--set", "simulation.t_final=2", "--set", "simulation.transient=1", "--no-box", "--no-lmi"]
+    code, out, _ = _run(["certify", SUN, *sets, "--out", cert], capsys)
+    assert code == 1 and "INCONCLUSIVE" in out.splitlines()[0] and "it diverged" in out.splitlines()[0]
+    c = json.loads(Path(cert).read_text())
+    assert next(d for d in c["conditions"] if d["id"] == "blf.kb2")["holds"] is None
+    code, out, err = _run(["verify", cert], capsys)  # was exit 2: "holds must be true or false", then a TypeError
+    assert code == 0 and "INCONCLUSIVE" in out and not err
+    forged = _rehash(dict(c, verdict="certified"))
+    p = tmp_path / "forged.json"
+    p.write_text(json.dumps(forged))
+    code, out, _ = _run(["verify", str(p)], capsys)
+    assert code == 1 and "does not follow from the recomputed claims ('inconclusive')" in out
+
+
+# ----------------------------------------------------------------------------------------- (b) teleop
+def _arm_eigs(m1: float, m2: float, l1: float, l2: float) -> tuple[float, float]:
+    """min and max eigenvalue of a 2-link arm of uniform rods over q2 (a grid), from the textbook M(q)."""
+    q2 = np.linspace(0.0, 2 * np.pi, 20001)
+    c = np.cos(q2)
+    m11 = m1 * l1**2 / 3 + m2 * (l1**2 + l2**2 / 3 + l1 * l2 * c)
+    m12 = m2 * (l2**2 / 3 + l1 * l2 * c / 2)
+    m22 = np.full_like(c, m2 * l2**2 / 3)
+    mean, det = (m11 + m22) / 2, m11 * m22 - m12**2
+    rad = np.sqrt(mean**2 - det)
+    return float((mean - rad).min()), float((mean + rad).max())
+
+
+def test_teleop_reads_the_arm_and_states_the_unknown_bounds(tmp_path, capsys):
+    cert = str(tmp_path / "t.json")
+    sets = ["--set", "plant.m_s=[3.0, 0.5]", "--set", "plant.l_s=[0.7, 0.4]", "--set", "bounds.claim_check=true",
+            "--set", "plant.delta_amp=2.0", "--no-box", "--no-lmi"]
+    code, out, _ = _run(["certify", TELEOP, *sets, "--out", cert], capsys)
+    c = json.loads(Path(cert).read_text())
+    lo, hi = _arm_eigs(3.0, 0.5, 0.7, 0.4)
+    inertia = next(d for d in c["conditions"] if d["id"] == "prop2.inertia_bounds_s")
+    assert 0 < inertia["value"] <= lo  # a rigorous lower bound of Property 2's b_1 for the declared arm
+    assert inertia["value"] > 0.5 * lo  # and not a vacuous one
+    k_s = min(c["point"]["K_s1"], c["point"]["K_s2"])  # b_s1 uses lambda_max(P) <= trace: at most 2 K / max eig
+    assert c["extra"]["b_s1"] <= 2 * k_s / hi * (1 + 1e-12)
+    first = out.splitlines()[0]
+    assert "under 1 assumption" in first and "alpha_s = (0.5, 0, 0)" in first and "delta_amp = 2 N m" in first
+    assert any("alpha_s0 = 0.5 is below the plant's disturbance amplitude delta_amp = 2 N m" in f for f in c["findings"])
+    assert _run(["verify", cert], capsys)[0] == 0
+    plain = str(tmp_path / "plain.json")  # without the radius conditions nothing rests on alpha or W
+    _run(["certify", TELEOP, "--no-box", "--no-lmi", "--out", plain], capsys)
+    assert json.loads(Path(plain).read_text())["assumptions"] == []
