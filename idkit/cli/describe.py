@@ -11,6 +11,7 @@ import argparse
 import math
 from pathlib import Path
 
+from idkit.cli.main import OneLineParser
 from idkit.errors import DesignError
 
 __all__ = ["models_main", "describe_main", "parameter_rows", "build_options", "option_hint"]
@@ -109,7 +110,7 @@ def parameter_rows(model: object) -> list[dict[str, object]]:
 
 def models_main(argv: list[str]) -> int:
     """List the models ``idkit identify --model`` and the scenarios know."""
-    argparse.ArgumentParser(
+    OneLineParser(  # one error line with a "did you mean"
         prog="idkit models", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="List the declared plant models, each with its build options (name=default; pass them\n"
                     "as --option name=value to identify, predict, describe and linearize).",
@@ -144,7 +145,7 @@ def _parse_options(items: list[str]) -> dict[str, object]:
 
 def describe_main(argv: list[str]) -> int:
     """Print a model's declaration; exit 1 when its parameter table has errors."""
-    ap = argparse.ArgumentParser(
+    ap = OneLineParser(  # one error line with a "did you mean"
         prog="idkit describe", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Show a model's states, inputs, outputs, delays, build options and parameter table\n"
                     "(nominal, bounds, scale, unit); exit code 1 when the table has errors.",
