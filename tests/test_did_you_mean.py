@@ -41,3 +41,12 @@ def test_unknown_option(tmp_path, capsys, monkeypatch, argv, typed, meant):
 def test_helper_is_quiet_when_nothing_is_close():
     assert did_you_mean("certfy", list(COMMANDS)).startswith("; did you mean 'certify'")  # the closest first
     assert did_you_mean("--qqq", ["--out", "--set"]) == ""
+
+
+def test_describe_and_identify_parsers_hint_too(capsys):
+    assert idkit_main(["describe", "piezo_boucwen", "--optoin", "input=u"]) == 2
+    err = _err(capsys).strip().splitlines()
+    assert len(err) == 1 and "did you mean '--option'?" in err[0]
+    assert idkit_main(["identify", "--model", "m", "--data", "d.csv", "--method", "lmm"]) == 2
+    err = _err(capsys).strip().splitlines()
+    assert len(err) == 1 and "did you mean 'lm'?" in err[0]
