@@ -54,7 +54,8 @@ def sun_robust(tmp: Path, evals: int) -> None:
     from idkit.tuning.measure import worst_sample
 
     design = tmp / "sun2018_tune.toml"
-    design.write_text((ROOT / "design" / "sun2018_blf.toml").read_text() + SUN_TABLE.format(evals=evals))
+    paper = (ROOT / "design" / "sun2018_blf.toml").read_text().split("\n[tune]\n")[0]  # the bench's own [tune]
+    design.write_text(paper + SUN_TABLE.format(evals=evals))
     c0, t0 = time.process_time(), time.perf_counter()
     res = idkit.tune(design, plots=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
