@@ -181,3 +181,16 @@ def test_above_the_exact_limit_the_skip_is_stated():
     assert "no stabilising solution exists" not in s.reason
     s2 = solve_riccati(RiccatiProblem("nu", A, M, Q), exact_max_n=45)
     assert s2.status == "inconclusive" and s2.axis_proof is not None and not s2.axis_proof["on_axis"]
+
+
+def test_lyapunov_from_schur_against_scipy():
+    from idkit.certification.riccati import _lyapunov_schur, _real_schur
+
+    rng = np.random.default_rng(5)
+    F = rng.standard_normal((30, 30)) - 8 * np.eye(30)
+    C = rng.standard_normal((30, 30))
+    T, U, w = _real_schur(F)
+    np.testing.assert_allclose(np.sort_complex(w), np.sort_complex(np.linalg.eigvals(F)), rtol=1e-10)
+    X = U @ _lyapunov_schur(T, U, C) @ U.T
+    np.testing.assert_allclose(F @ X + X @ F.T, C, atol=1e-10)
+    np.testing.assert_allclose(X, sla.solve_continuous_lyapunov(F, C), rtol=1e-9, atol=1e-12)

@@ -190,9 +190,13 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
                   rtol: float = 1e-10, refine: int = 30, exact_max_n: int = 40) -> RiccatiSolution:
     """Solve ``A^T P + P A + P M P + Q = 0`` for the stabilising solution, and check it.
 
-    Route: scale and balance the Hamiltonian, ordered real Schur form, ``P`` from
-    the stable invariant subspace, Newton (Kleinman) refinement with exact line
-    search, then independent checks of the result.
+    Route: scale and balance the Hamiltonian, ordered real Schur form (one
+    unordered factorisation, whose eigenvalues are the reported spectrum of
+    ``H``, reordered by LAPACK's dtrsen), ``P`` from the stable invariant
+    subspace (one LU factorisation of ``X1`` for the solve and the condition
+    estimate), Newton (Kleinman) refinement with exact line search (the Schur
+    form of the closed loop at the final ``P`` also gives its eigenvalues and
+    the forward error estimate), then independent checks of the result.
 
     Parameters
     ----------
@@ -223,7 +227,11 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     exact_max_n : int
         Largest ``n`` for which the exact imaginary-axis test is run inside the
         solver when the float route fails or the closed loop is near the axis
-        (it is always run for ``n <= 12``, where it costs milliseconds).
+        (it is always run for ``n <= 12``, where it costs milliseconds; about
+        0.2-0.9 s at ``n = 40``).  Above it the test is skipped and ``reason``
+        says so ("exact imaginary-axis test skipped: n = N above the exact limit
+        exact_max_n = 40"); a refusal then stays ``"inconclusive"``, never
+        ``"no_solution"``.
 
     Returns
     -------
@@ -530,13 +538,17 @@ def _line_search(R: np.ndarray, V: np.ndarray) -> float:
 
 
 def _lyapunov_schur(T: np.ndarray, U: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """``X`` with ``F X + X F^T = C`` for ``F = U T U^T`` in real Schur form (LAPACK dtrsyl on ``U^T C U``)."""
+    """``Y = U^T X U`` where ``F X + X F^T = C``, ``F = U T U^T`` in real Schur form (LAPACK dtrsyl).
+
+    ``X = U Y U^T`` and ``||X||_F = ||Y||_F`` (``U`` orthogonal), so the size of
+    the solution is known before it is transformed back.
+    """
     Y, scale, info = sla.lapack.dtrsyl(T, T, U.T @ C @ U, tranb="T")
     if info < 0:
         raise ValueError(f"LAPACK dtrsyl: illegal argument {-info}")
     if info == 1:  # eigenvalues of F and -F nearly collide: the solve used perturbed values
         raise np.linalg.LinAlgError("the closed loop has eigenvalues lam, mu with lam + mu nearly 0")
-    return U @ (Y / scale) @ U.T
+    return Y / scale
 
 
 def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray,
@@ -563,13 +575,14 @@ def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray,
         except (np.linalg.LinAlgError, ValueError):
             return P, done, None, float("nan")
         try:
-            dP = _lyapunov_schur(T, U, -R)
+            Y = _lyapunov_schur(T, U, -R)
         except (np.linalg.LinAlgError, ValueError):
             return P, done, cl, float("nan")
         pn = float(np.linalg.norm(P))
-        fwd = float(np.linalg.norm(dP)) / pn if pn > 0 and np.all(np.isfinite(dP)) else float("nan")
+        fwd = float(np.linalg.norm(Y)) / pn if pn > 0 and np.all(np.isfinite(Y)) else float("nan")
         if done >= cap or best <= 4 * _EPS or not np.isfinite(fwd):
             return P, done, cl, fwd
+        dP = U @ Y @ U.T
         dP = (dP + dP.T) / 2
         t = _line_search(R, dP @ M @ dP)
         if t == 0.0:
