@@ -180,3 +180,73 @@ def test_teleop_reads_the_arm_and_states_the_unknown_bounds(tmp_path, capsys):
     plain = str(tmp_path / "plain.json")  # without the radius conditions nothing rests on alpha or W
     _run(["certify", TELEOP, "--no-box", "--no-lmi", "--out", plain], capsys)
     assert json.loads(Path(plain).read_text())["assumptions"] == []
+
+
+# ----------------------------------------------------------------------------------------- (b) do2020
+@pytest.mark.parametrize("design", [DO1, DO2])
+def test_do2020_reads_the_seat_mass_for_the_projection_and_nothing_else_of_the_plant(design, capsys):
+    """(20)/(41) live on the error chain A = [[0,1],[0,0]], B = [0;1]: no [plant] value enters them; the
+    projection's premise g_min <= g11 = 1/m_s does (re-derived by hand)."""
+    from idkit.certification.conditions import check_point
+    from idkit.certification.fromdesign import problem_from_design
+
+    adm = "table1.Q=[[2.0, 0.0], [0.0, 2.0]]"
+
+    def problem(*sets):
+        return problem_from_design(design, [adm, *sets], None)[1]
+
+    base = problem()
+    other = problem("plant.m_s=40.0", "plant.k_s=20000.0", "plant.c_s=50.0", "plant.m_1=90.0", "plant.F_max=300.0")
+    for rb, ro in zip(base.riccati, other.riccati):  # the Riccati data do not move with the plant
+        assert np.array_equal(rb.A, ro.A) and np.array_equal(rb.M, ro.M) and np.array_equal(rb.Q, ro.Q)
+        assert np.array_equal(rb.A, [[0.0, 1.0], [0.0, 0.0]])
+    for c in base.conditions:
+        vb, vo = check_point(c, base.point).value, check_point(c, other.point).value
+        if c.id == "assumption.projection_g":
+            assert vb == pytest.approx(1 / 15 - 0.0133333333333, rel=1e-12)
+            assert vo == pytest.approx(1 / 40 - 0.0133333333333, rel=1e-12)
+        else:
+            assert vb == vo, c.id
+    heavy = problem("plant.m_s=100.0")
+    proj = next(c for c in heavy.conditions if c.id == "assumption.projection_g")
+    res = check_point(proj, heavy.point)
+    assert res.holds is False and res.value == pytest.approx(1 / 100 - 0.0133333333333, rel=1e-12)
+
+
+def test_do2020_heavy_seat_is_no_longer_certified(capsys):
+    code, out, _ = _run(["certify", DO1, "--set", "table1.Q=[[2.0, 0.0], [0.0, 2.0]]", "--no-box", "--no-lmi"], capsys)
+    assert code == 0 and "[ok  ] assumption.projection_g" in out
+    code, out, _ = _run(["certify", DO1, "--set", "table1.Q=[[2.0, 0.0], [0.0, 2.0]]", "--set", "plant.m_s=100",
+                         "--no-box", "--no-lmi"], capsys)
+    assert code == 1 and "REFUTED" in out.splitlines()[0] and "[FAIL] assumption.projection_g" in out
+
+
+# ----------------------------------------------------------------------------------------- (b) generic
+def test_generic_lqr_certificate_reads_the_plant_values(tmp_path, capsys):
+    """The closed loop a generic certificate proves is the linearisation at the [plant] values: re-derived by
+    hand for the DC motor (operating point, Jacobian) with scipy's CARE for the LQR gain."""
+    import shutil
+
+    import scipy.linalg as sl
+
+    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
+    text = (ROOT / "examples" / "dc_motor" / "motor_lqr.toml").read_text().split("[tune]")[0]
+    text = text.replace('params = "result.json"', "").replace(
+        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
+    design = tmp_path / "lqr.toml"
+    design.write_text(text)
+    cert = str(tmp_path / "c.json")
+    code, out, _ = _run(["certify", str(design), "--set", "plant.values.R=3.5", "--out", cert], capsys)
+    assert code == 0 and "modified: plant.values.R = 3.5" in out
+    c = json.loads(Path(cert).read_text())
+    R, L, K, J, b, Tc, w = 3.5, 0.05, 0.1, 1e-3, 5e-4, 0.02, 30.0
+    assert c["extra"]["x_op"][0] == pytest.approx((b * w + Tc * math.tanh(w / 0.1)) / K, rel=1e-9)
+    assert c["extra"]["u_op"][0] == pytest.approx(R * c["extra"]["x_op"][0] + K * w, rel=1e-9)
+    A = np.array([[-R / L, -K / L, 0.0], [K / J, -(b + Tc / 0.1 / math.cosh(w / 0.1) ** 2) / J, 0.0],
+                  [0.0, 1.0, 0.0]])
+    B = np.array([[1 / L], [0.0], [0.0]])
+    P = sl.solve_continuous_are(A, B, np.diag([0.1, 1.0, 400.0]), np.array([[0.05]]))
+    k_lqr = B.T @ P / 0.05
+    assert np.allclose(c["extra"]["K"], k_lqr, rtol=1e-8)
+    assert np.allclose(c["extra"]["A_cl"], A - B @ k_lqr, rtol=1e-8, atol=1e-9)
+    assert _run(["verify", cert, "--design", str(design), ], capsys)[0] == 1  # the file says R = 2

@@ -102,7 +102,7 @@ __all__ = [
     "IT2FNNSpec", "it2fnn_firing", "it2fnn_regressor", "it2fnn_output",
     "A_CHAIN", "B_CHAIN", "riccati_M_control1", "riccati_M_control2",
     "riccati_problem_control1", "riccati_problem_control2",
-    "conditions_control1", "conditions_control2",
+    "conditions_control1", "conditions_control2", "projection_condition",
     "control1", "control2", "compared_control1", "passive",
 ]
 
@@ -369,6 +369,19 @@ def conditions_control2() -> list[Condition]:
                   - 2 / v["rho2"] ** 2, True,
                   "derived as for eq20.M_negsemidef", ("beta_min1", "beta_min2", "R", "rho1", "rho2")),
     ]
+
+
+def projection_condition() -> Condition:
+    """The premise of the projection after (35) on the plant: ``g_min <= g = 1/m_s`` (the seat of (59)).
+
+    The projection keeps every ``theta_g`` weight in ``[g_min, inf)``; the proof compares ``g_hat`` with
+    the ideal weights, which approximate the plant's input gain ``g11 = 1/m_s`` (the regressor sums to 1,
+    so a constant ``g`` has every ideal weight equal to it).  When ``1/m_s < g_min`` the ideal weights lie
+    outside the projected set and the argument fails.  Variables: ``g_min, m_s`` (the design's ``[plant]``).
+    """
+    return Condition("assumption.projection_g", "g_min <= g = 1/m_s (projection floor below the plant's input gain)",
+                     lambda v, ops: 1 / v["m_s"] - v["g_min"], False,
+                     "001 after (35), projection algorithm [38]; g11 = 1/m_s of (59) from [plant]", ("g_min", "m_s"))
 
 
 # --------------------------------------------------------------------- controllers

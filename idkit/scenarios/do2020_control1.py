@@ -28,7 +28,7 @@ import numpy as np
 from idkit.certification.problem import CertificationProblem, RiccatiProblem, records_origin
 from idkit.controller import Controller
 from idkit.controllers.do2020 import (A_CHAIN, B_CHAIN, IT2FNNSpec, compared_control1, conditions_control1, control1,
-                                  passive, riccati_problem_control1)
+                                  passive, projection_condition, riccati_problem_control1)
 from idkit.design import bounded, count, positive, seed, step
 from idkit.errors import DesignError, SolverError
 from idkit.model import Model
@@ -514,7 +514,7 @@ def certification(design: Design, identified: Any = None) -> CertificationProble
     t1 = design.table1
     Q = np.asarray(t1.Q, float)
     point = {"K1": t1.K_i[0], "K2": t1.K_i[1], "rho": t1.rho, "beta_min": t1.beta_min, "R": t1.R,
-             "Q11": Q[0, 0], "Q12": Q[0, 1], "Q22": Q[1, 1]}
+             "Q11": Q[0, 0], "Q12": Q[0, 1], "Q22": Q[1, 1], "g_min": design.fuzzy.g_min, "m_s": design.plant.m_s}
     paper, adm = _problems(design)
     findings = riccati_findings(paper, 2 / t1.rho**2, t1.beta_min, t1.R, ("2/rho^2", "beta_min"))
     _, setting, verdicts = riccati_P(design)
@@ -523,7 +523,7 @@ def certification(design: Design, identified: Any = None) -> CertificationProble
     t2 = design.table2
     findings.append(f"Compared control 1: K_i = {list(t2.K_i)} gives A - B K^T with eigenvalues "
                     f"{np.round(np.linalg.eigvals(A_CHAIN - B_CHAIN @ np.asarray(t2.K_i).reshape(1, 2)), 6).tolist()}.")
-    return CertificationProblem(design=NAME, point=point, conditions=conditions_control1(),
+    return CertificationProblem(design=NAME, point=point, conditions=conditions_control1() + [projection_condition()],
                                 box_gains=("K1", "K2", "rho", "beta_min", "R"), riccati=[paper, adm],
                                 findings=findings,
                                 extra={"A": A_CHAIN.tolist(), "B": B_CHAIN.tolist(),

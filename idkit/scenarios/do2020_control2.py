@@ -18,7 +18,8 @@ import numpy as np
 
 from idkit.certification.problem import CertificationProblem, RiccatiProblem, records_origin
 from idkit.controller import Controller
-from idkit.controllers.do2020 import A_CHAIN, B_CHAIN, conditions_control2, control2, riccati_problem_control2
+from idkit.controllers.do2020 import (A_CHAIN, B_CHAIN, conditions_control2, control2, projection_condition,
+                                      riccati_problem_control2)
 from idkit.design import positive
 from idkit.model import Model
 from idkit.scenario import Run
@@ -115,7 +116,7 @@ def certification(design: Design, identified: Any = None) -> CertificationProble
     Q = np.asarray(t1.Q, float)
     point = {"K1": t1.K_i[0], "K2": t1.K_i[1], "rho": t1.rho, "rho1": t1.rho1, "rho2": t1.rho2,
              "beta_min1": t1.beta_min1, "beta_min2": t1.beta_min2, "R": t1.R,
-             "Q11": Q[0, 0], "Q12": Q[0, 1], "Q22": Q[1, 1]}
+             "Q11": Q[0, 0], "Q12": Q[0, 1], "Q22": Q[1, 1], "g_min": design.fuzzy.g_min, "m_s": design.plant.m_s}
     paper, adm = _problems(design)
     inv_rho2 = 1 / t1.rho1**2 + 1 / t1.rho2**2
     rho_derived = 1 / math.sqrt(inv_rho2)
@@ -125,7 +126,7 @@ def certification(design: Design, identified: Any = None) -> CertificationProble
                                  ("2/rho1^2 + 2/rho2^2", "beta_min1 + beta_min2"))
     _, setting, verdicts = riccati_P(design)
     findings += admissible_findings(design, "(41)", setting, verdicts)
-    return CertificationProblem(design=NAME, point=point, conditions=conditions_control2(),
+    return CertificationProblem(design=NAME, point=point, conditions=conditions_control2() + [projection_condition()],
                                 box_gains=("K1", "K2", "rho1", "rho2", "beta_min1", "beta_min2", "R"),
                                 riccati=[paper, adm], findings=findings,
                                 extra={"A": A_CHAIN.tolist(), "B": B_CHAIN.tolist(), "rho_from_eq53": rho_derived,
