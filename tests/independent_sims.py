@@ -59,15 +59,16 @@ def _multisine(T: float, f_lo: float, f_hi: float, peak: float, rng: np.random.G
 
 
 def piezo_log(seed: int, *, T: float = 10.0, dt: float = 1e-3, sigma: float = 5e-3, pre: float = 1.3,
-              peak: float = 2.5, params: dict | None = None) -> dict[str, np.ndarray]:
+              peak: float = 2.5, params: dict | None = None, inputs: tuple | None = None) -> dict[str, np.ndarray]:
     """Position log ``{t, u, x}`` of the piezo stage, recording from ``t = 0`` after ``pre`` s from rest.
 
     The input is a random-phase multisine (0.1-5 Hz, period ``T``, so the
-    recorded window is one whole period), started at ``t = -pre``.
+    recorded window is one whole period), started at ``t = -pre``, or the
+    analytic pair ``inputs = (u(t), u'(t))`` (e.g. a designed experiment).
     """
     p = {**PIEZO_TRUE, **(params or {})}
     rng = np.random.default_rng(seed)
-    u, ud = _multisine(T, 0.1, 5.0, peak, rng)
+    u, ud = _multisine(T, 0.1, 5.0, peak, rng) if inputs is None else inputs
 
     def rhs(t, s):
         x1, x2, th = s
@@ -100,12 +101,13 @@ def ehs_truth(seed: int) -> dict[str, float]:
 
 
 def ehs_log(seed: int, *, T: float = 20.0, dt: float = 2e-3, x0: float = 0.01, p_charge: float = 2e5,
-            noise: dict | None = None, params: dict | None = None) -> dict[str, np.ndarray]:
+            noise: dict | None = None, params: dict | None = None, inputs: tuple | None = None) -> dict[str, np.ndarray]:
     """EHS log ``{t, u, x, v, P1, P2}`` from rest at ``x = x0`` with both chambers at ``p_charge``.
 
     Input: a sum of 12 sinusoids, random frequencies in 0.05-2 Hz and
     phases, scaled to 4 V peak (not periodic over the window: the
-    estimator's default first-order hold applies).
+    estimator's default first-order hold applies), or the analytic pair
+    ``inputs = (u(t), u'(t))``.
     """
     c = EHS_CONST
     p = {**(params if params is not None else ehs_truth(seed))}
@@ -122,6 +124,9 @@ def ehs_log(seed: int, *, T: float = 20.0, dt: float = 2e-3, x0: float = 0.01, p
 
     def ud(t):
         return amp * (w * np.cos(np.multiply.outer(t, w) + ph)).sum(axis=-1)
+
+    if inputs is not None:
+        u, ud = inputs
 
     A1, A2 = c["A1"], c["A2"]
 
@@ -147,4 +152,5 @@ def ehs_log(seed: int, *, T: float = 20.0, dt: float = 2e-3, x0: float = 0.01, p
     for name, row in (("x", 0), ("v", 1), ("P1", 2), ("P2", 3)):
         out[name] = sol.y[row] + sig[name] * nz.standard_normal(n)
     out["params"] = p
+    out["x_true"] = sol.y[0]
     return out

@@ -112,6 +112,25 @@ def _band(text: str | None) -> tuple[float, float] | None:
         raise DataError(f"--band {text!r}: expected LO:HI in Hz") from None
 
 
+class _LazyBar:
+    """A tqdm bar on stderr opened at the first IPOPT iteration (a refused request prints only its error line)."""
+
+    def __init__(self, total: int) -> None:
+        self.total, self._bar = total, None
+
+    def update(self, n: int = 1) -> None:
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=self.total, unit="it", desc="design-experiment (IPOPT)", file=sys.stderr,
+                             leave=False)
+        self._bar.update(n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
 def main(argv: list[str]) -> int:
     """Run ``idkit design-experiment``; returns the exit code."""
     from idkit.api import design_experiment
@@ -121,11 +140,7 @@ def main(argv: list[str]) -> int:
     a = _parser().parse_args(argv)
     check_output_dir(a.out, force=a.force, inputs=[a.params])
     limits = dict(parse_limit(s) for s in a.state_limit)
-    bar = None
-    if not a.no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=a.max_iter, unit="it", desc="design-experiment (IPOPT)", file=sys.stderr, leave=False)
+    bar = None if a.no_progress else _LazyBar(a.max_iter)
     try:
         res = design_experiment(a.model, duration=a.duration, dt=a.dt, u_min=a.u_min, u_max=a.u_max, params=a.params,
                                 options=parse_options(a.option) if a.option else None, free=a.free,
