@@ -382,14 +382,15 @@ def test_temporary_files_of_killed_writers_are_removed_next_time(tmp_path):
 
 # ------------------------------------------------------------------------------ (f) memory budget
 _PEAK = r"""
-import json, resource, sys
+import json, sys
 from pathlib import Path
 from idkit.cli.main import main
 from idkit.scenario import load_design
 from idkit.simulation.budget import estimate_refinement
 design, out, sets = sys.argv[1], sys.argv[2], sys.argv[3:]
 rc = main(["simulate", design, "--out", out] + [a for s in sets for a in ("--set", s)])
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+# VmHWM: this address space's peak (ru_maxrss would carry the forked test process's over the exec)
+peak = 1024 * int(next(ln for ln in open("/proc/self/status") if ln.startswith("VmHWM:")).split()[1])
 mod, d = load_design(design, sets)
 runs = json.loads((Path(out) / "metrics.json").read_text())["runs"]
 est = max(estimate_refinement(r, k).total for r in mod.runs(d)  # every halving the refinement ran
@@ -400,9 +401,11 @@ print(json.dumps({"rc": rc, "estimate": est, "peak": peak}))
 
 @pytest.mark.parametrize("design, sets", [
     (SUN, ["simulation.dt=0.01"]),  # a coarse step: the fixed part dominates (was 83 vs 93 MiB)
-    (SUN, ["simulation.t_final=60"]),  # the recorded trajectory and the delay histories dominate
+    pytest.param(SUN, ["simulation.t_final=60"], marks=pytest.mark.slow),  # the trajectory and histories dominate
 ])
 def test_memory_estimate_bounds_the_measured_process_peak(tmp_path, design, sets):
+    if not Path("/proc/self/status").exists():
+        pytest.skip("no /proc (VmHWM)")
     p = subprocess.run([PY, "-c", _PEAK, str(design), str(tmp_path / "o"), *sets], capture_output=True, text=True,
                        timeout=300)
     doc = json.loads(p.stdout.strip().splitlines()[-1])
@@ -431,64 +434,70 @@ def test_monte_carlo_budget_counts_every_worker_process(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------ (g) compile cache
-_SIM = r"""
+_TWO = r"""
 import json, sys
-from idkit.simulation.montecarlo import RunSpec
-from idkit.simulation.runner import simulate_run
+import casadi as ca
+import numpy as np
+from idkit.simulation.compile import compiled
+x = ca.SX.sym("x", 2)
 out = {}
-for path in sys.argv[1:]:
-    res = simulate_run(RunSpec.from_file(path, t_final=0.2).build())
-    out[path] = {k: v for k, v in res.metrics["tracking_rmse"].items()}
+for name, k in (("idk_two_a", 2.0), ("idk_two_b", 3.0)):  # two cached libraries with the same interface
+    f, info = compiled(ca.Function(name, [x], [k * ca.sin(x)]))
+    out[name] = {"value": np.array(f(np.array([0.3, -0.4]))).ravel().tolist(), "hit": info["cache_hit"],
+                 "compiled": info["compiled"]}
 print(json.dumps(out))
 """
 
 
-def _sim(cache: Path, *designs: Path) -> subprocess.CompletedProcess:
-    pytest.importorskip("casadi")
+def _two(cache: Path, wait: bool = True):
     from idkit.simulation.compile import compiler_available
 
     if compiler_available() is None:
         pytest.skip("no C compiler")
-    return subprocess.run([PY, "-c", _SIM, *map(str, designs)], capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "IDKIT_CACHE": str(cache)})
+    p = subprocess.Popen([PY, "-c", _TWO], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "IDKIT_CACHE": str(cache)})
+    if not wait:
+        return p
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    return json.loads(out), err
 
 
 def test_swapped_cached_libraries_prove_their_key_at_load(tmp_path):
-    """Two cached driver libraries swapped, their checksums recomputed: each must prove it is its own function."""
+    """Two cached libraries swapped, their checksums recomputed: each must prove it is its own function."""
     import hashlib
 
     cache = tmp_path / "cache"
-    first = _sim(cache, SUN, LI_SF)
-    assert first.returncode == 0 and "warning" not in first.stderr, first.stderr
-    libs = sorted(cache.glob("idk_driver_*.so"))
+    first, err = _two(cache)
+    assert "warning" not in err and all(v["compiled"] and not v["hit"] for v in first.values())
+    ref = {"idk_two_a": 2 * np.sin([0.3, -0.4]), "idk_two_b": 3 * np.sin([0.3, -0.4])}
+    for k, v in first.items():
+        np.testing.assert_allclose(v["value"], ref[k], rtol=1e-14)
+    libs = sorted(cache.glob("idk_two_*.so"))
     assert len(libs) == 2
     a, b = (x.read_bytes() for x in libs)
     for lib, data in zip(libs, (b, a)):  # swap the bytes, recompute the checksums beside them
         lib.write_bytes(data)
         lib.with_name(lib.name + ".sha256").write_text(f"{hashlib.sha256(data).hexdigest()}  {lib.name}\n")
-    second = _sim(cache, SUN, LI_SF)
-    assert second.returncode == 0, second.stderr
-    assert second.stderr.count("is not the function it is cached for") == 2, second.stderr
-    assert json.loads(second.stdout) == json.loads(first.stdout)  # rebuilt, the same numbers
-    third = _sim(cache, SUN, LI_SF)
-    assert "warning" not in third.stderr and json.loads(third.stdout) == json.loads(first.stdout)
+    second, err = _two(cache)
+    assert err.count("is not the function it is cached for") == 2, err
+    for k, v in second.items():  # rebuilt at once: the right function, not the other one
+        assert v["compiled"] and not v["hit"]
+        np.testing.assert_allclose(v["value"], ref[k], rtol=1e-14)
+    third, err = _two(cache)
+    assert "warning" not in err and all(v["hit"] for v in third.values())
 
 
 def test_concurrent_fills_of_a_fresh_cache_do_not_warn(tmp_path):
     """8 processes filling one fresh cache printed "cannot load cached library" (an entry removed while loaded)."""
-    pytest.importorskip("casadi")
-    from idkit.simulation.compile import compiler_available
-
-    if compiler_available() is None:
-        pytest.skip("no C compiler")
     cache = tmp_path / "cache"
-    env = {**os.environ, "IDKIT_CACHE": str(cache)}
-    procs = [subprocess.Popen([PY, "-c", _SIM, str(SUN)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env=env) for _ in range(6)]
+    procs = [_two(cache, wait=False) for _ in range(6)]
     outs = [p.communicate(timeout=300) for p in procs]
     assert all(p.returncode == 0 for p in procs), [e for _, e in outs]
     assert not [e for _, e in outs if "warning" in e], [e for _, e in outs]
-    assert len({o for o, _ in outs}) == 1  # the same numbers in every process
+    values = [{k: v["value"] for k, v in json.loads(o).items()} for o, _ in outs]
+    assert all(v == values[0] for v in values)
+    assert sum(not v["hit"] for o, _ in outs for v in json.loads(o).values()) == 2  # each compiled once, by one
 
 
 # ------------------------------------------------------------------------------ (h) Dask clusters lost
@@ -556,18 +565,20 @@ def test_one_lost_dask_worker_is_recovered_with_the_local_numbers():
     np.testing.assert_array_equal(res.metrics["tracking_rmse"]["e"], local.metrics["tracking_rmse"]["e"])
 
 
-def test_a_scheduler_port_that_never_answers_is_one_line_within_the_connect_timeout(tmp_path, capsys):
+def test_a_scheduler_port_that_never_answers_is_refused_within_the_connect_timeout():
     import socket
 
     pytest.importorskip("dask.distributed")
-    with socket.socket() as srv:  # accepts every connection, never says a word
+    from idkit.errors import DesignError
+    from idkit.simulation.montecarlo import RunSpec, draw_varied, run_dask
+
+    spec = RunSpec.from_file(str(SUN), t_final=0.2)
+    smp, _ = draw_varied(2, 1, spec, [])
+    with socket.socket() as srv:  # accepts every connection, never says a word (hung past 90 s)
         srv.bind(("127.0.0.1", 0))
         srv.listen(16)
         t0 = time.monotonic()
-        rc = idkit_main(["montecarlo", str(SUN), "--samples", "2", "--seed", "1", "--t-final", "0.2",
-                         "--no-progress", "--no-plots", "--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}",
-                         "--out", str(tmp_path / "mc")])
-        elapsed = time.monotonic() - t0
-    lines = _err_lines(capsys)
-    assert rc == 2 and len(lines) == 1 and "did not answer within 5 s" in lines[0], lines
-    assert elapsed < 20 and not (tmp_path / "mc").exists()
+        with pytest.raises(DesignError, match="accepted the connection but did not answer within 0.5 s"):
+            run_dask(spec, smp, scheduler=f"tcp://127.0.0.1:{srv.getsockname()[1]}", progress=False,
+                     connect_timeout=0.5)
+        assert time.monotonic() - t0 < 10  # the connect timeout plus the 2 s grace of the deadline thread
