@@ -582,3 +582,29 @@ def test_a_scheduler_port_that_never_answers_is_refused_within_the_connect_timeo
             run_dask(spec, smp, scheduler=f"tcp://127.0.0.1:{srv.getsockname()[1]}", progress=False,
                      connect_timeout=0.5)
         assert time.monotonic() - t0 < 10  # the connect timeout plus the 2 s grace of the deadline thread
+
+
+# ------------------------------------------------------------------------------ (e) accepted silently
+@pytest.mark.parametrize("offset, warned", [(1e12, True), (0.0, False), (1.7e9, False)])
+def test_time_stamps_offset_by_1e12_s_warn_about_their_quantisation(tmp_path, capsys, offset, warned):
+    from idkit.identification.logs import read_log
+
+    t = np.arange(500) * 1e-3
+    path = tmp_path / "log.csv"
+    path.write_text("t,u,x\n" + "".join(f"{a + offset:.6f},{np.sin(a):.5f},{np.cos(a):.5f}\n" for a in t))
+    log = read_log(path)
+    err = capsys.readouterr().err
+    spacing = float(np.spacing(offset + t[-1]))  # what a double holds near the stamps: 1.2e-4 s at 1e12 s
+    assert (spacing > 1e-3 * 1e-3) == warned
+    assert ("held to 0.00012 s by a float" in err) == warned and (err.count("\n") == 1) == warned
+    assert np.max(np.abs(np.diff(log.time) - 1e-3)) <= spacing  # the times are the floats nearest the text
+
+
+def test_a_plant_whose_nominal_lies_outside_its_bounds_is_refused_by_simulate(tmp_path, capsys):
+    plants, design, _ = _motor_setup(tmp_path)
+    text = (plants / "dc_motor.py").read_text()
+    (plants / "dc_motor.py").write_text(text.replace('b.parameter("K", 0.1, lower=0.01', 'b.parameter("K", 5.0, lower=0.01'))
+    rc = idkit_main(["simulate", str(design), "--out", str(tmp_path / "o")])
+    lines = [ln for ln in _err_lines(capsys) if not ln.startswith("idkit: loading user code")]
+    assert rc == 2 and len(lines) == 1 and "dc_motor.py:" in lines[0], lines
+    assert "parameter K: nominal value 5 lies outside its own bounds [0.01, 1]" in lines[0]

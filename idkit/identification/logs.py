@@ -222,6 +222,24 @@ def _check_time(t: np.ndarray, p: str, time_column: str) -> None:
                         file=p, column=time_column)
 
 
+def _warn_quantised_time(t: np.ndarray, p: str, time_column: str) -> None:
+    """Warn when the time stamps are so large that a float holds them coarsely (an epoch offset, issue 21).
+
+    A double near ``|t|`` is exact to ``spacing(|t|)``: at 1e12 s that is 1.2e-4 s, an eighth of a
+    1 ms sample interval, so every interval the fit integrates over is off by up to that much.
+    """
+    if t.size < 2:
+        return
+    step = float(np.median(np.diff(t)))
+    ulp = float(np.spacing(np.max(np.abs(t))))
+    if step > 0 and ulp > 1e-3 * step:  # 0.1 % of an interval: a Unix-epoch log at 1 ms (2.4e-4) passes
+        import sys
+
+        print(f"idkit: warning: file {p}, column '{time_column}': time stamps near {np.max(np.abs(t)):.3g} s are "
+              f"held to {ulp:.2g} s by a float ({ulp / step:.2g} of the {step:.3g} s sample interval); subtract "
+              "the start time so the log starts near 0", file=sys.stderr, flush=True)
+
+
 def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str] = (),
              min_samples: int = MIN_SAMPLES) -> Log:
     """Read and validate a CSV log.
@@ -271,6 +289,7 @@ def read_log(path: str | Path, *, time_column: str = "t", required: Iterable[str
     it = header.index(time_column)
     t = arr[it]
     _check_time(t, p, time_column)
+    _warn_quantised_time(t, p, time_column)
     cols = {h: arr[j] for j, h in enumerate(header) if j != it}
     return Log(path=p, time=t, columns=cols, time_column=time_column)
 
