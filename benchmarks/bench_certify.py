@@ -191,25 +191,6 @@ def _old_solver():
     return solve
 
 
-def _random_lqr(n: int, m: int, seed: int):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n)) / np.sqrt(n)
-    B = rng.standard_normal((n, m))
-    C = rng.standard_normal((n // 2 + 1, n))
-    return A, B, C.T @ C / n + 1e-2 * np.eye(n)
-
-
-def _near_uncontrollable(n: int, delta: float):
-    rng = np.random.default_rng(0)
-    A = np.zeros((n, n))
-    A[:n - 1, :n - 1] = rng.standard_normal((n - 1, n - 1)) / np.sqrt(n) - 1.5 * np.eye(n - 1)
-    A[-1, -1] = 1.0
-    B = np.zeros((n, 2))
-    B[:n - 1] = rng.standard_normal((n - 1, 2))
-    B[-1, 0] = delta
-    return A, B, np.eye(n)
-
-
 def _rel_residual(A, M, Q, P) -> float:
     terms = (A.T @ P, P @ A, P @ M @ P, Q)
     return float(np.linalg.norm(sum(terms)) / sum(np.linalg.norm(t) for t in terms))
@@ -237,9 +218,12 @@ def axis_scale_table() -> None:
 
     from idkit.certification import exact
 
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from riccati_cases import random_lqr
+
     print(f"\n{'n':>4} {'axis proof [s]':>15} {'on_axis':>8} {'old Sturm count [s]':>20} {'old/new':>8}")
     for n in (10, 20, 30, 40, 60):
-        A, B, Q = _random_lqr(n, max(1, n // 10), n)
+        A, B, Q = random_lqr(n, max(1, n // 10), n)
         t0 = time.perf_counter()
         ax = exact.hamiltonian_axis_proof(A, -B @ B.T, Q)
         tn = time.perf_counter() - t0
@@ -258,14 +242,17 @@ def riccati_scale_table() -> None:
     """solve_riccati vs scipy.linalg.solve_continuous_are and vs the solver of RICCATI_BASELINE, same data."""
     import os
 
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from riccati_cases import near_uncontrollable, random_lqr
+
     old = _old_solver()
     print(f"\nBLAS threads: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')}; "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"{'case':<22} {'ours [s]':>9} {'scipy [s]':>10} {'ours/scipy':>11} {RICCATI_BASELINE + ' [s]':>12} "
           f"{'old/scipy':>10} {'status':>13} {'rel.res':>8} {'scipy rel.res':>14}")
-    cases = [(f"random n={n} m={m} #{k}", *_random_lqr(n, m, 100 * n + k)) for n, m in
+    cases = [(f"random n={n} m={m} #{k}", *random_lqr(n, m, 100 * n + k)) for n, m in
              ((20, 3), (50, 5), (100, 10), (100, 25), (150, 15)) for k in range(2)]
-    cases.append(("near-uncontr. n=30", *_near_uncontrollable(30, 1e-12)))
+    cases.append(("near-uncontr. n=30", *near_uncontrollable(30, 1e-12)))
     ratios = []
     for name, A, B, Q in cases:
         M = -B @ B.T

@@ -18,20 +18,12 @@ import idkit.certification.exact as exact
 from idkit.certification.exact import hamiltonian_axis_proof
 from idkit.certification.problem import RiccatiProblem
 from idkit.certification.riccati import solve_riccati
+from riccati_cases import near_uncontrollable, random_lqr
 
 
 def _rel_residual(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray) -> float:
     terms = (A.T @ P, P @ A, P @ M @ P, Q)
     return float(np.linalg.norm(sum(terms)) / sum(np.linalg.norm(t) for t in terms))
-
-
-def _random_lqr(n: int, m: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A with spectral radius about 1 (unstable modes included), m inputs, Q = C^T C / n + I / 100."""
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n)) / np.sqrt(n)
-    B = rng.standard_normal((n, m))
-    C = rng.standard_normal((n // 2 + 1, n))
-    return A, B, C.T @ C / n + 1e-2 * np.eye(n)
 
 
 def _rotated_scalars(a: np.ndarray, m: np.ndarray, q: np.ndarray, seed: int):
@@ -46,7 +38,7 @@ def _rotated_scalars(a: np.ndarray, m: np.ndarray, q: np.ndarray, seed: int):
 
 @pytest.mark.parametrize("n,m,seed", [(8, 2, 0), (20, 3, 1), (40, 8, 2), (60, 15, 3)])
 def test_random_stabilisable_against_scipy(n, m, seed):
-    A, B, Q = _random_lqr(n, m, seed)
+    A, B, Q = random_lqr(n, m, seed)
     M = -B @ B.T
     s = solve_riccati(RiccatiProblem("lqr", A, M, Q))
     assert s.status == "solved" and s.exists, s.reason
@@ -143,38 +135,26 @@ def test_sturm_fallback_gives_the_same_verdict(monkeypatch):
     assert slow["negative_root_brackets"] is None and "Sturm" in slow["method"]
 
 
-def _near_uncontrollable(n: int, delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stable random part plus the unstable mode x_n' = x_n + delta u_1: stabilisable iff delta != 0."""
-    rng = np.random.default_rng(0)
-    A = np.zeros((n, n))
-    A[:n - 1, :n - 1] = rng.standard_normal((n - 1, n - 1)) / np.sqrt(n) - 1.5 * np.eye(n - 1)
-    A[-1, -1] = 1.0
-    B = np.zeros((n, 2))
-    B[:n - 1] = rng.standard_normal((n - 1, 2))
-    B[-1, 0] = delta
-    return A, -B @ B.T, np.eye(n)
-
-
 def test_near_uncontrollable_n30_is_inconclusive_with_the_exact_test():
     # delta = 1e-12: P ~ 1/delta^2, the stable subspace is numerically not a graph; H has no axis eigenvalue
     # (its eigenvalues near the axis are those of A, which are off it), so nothing may be claimed.
-    A, M, Q = _near_uncontrollable(30, 1e-12)
+    A, B, Q = near_uncontrollable(30, 1e-12)
+    M = -B @ B.T
     s = solve_riccati(RiccatiProblem("nu", A, M, Q))
     assert s.status == "inconclusive" and not s.exists
     assert s.axis_proof is not None and not s.axis_proof["on_axis"]
     assert "no stabilising solution exists" not in s.reason
     # with delta = 1e-3 the float route succeeds and agrees with scipy
-    A, M, Q = _near_uncontrollable(30, 1e-3)
-    s = solve_riccati(RiccatiProblem("nu", A, M, Q))
+    A, B, Q = near_uncontrollable(30, 1e-3)
+    s = solve_riccati(RiccatiProblem("nu", A, -B @ B.T, Q))
     assert s.status == "solved"
-    B = np.zeros((30, 2))
-    B[:, :] = np.linalg.svd(-M)[0][:, :2] * np.sqrt(np.linalg.svd(-M)[1][:2])
     X = sla.solve_continuous_are(A, B, Q, np.eye(2))
     assert np.linalg.norm(s.P - X) / np.linalg.norm(X) <= 1e-8
 
 
 def test_above_the_exact_limit_the_skip_is_stated():
-    A, M, Q = _near_uncontrollable(45, 0.0)  # uncontrollable unstable mode: no stabilising solution
+    A, B, Q = near_uncontrollable(45, 0.0)  # uncontrollable unstable mode: no stabilising solution
+    M = -B @ B.T
     s = solve_riccati(RiccatiProblem("nu", A, M, Q))
     assert s.status == "inconclusive" and s.axis_proof is None
     assert "skipped: n = 45 above the exact limit exact_max_n = 40" in s.reason
