@@ -250,3 +250,52 @@ def test_generic_lqr_certificate_reads_the_plant_values(tmp_path, capsys):
     assert np.allclose(c["extra"]["K"], k_lqr, rtol=1e-8)
     assert np.allclose(c["extra"]["A_cl"], A - B @ k_lqr, rtol=1e-8, atol=1e-9)
     assert _run(["verify", cert, "--design", str(design), ], capsys)[0] == 1  # the file says R = 2
+
+
+# ----------------------------------------------------------------------------------------- forged certificates
+@pytest.fixture(scope="module")
+def sf_cert_path(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("sf") / "sf.cert.json"
+    assert idkit_main(["certify", str(ROOT / "design" / "li2020_piezo_sf.toml"), "--no-lmi", "--out", str(p)]) == 0
+    return p
+
+
+def _write(tmp_path: Path, c: dict, name: str = "forged.json") -> str:
+    p = tmp_path / name
+    p.write_text(json.dumps(_rehash(c)))
+    return str(p)
+
+
+def test_verify_without_design_does_not_name_the_recorded_file_as_compared(tmp_path, capsys):
+    """A forger who empties the recorded deviations must not get a verdict line about the design file."""
+    from idkit.certification.certify import certify
+    from idkit.certification.fromdesign import problem_from_design
+    from idkit.certification.verify import verify_certificate
+
+    sf = str(ROOT / "design" / "li2020_piezo_sf.toml")
+    _, prob = problem_from_design(sf, ["gains.K=12"], None)
+    c = certify(prob, box=False, lmi=False)
+    assert c["deviations"]["changes"] and c["verdict"] == "certified"
+    c["deviations"]["changes"] = []  # a modified design passed off as the file's
+    forged = _rehash(c)
+    assert verify_certificate(forged) == []  # the record cannot be checked without the file
+    p = _write(tmp_path, forged)
+    code, out, _ = _run(["verify", p], capsys)
+    first = out.splitlines()[0]
+    assert code == 0 and "CERTIFIED" in first
+    assert f"({sf})" not in first  # not stated as the file's verdict
+    assert f"recorded against {sf}, not compared here" in first
+    code, out, _ = _run(["verify", p, "--design", sf], capsys)
+    assert code == 1 and "gains.K = 12.0" in out
+
+
+@pytest.mark.parametrize("field", ["design_file", "key"])
+def test_huge_strings_from_a_certificate_are_printed_cut(sf_cert_path, tmp_path, capsys, field):
+    c = json.loads(sf_cert_path.read_text())
+    if field == "design_file":
+        c["deviations"]["design_file"] = "d" * 99_000 + "\u202e"
+    else:
+        c["design"] = "x" * 99_000
+    code, out, _ = _run(["verify", _write(tmp_path, c)], capsys)
+    assert code in (0, 1) and len(out) < 5_000, len(out)
+    assert "\u202e" not in out and "more characters" in out

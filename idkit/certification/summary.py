@@ -13,15 +13,33 @@ from typing import Any, Mapping
 
 from idkit.text import printable
 
-__all__ = ["printable", "verdict_line", "deviation_lines", "certificate_summary",
-           "MODIFIED"]
+__all__ = ["printable", "shown", "verdict_line", "deviation_lines", "certificate_summary",
+           "MODIFIED", "SHOWN_CHARS"]
 
 #: The words of a verdict line for a design that differs from its named design file.
 MODIFIED = "for a modified design"
 
+#: At most this many characters of one string from a certificate are printed (the rest is counted).
+SHOWN_CHARS = 400
+
+
+def shown(text: Any, limit: int = SHOWN_CHARS) -> str:
+    """:func:`printable`, cut after ``limit`` characters with the number left out (a 100,000-character name
+    in a certificate prints one short line).
+
+    Parameters
+    ----------
+    text : any
+        What to print.
+    limit : int
+        Characters kept.
+    """
+    s = printable(text)
+    return s if len(s) <= limit else f"{s[:limit]}... ({len(s) - limit} more characters)"
+
 
 def _value(v: Any) -> str:
-    return "(not set)" if v is None else printable(repr(v) if isinstance(v, str) else v)
+    return "(not set)" if v is None else shown(repr(v) if isinstance(v, str) else v)
 
 
 def _changes(cert: Mapping[str, Any]) -> list[Mapping[str, Any]]:
@@ -42,12 +60,12 @@ def deviation_lines(cert: Mapping[str, Any], indent: str = "  ") -> list[str]:
     dev = cert.get("deviations")
     if not isinstance(dev, Mapping):
         return []
-    name = printable(dev.get("design_file"))
-    return [f"{indent}modified: {printable(c.get('key'))} = {_value(c.get('certified'))} "
+    name = shown(dev.get("design_file"))
+    return [f"{indent}modified: {shown(c.get('key'))} = {_value(c.get('certified'))} "
             f"({name}: {_value(c.get('design_file'))})" for c in _changes(cert) if isinstance(c, Mapping)]
 
 
-def verdict_line(cert: Mapping[str, Any], prefix: str = "") -> str:
+def verdict_line(cert: Mapping[str, Any], prefix: str = "", compared: bool = True) -> str:
     """``design X (FILE): CERTIFIED [for a modified design (n changes ...)] [under n assumptions ...]``.
 
     Parameters
@@ -56,10 +74,16 @@ def verdict_line(cert: Mapping[str, Any], prefix: str = "") -> str:
         The certificate.
     prefix : str
         Text before the line (e.g. ``"cert.json: certificate verifies: "``).
+    compared : bool
+        False when the recorded deviations were not compared with the design file (``idkit verify``
+        without ``--design``): the line then says so instead of naming FILE as the design certified.
     """
     dev = cert.get("deviations")
-    where = f" ({printable(dev.get('design_file'))})" if isinstance(dev, Mapping) else ""
-    line = f"{prefix}design {printable(cert.get('design'))}{where}: {printable(cert.get('verdict')).upper()}"
+    where = ""
+    if isinstance(dev, Mapping):
+        name = shown(dev.get("design_file"))
+        where = f" ({name})" if compared else f" (recorded against {name}, not compared here)"
+    line = f"{prefix}design {shown(cert.get('design'))}{where}: {shown(cert.get('verdict')).upper()}"
     n = len(_changes(cert))
     if n:
         line += f" {MODIFIED} ({n} value{'' if n == 1 else 's'} differ{'s' if n == 1 else ''} from the design file, "
@@ -69,7 +93,7 @@ def verdict_line(cert: Mapping[str, Any], prefix: str = "") -> str:
     k = len(cert.get("assumptions") or [])
     if k:
         line += f" under {k} assumption{'' if k == 1 else 's'}: " + "; ".join(
-            printable(a) for a in cert.get("assumptions") or [])
+            shown(a, 4 * SHOWN_CHARS) for a in cert.get("assumptions") or [])
     return line
 
 
@@ -78,11 +102,11 @@ def _condition_lines(cert: Mapping[str, Any]) -> list[str]:
     for c in cert["conditions"]:
         mark = {True: "ok  ", False: "FAIL", None: "??  "}[c["holds"]]
         val = c["value"]
-        head = f"  [{mark}] {printable(c['id'])}: {printable(c['expression'])}"
+        head = f"  [{mark}] {shown(c['id'])}: {shown(c['expression'])}"
         lines.append(f"{head}  (margin {val:.6g})" if isinstance(val, float) else head)
     for r in cert["riccati"]:
         res = r.get("residual")
-        lines.append(f"  riccati {printable(r['equation'])}: exists={r['solution_exists']} "
+        lines.append(f"  riccati {shown(r['equation'])}: exists={r['solution_exists']} "
                      f"P>0={r['positive_definite']} stabilizing={r['stabilizing']} "
                      f"residual={res if res is None else format(res, '.3g')}")
     return lines
@@ -92,14 +116,14 @@ def _box_lines(cert: Mapping[str, Any]) -> list[str]:
     gs = cert["gain_set"]
     lines = []
     if gs.get("box"):
-        box = ", ".join(f"{printable(g)} in [{lo:.6g}, {hi:.6g}]" for g, (lo, hi) in gs["box"].items())
+        box = ", ".join(f"{shown(g)} in [{lo:.6g}, {hi:.6g}]" for g, (lo, hi) in gs["box"].items())
         lines.append(f"  gain box ({'verified' if gs['verified'] else 'NOT verified'}): {box}")
         for f in gs.get("faces") or []:
-            lines.append(f"    {printable(f['gain'])} {printable(f['side'])} face: {printable(f['bound_by'])}"
-                         + (f" {printable(f['condition'])}" if f.get("condition") else "")
-                         + f" ({printable(f.get('note', ''))})")
+            lines.append(f"    {shown(f['gain'])} {shown(f['side'])} face: {shown(f['bound_by'])}"
+                         + (f" {shown(f['condition'])}" if f.get("condition") else "")
+                         + f" ({shown(f.get('note', ''), 4 * SHOWN_CHARS)})")
     elif gs.get("reason"):
-        lines.append(f"  gain box: none ({printable(gs['reason'])})")
+        lines.append(f"  gain box: none ({shown(gs['reason'])})")
     return lines
 
 
@@ -115,7 +139,7 @@ def certificate_summary(cert: Mapping[str, Any], out: str | None) -> str:
     """
     lines = [verdict_line(cert)] + deviation_lines(cert)  # the assumptions are on the verdict line
     lines += _condition_lines(cert) + _box_lines(cert)
-    lines += [f"  - {printable(f)}" for f in cert["findings"][:12]]
+    lines += [f"  - {shown(f, 4 * SHOWN_CHARS)}" for f in cert["findings"][:12]]
     lines.append(f"  certificate written to {printable(out)}" if out else
                  "  certificate not written (give --out FILE.cert.json)")
     return "\n".join(lines)

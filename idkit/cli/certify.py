@@ -21,7 +21,7 @@ from typing import Any, Mapping
 
 from idkit.certification.fromdesign import (PARAMS_NEEDS_DESIGN, design_data_from_file, load_identified,
                                             problem_from_design)
-from idkit.certification.summary import certificate_summary, deviation_lines, printable, verdict_line
+from idkit.certification.summary import SHOWN_CHARS, certificate_summary, deviation_lines, printable, shown, verdict_line
 from idkit.errors import DataError, DesignError
 from idkit.jsonio import check_output_file, read_json, write_json_atomic
 
@@ -170,7 +170,7 @@ def verify_main(argv: list[str]) -> int:
     if problems:
         print(f"{printable(args.cert)}: certificate does NOT verify:")
         for p in problems:
-            print(f"  - {printable(p)}")
+            print(f"  - {shown(p, 4 * SHOWN_CHARS)}")
         return 1
     for line in _verified_lines(cert, args.cert, args.design, args.params):
         print(line)
@@ -185,18 +185,18 @@ def _verified_lines(cert: Mapping[str, Any], path: str, design: str | None, para
     With ``--design FILE`` the embedded design equals FILE (checked), so the verdict is for FILE; without
     it, the deviations are those certify recorded against the file it read (not compared here).
     """
-    shown = dict(cert)
+    view = dict(cert)
     recorded = cert.get("deviations")
     if design is not None:
-        shown["deviations"] = {"design_file": design, "changes": []}
-    lines = [verdict_line(shown, prefix=f"{printable(path)}: certificate verifies: ")]
-    lines += deviation_lines(shown)  # the assumptions are on the verdict line
+        view["deviations"] = {"design_file": design, "changes": []}
+    lines = [verdict_line(view, prefix=f"{printable(path)}: certificate verifies: ", compared=design is not None)]
+    lines += deviation_lines(view)  # the assumptions are on the verdict line
     lines.append(f"  re-derived from the embedded design{' = ' + printable(design) if design else ''}"
                  f"{' with ' + printable(params) if params else ''}")
     if design is None and isinstance(recorded, Mapping):
         lines.append(f"  the design file's values are as certify recorded them; give --design "
-                     f"{printable(recorded.get('design_file'))} to compare with the file itself")
+                     f"{shown(recorded.get('design_file'))} to compare with the file itself")
     elif design is not None and isinstance(recorded, Mapping) and recorded.get("changes"):
         lines.append(f"  note: certify recorded {len(recorded['changes'])} value(s) differing from "
-                     f"{printable(recorded.get('design_file'))}; the embedded design equals {printable(design)}")
+                     f"{shown(recorded.get('design_file'))}; the embedded design equals {printable(design)}")
     return lines
