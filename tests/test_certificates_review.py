@@ -299,3 +299,14 @@ def test_huge_strings_from_a_certificate_are_printed_cut(sf_cert_path, tmp_path,
     code, out, _ = _run(["verify", _write(tmp_path, c)], capsys)
     assert code in (0, 1) and len(out) < 5_000, len(out)
     assert "\u202e" not in out and "more characters" in out
+
+
+def test_params_that_change_nothing_are_said_to_change_nothing(tmp_path, capsys):
+    """sun2018's conditions read no identified range: a --params result was dropped without a word."""
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps({"parameters": {"theta1": {"value": 0.3, "std": 0.01, "ci95": [0.28, 0.32]}}}))
+    cert = tmp_path / "c.json"
+    code, out, _ = _run(["certify", SUN, "--params", str(res), "--set", "simulation.t_final=4", "--set",
+                         "simulation.transient=1", "--no-box", "--no-lmi", "--out", str(cert)], capsys)
+    assert json.loads(cert.read_text())["identified"] is None
+    assert f"note: --params {res}: the ranges of theta1 change nothing in this scenario's conditions" in out

@@ -118,6 +118,11 @@ def certify_main(argv: list[str]) -> int:
     if rejected is not None:
         print(printable(f"WARNING: --allow-rejected: {args.params} {rejected}"))
     print(certificate_summary(cert, out))
+    used = set((problem.origin.identified or {}) if problem.origin else {})
+    unused = sorted(k for k, (lo, hi) in (identified or {}).items() if k not in used and lo < hi)  # fixed: no range
+    if unused:  # dropped by effective_identified: the certificate claims nothing about them
+        print(f"  note: --params {printable(args.params)}: the ranges of {shown(', '.join(unused))} change nothing "
+              f"in this scenario's conditions (not used, not in the certificate)")
     return 0 if cert["verdict"] == "certified" else 1
 
 
