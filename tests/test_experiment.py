@@ -16,7 +16,7 @@ from idkit.identification.estimator import Dataset, identify
 from idkit.identification.initial import InitialState
 from idkit.identification.problem import ExperimentProblem
 from idkit.models import get_model
-from tests.independent_sims import piezo_log
+from independent_sims import piezo_log
 
 PIEZO_FREE = ["D", "F", "mu1", "mu2", "beta", "chi", "n"]
 

@@ -66,30 +66,45 @@ def parse_limit(item: str) -> tuple[str, tuple[float, float]]:
     return k.strip(), (a, b)
 
 
+_EPILOG = """example:
+  idkit design-experiment --model piezo_boucwen --option input=u --fix M=1 --noise x=5e-3 \\
+      --duration 10 --dt 0.002 --u-min -2.5 --u-max 2.5 --out piezo_design
+
+Writes DIR/input.csv (t, u), DIR/design.json and DIR/design.png at once. Exit codes: 2 bad input,
+3 a parameter combination no admissible input identifies (named), 1 no improvement on the baselines."""
+
+
 def _parser() -> _Parser:
-    ap = _Parser(prog="idkit design-experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", required=True, help="built-in name, plug-in or plant file path/to/plant.py[:factory]")
-    ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="model build option")
-    ap.add_argument("--params", help="result.json of a previous identification (values, noise levels)")
-    ap.add_argument("--free", nargs="+", action="extend", default=None, metavar="NAME", help="parameters to design for")
-    ap.add_argument("--fix", action="append", default=[], metavar="NAME=VALUE", help="hold a parameter")
-    ap.add_argument("--duration", type=float, required=True, help="length of the experiment [s]")
-    ap.add_argument("--dt", type=float, required=True, help="sample interval [s]")
-    ap.add_argument("--u-min", type=float, required=True, help="lowest input value")
-    ap.add_argument("--u-max", type=float, required=True, help="highest input value")
-    ap.add_argument("--rate-max", type=float, default=None, help="largest |du/dt|")
-    ap.add_argument("--state-limit", action="append", default=[], metavar="NAME=LO:HI", help="state limit")
-    ap.add_argument("--criterion", default="D", help="D (log det), A (trace of the covariance), E (smallest eigenvalue)")
-    ap.add_argument("--basis", default="multisine", help="multisine or piecewise-constant")
-    ap.add_argument("--band", default=None, metavar="LO:HI", help="multisine band [Hz]")
-    ap.add_argument("--levels", type=int, default=None, help="levels of the piecewise-constant input")
-    ap.add_argument("--robust", default=None, metavar="samples:N", help="average over N parameter samples")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the start, the baselines and the samples")
-    ap.add_argument("--noise", action="append", default=[], metavar="OUTPUT=SIGMA", help="noise level of a measured output")
-    ap.add_argument("--max-iter", type=int, default=60, help="IPOPT iterations (default 60)")
-    ap.add_argument("--force", action="store_true", help="replace an existing non-empty --out folder")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    ap.add_argument("--out", required=True, help="output folder")
+    ap = _Parser(prog="idkit design-experiment", formatter_class=argparse.RawDescriptionHelpFormatter,
+                 description="Design the input that makes the identification's 95 % intervals smallest.",
+                 epilog=_EPILOG)
+    add = ap.add_argument
+    add("--model", required=True, help="required: built-in name, plug-in or plant file path/to/plant.py[:factory]")
+    add("--option", action="append", default=[], metavar="KEY=VALUE",
+        help="model build option, repeatable (default: the --params result's, else none)")
+    add("--params", help="result.json of a previous identification: values, noise levels, sd (default: nominal values)")
+    add("--free", nargs="+", action="extend", default=None, metavar="NAME",
+        help="parameters to design for (default: identification's default free set)")
+    add("--fix", action="append", default=[], metavar="NAME=VALUE", help="hold a parameter, repeatable (default: none)")
+    add("--duration", type=float, required=True, help="required: length of the experiment [s]")
+    add("--dt", type=float, required=True, help="required: sample interval [s]")
+    add("--u-min", type=float, required=True, help="required: lowest input value")
+    add("--u-max", type=float, required=True, help="required: highest input value")
+    add("--rate-max", type=float, default=None, help="largest |du/dt| (default: unlimited)")
+    add("--state-limit", action="append", default=[], metavar="NAME=LO:HI",
+        help="state limit, repeatable (default: the model's declared limits, e.g. the EHS stroke)")
+    add("--criterion", default="D", help="D (log det), A (trace of the covariance) or E (smallest eigenvalue); default D")
+    add("--basis", default="multisine", help="multisine or piecewise-constant (default multisine)")
+    add("--band", default=None, metavar="LO:HI", help="multisine band [Hz] (default 1/T to min(50/T, 0.1 Nyquist))")
+    add("--levels", type=int, default=None, help="levels of the piecewise-constant input (default 2.5 T f_hi)")
+    add("--robust", default=None, metavar="samples:N", help="average the criterion over N parameter samples (default: nominal only)")
+    add("--seed", type=int, default=0, help="seed of the baselines, the start and the samples (default 0)")
+    add("--noise", action="append", default=[], metavar="OUTPUT=SIGMA",
+        help="noise level of a measured output, repeatable (default: the --params result's)")
+    add("--max-iter", type=int, default=60, help="IPOPT iterations (default 60)")
+    add("--force", action="store_true", help="replace an existing non-empty --out folder (default: refuse)")
+    add("--no-progress", action="store_true", help="no progress bar (default: a bar on stderr)")
+    add("--out", required=True, help="required: output folder")
     return ap
 
 

@@ -216,7 +216,21 @@ class PiecewiseConstantBasis:
 
 def make_basis(name: str, time: np.ndarray, limits: Limits, band: tuple[float, float], levels: int
                ) -> MultisineBasis | PiecewiseConstantBasis:
-    """The basis ``name`` (one of :data:`BASES`) on ``time``."""
+    """The basis ``name`` on ``time``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`BASES`.
+    time : ndarray
+        Sample times.
+    limits : Limits
+        Amplitude and rate limits.
+    band : (float, float)
+        Band of the multisine [Hz].
+    levels : int
+        Levels of the piecewise-constant input.
+    """
     if name == "multisine":
         return MultisineBasis(time, band, limits)
     return PiecewiseConstantBasis(time, levels, limits)
@@ -224,13 +238,37 @@ def make_basis(name: str, time: np.ndarray, limits: Limits, band: tuple[float, f
 
 def random_phase_multisine(time: np.ndarray, band: tuple[float, float], limits: Limits,
                            rng: np.random.Generator) -> np.ndarray:
-    """Flat-spectrum random-phase multisine over ``band``, scaled to the amplitude and rate limits."""
+    """Flat-spectrum random-phase multisine over ``band``, scaled to the amplitude and rate limits.
+
+    Parameters
+    ----------
+    time : ndarray
+        Sample times.
+    band : (float, float)
+        Band [Hz].
+    limits : Limits
+        Amplitude and rate limits.
+    rng : numpy.random.Generator
+        Source of the phases.
+    """
     b = MultisineBasis(time, band, limits)
     return b.samples(b.start(rng) / 0.9)
 
 
 def prbs(time: np.ndarray, band: tuple[float, float], limits: Limits, rng: np.random.Generator) -> np.ndarray:
-    """Maximum-length PRBS between the amplitude limits, clock ``0.4 / f_hi``, slew-rate limited."""
+    """Maximum-length PRBS between the amplitude limits, clock ``0.4 / f_hi``, slew-rate limited.
+
+    Parameters
+    ----------
+    time : ndarray
+        Sample times.
+    band : (float, float)
+        Band [Hz] (its upper end sets the clock).
+    limits : Limits
+        Amplitude and rate limits.
+    rng : numpy.random.Generator
+        Source of the register's start state.
+    """
     n = time.size
     dt = float(time[1] - time[0])
     clock = max(1, int(round(0.4 / band[1] / dt)))

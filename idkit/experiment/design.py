@@ -170,6 +170,17 @@ def slowest_time_constant(model: Model, p: np.ndarray, x0: np.ndarray, u0: float
     state at rest, or the EHS's leakage drift at -3.8e-4 1/s beside its
     925 rad/s hydraulic mode): a record sampled fast enough for the fast mode
     cannot also last for them, and identification sees them as drift.
+
+    Parameters
+    ----------
+    model : Model
+        Plant.
+    p : ndarray
+        Parameter vector.
+    x0 : ndarray
+        State at which to linearise.
+    u0 : float
+        Input at which to linearise.
     """
     A = linearize(model, x0, [u0], p)[0]
     lam = np.abs(np.linalg.eigvals(np.asarray(A, float)))
@@ -180,7 +191,19 @@ def slowest_time_constant(model: Model, p: np.ndarray, x0: np.ndarray, u0: float
 
 
 def physical_sd(model: Model, names: Sequence[str], p: np.ndarray, sd_scaled: np.ndarray) -> np.ndarray:
-    """Standard deviations in physical units from the scaled ones (the identification's first-order map)."""
+    """Standard deviations in physical units from the scaled ones (the identification's first-order map).
+
+    Parameters
+    ----------
+    model : Model
+        Plant.
+    names : sequence of str
+        Free parameters.
+    p : ndarray
+        Parameter vector (the point of the map).
+    sd_scaled : ndarray
+        Standard deviations of the scaled variables.
+    """
     out = []
     for n, s in zip(names, sd_scaled):
         par = model.parameters[n]

@@ -42,6 +42,15 @@ def scaled_parameter_map(model: Model, free: Sequence[str], th: ca.SX, aux: ca.S
 
     The scaling is the identification's (``log`` -> ``10**s``, ``lin`` -> ``s * typical``);
     parameters that are not free read their value from ``aux`` (table order).
+
+    Parameters
+    ----------
+    model : Model
+        Plant.
+    free : sequence of str
+        Free parameters (their order in ``th``).
+    th, aux : casadi.SX
+        Scaled free parameters; every parameter's value (table order).
     """
     pe = []
     for i, par in enumerate(model.parameters):
