@@ -310,3 +310,11 @@ def test_params_that_change_nothing_are_said_to_change_nothing(tmp_path, capsys)
                          "simulation.transient=1", "--no-box", "--no-lmi", "--out", str(cert)], capsys)
     assert json.loads(cert.read_text())["identified"] is None
     assert f"note: --params {res}: the ranges of theta1 change nothing in this scenario's conditions" in out
+
+
+def test_a_forged_face_note_is_named_not_reported_as_equal_beyonds(sf_cert_path, tmp_path, capsys):
+    c = json.loads(sf_cert_path.read_text())
+    c["gain_set"]["faces"][0]["note"] = "\u202e" * 10
+    code, out, _ = _run(["verify", _write(tmp_path, c)], capsys)
+    assert code == 1 and "stored note differ(s) from the record the search from the design gives" in out
+    assert "but the search from the design stops it" not in out  # was: "beyond = 0, but ... at beyond = 0"

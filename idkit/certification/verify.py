@@ -756,7 +756,12 @@ def _rederive_faces(faces: list[Any], problem: Any, bx: Mapping[str, tuple[Fract
     want = to_jsonable(box_faces(problem.conditions, point, found, gains, problem.box_limits, search))
     problems = []
     for f, w in zip(faces, want):
-        if _canon(f) != _canon(w):
+        if _canon(f) != _canon(w) and all(_canon(f.get(k)) == _canon(w.get(k)) for k in ("bound_by", "beyond",
+                                                                                          "condition")):
+            fields = sorted(k for k in set(f) | set(w) if _canon(f.get(k)) != _canon(w.get(k)))
+            problems.append(f"gain_set.faces: the {f['side']} face of {f['gain']}: stored {', '.join(fields[:4])} "
+                            f"differ(s) from the record the search from the design gives")
+        elif _canon(f) != _canon(w):
             problems.append(f"gain_set.faces: the {f['side']} face of {f['gain']} claims {f['bound_by']!r} with "
                             f"beyond = {f['beyond']}, but the search from the design stops it at beyond = "
                             f"{w['beyond']} ({w['bound_by']}{' ' + str(w['condition']) if w['condition'] else ''})")
