@@ -378,8 +378,11 @@ def _negative_root_brackets(f: flint.fmpz_poly) -> list[tuple[flint.fmpq, flint.
     """
     deg = f.degree()
     for prec in _ROOT_PRECISIONS:
-        with flint.ctx.workprec(prec):
-            roots = f.complex_roots()
+        try:
+            with flint.ctx.workprec(prec):
+                roots = f.complex_roots()
+        except (ValueError, ArithmeticError):  # isolation failed at this precision: try the next one
+            continue
         if sum(m for _, m in roots) != deg:
             continue
         brackets: list[tuple[flint.fmpq, flint.fmpq]] = []
