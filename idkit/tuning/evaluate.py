@@ -16,6 +16,9 @@ Constraints are of two kinds:
   (:data:`idkit.certification.conditions.FLOAT`), as ``idkit certify`` would at that point;
   each Lyapunov/Riccati equation of the problem contributes ``-max Re eig`` of its closed-loop
   matrix.  Each must exceed ``safety`` while searching; the interval proof decides at the end.
+
+The best candidate of every batch is simulated again at ``dt / 2`` and refused when its figures
+move by more than :data:`TOL_HALF_STEP` (so the search cannot exploit integration error).
 """
 from __future__ import annotations
 
@@ -32,10 +35,33 @@ from idkit.scenario import Constraint, Run
 from idkit.tuning.samples import ParameterSamples, risk
 from idkit.tuning.spec import Term, TuneSpec
 
-__all__ = ["Evaluation", "Evaluator", "augment_run", "condition_margins", "non_strict", "INFEASIBLE"]
+__all__ = ["Evaluation", "Evaluator", "augment_run", "condition_margins", "non_strict", "step_disagreement",
+           "INFEASIBLE", "TOL_HALF_STEP"]
 
 #: Penalised objective of an infeasible candidate: ``INFEASIBLE * (1 + violation)`` (above any feasible value).
 INFEASIBLE = 1e12
+#: Largest relative change of a term or a constrained maximum from ``dt`` to ``dt / 2`` for a reliable integration.
+TOL_HALF_STEP = 1e-2
+
+
+def step_disagreement(a: "Evaluation", i: int, b: "Evaluation", j: int) -> float:
+    """Largest relative difference of the terms and constrained maxima of candidate ``i`` of ``a`` and ``j`` of ``b``.
+
+    Parameters
+    ----------
+    a, b : Evaluation
+        The same candidate evaluated at two steps.
+    i, j : int
+        Its index in each.
+    """
+    worst = 0.0
+    pairs = [(a.terms[k][i], b.terms[k][j]) for k in a.terms]
+    pairs += [(1.0 - a.constraints[k][i], 1.0 - b.constraints[k][j]) for k in a.constraints]
+    for x, y in pairs:
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            return math.inf
+        worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.maximum(np.abs(x), np.abs(y)), 1e-300))))
+    return worst
 
 
 def augment_run(run: Run, terms: Sequence[Term]) -> tuple[Run, set[str]]:
@@ -138,6 +164,7 @@ class Evaluation:
     errors: list[str | None] = field(default_factory=list)
     safety: float = 0.0
     non_strict: set[str] = field(default_factory=set)
+    step_check: dict[int, float] = field(default_factory=dict)
 
     def required(self, cid: str) -> float:
         """Smallest margin condition ``cid`` must keep while searching (0 for a non-strict one).
@@ -200,17 +227,38 @@ class Evaluator:
         ``gains -> CertificationProblem`` of the design rebuilt with those gains (None: no conditions).
     threads : int
         Threads of the compiled simulator.
+    check_step : bool
+        Re-simulate the best candidate of every batch at ``dt / 2``: when a term or a constrained
+        maximum moves by more than :data:`TOL_HALF_STEP`, the candidate is refused (an integration
+        artefact must not look like good gains).
     """
 
     def __init__(self, run: Run, spec: TuneSpec, samples: ParameterSamples,
-                 problem_of: Callable[[Mapping[str, float]], Any] | None, threads: int = 2) -> None:
+                 problem_of: Callable[[Mapping[str, float]], Any] | None, threads: int = 2,
+                 check_step: bool = True) -> None:
         self.run = run
         self.spec = spec
         self.samples = samples
         self.problem_of = problem_of
         self.threads = threads
+        self.check_step = check_step
         self.aug, self.added = augment_run(run, spec.terms)
         self.simulations = 0
+        self._half: Evaluator | None = None
+
+    def _check_best(self, ev: Evaluation) -> None:
+        """The half-step check of the batch's best candidate (see ``check_step``)."""
+        if self._half is None:
+            self._half = Evaluator(replace(self.run, dt=self.run.dt / 2), self.spec, self.samples, None,
+                                   threads=self.threads, check_step=False)
+        i = int(np.argmin(ev.penalised()))
+        half = self._half.evaluate(ev.gains[i:i + 1])
+        self.simulations += self.samples.n
+        d = step_disagreement(ev, i, half, 0)
+        ev.step_check[i] = d
+        if not d <= TOL_HALF_STEP and not ev.errors[i]:
+            ev.errors[i] = (f"integration unreliable: a figure changes by {d:.3g} (relative) at dt / 2 = "
+                            f"{self.run.dt / 2:g} s")
 
     def simulate(self, G: np.ndarray) -> dict[str, Any]:
         """Metrics of every candidate (rows of ``G``) at every sample, one compiled call.
@@ -292,4 +340,7 @@ class Evaluator:
         per = np.where(finite, per, math.inf)
         obj = np.array([risk(per[i], self.spec.risk, self.spec.alpha) for i in range(n)])
         conds, errors, loose = self._conditions(G)
-        return Evaluation(G, obj, per, terms, self._constraints(met, n), conds, errors, self.spec.safety, loose)
+        ev = Evaluation(G, obj, per, terms, self._constraints(met, n), conds, errors, self.spec.safety, loose)
+        if self.check_step:
+            self._check_best(ev)
+        return ev

@@ -13,14 +13,11 @@ from typing import Any, Mapping
 import numpy as np
 
 from idkit.tuning.binding import run_gains
-from idkit.tuning.evaluate import Evaluator, condition_margins
+from idkit.tuning.evaluate import TOL_HALF_STEP, Evaluator, condition_margins
 from idkit.tuning.samples import ParameterSamples
 from idkit.tuning.spec import TuneSpec
 
-__all__ = ["measure", "worst_sample", "TOL_HALF_STEP"]
-
-#: Largest relative change of a reported figure from ``dt`` to ``dt / 2`` for a reliable integration.
-TOL_HALF_STEP = 1e-2
+__all__ = ["measure", "worst_sample"]
 
 
 def _num(x: float) -> float | None:
@@ -56,11 +53,13 @@ def measure(run: Any, problem: Any, spec: TuneSpec, samples: ParameterSamples, t
     ev = Evaluator(run, spec, samples, lambda _values: problem, threads=threads)
     G = np.array([[g[n] for n in spec.names]], float)
     res = ev.evaluate(G)
-    integration = _half_step_check(run, spec, samples, G, res, threads)
+    d = res.step_check.get(0, math.inf)
+    integration = {"checked_dt": run.dt / 2, "max_relative_difference": _num(d), "tolerance": TOL_HALF_STEP,
+                   "reliable": bool(d <= TOL_HALF_STEP)}
     per = res.per_sample[0]
     worst = int(np.argmax(np.where(np.isfinite(per), per, math.inf)))
     margins = condition_margins(problem)
-    feasible = bool(res.feasible()[0]) and integration["reliable"]
+    feasible = bool(res.feasible()[0])
     name, margin = res.binding(0)
     return {
         "gains": {n: g[n] for n in spec.names},
@@ -73,26 +72,8 @@ def measure(run: Any, problem: Any, spec: TuneSpec, samples: ParameterSamples, t
         "conditions": {k: _num(v) for k, v in margins.items()},
         "feasible": feasible, "binding": {"name": name, "margin": _num(margin)},
         "worst_sample": worst, "finite_samples": int(np.sum(np.isfinite(per))), "samples": samples.n,
-        "simulations": ev.simulations + integration["simulations"], "integration": integration,
+        "simulations": ev.simulations, "integration": integration,
     }
-
-
-def _half_step_check(run: Any, spec: TuneSpec, samples: ParameterSamples, G: np.ndarray, res: Any,
-                     threads: int) -> dict[str, Any]:
-    """The same figures at ``dt / 2``: reliable when every term and constrained maximum agrees within 1 %."""
-    from dataclasses import replace
-
-    half = Evaluator(replace(run, dt=run.dt / 2), spec, samples, None, threads=threads).evaluate(G)
-    worst = 0.0
-    pairs = [(res.terms[k], half.terms[k]) for k in res.terms]
-    pairs += [(1.0 - res.constraints[k], 1.0 - half.constraints[k]) for k in res.constraints]
-    for a, b in pairs:
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
-            worst = math.inf
-            break
-        worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.maximum(np.abs(a), np.abs(b)), 1e-300))))
-    return {"checked_dt": run.dt / 2, "max_relative_difference": _num(worst), "tolerance": TOL_HALF_STEP,
-            "reliable": bool(worst <= TOL_HALF_STEP), "simulations": samples.n}
 
 
 def worst_sample(run: Any, samples: ParameterSamples, i: int) -> Any:
