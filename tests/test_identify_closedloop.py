@@ -115,3 +115,68 @@ def test_controller_file_errors_are_one_line(files, capsys):
     assert "--gains needs --controller" in capsys.readouterr().err
     assert main(base + ["--controller", str(tmp / "pd.py"), "--gains", "kq=1"]) == 2
     assert "no gain 'kq'" in capsys.readouterr().err
+
+
+def _integrator_model():
+    from idkit.model import ModelBuilder
+
+    b = ModelBuilder("slow_plant")
+    x = b.state("x")
+    u = b.input("u")
+    a = b.parameter("a", 0.5, lower=-10, upper=10)
+    k = b.parameter("k", 1.0, lower=-10, upper=10)
+    b.ode("x", a * x + k * u)
+    b.output("y", x)
+    return b.build()
+
+
+@pytest.mark.slow
+def test_prediction_error_method_survives_process_noise():
+    """``x' = a x + k u`` with a random-walk process disturbance: the K-step-ahead fit covers the truth.
+
+    The log is the exact zero-order-hold recursion plus process noise (3e-3 per
+    sample) and measurement noise (1e-3); a simulation over the whole log drifts
+    with the disturbance, the 20-step-ahead prediction does not.
+    """
+    import math
+
+    from idkit.errors import DataError
+    from idkit.identification.estimator import identify, make_dataset
+    from idkit.identification.logs import Log
+
+    m = _integrator_model()
+    A, K, n, dt = -0.5, 1.5, 1000, 0.01
+    zs = []
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        u = np.repeat(rng.choice([-1.0, 1.0], n // 20), 20)
+        e = math.exp(A * dt)
+        x = np.empty(n)
+        x[0] = 0.1
+        for j in range(n - 1):
+            x[j + 1] = e * x[j] + K / A * (e - 1) * u[j] + 3e-3 * rng.standard_normal()
+        log = Log("pn.csv", np.arange(n) * dt, {"u": u, "y": x + 1e-3 * rng.standard_normal(n)})
+        res = identify(m, make_dataset(m, log, hold="zoh"), method="prediction", horizon=20, starts=1, workers=1)
+        assert res.info["prediction"]["segments"] == 49 and "20-step-ahead" in res.solver["method"]
+        zs += [(res.value("a") - A) / res.std[0], (res.value("k") - K) / res.std[1]]
+    assert max(abs(z) for z in zs) < 3.0, zs
+
+
+def test_prediction_method_options_are_checked():
+    from idkit.errors import DataError
+    from idkit.identification.estimator import identify, make_dataset
+    from idkit.identification.logs import Log
+    from idkit.identification.segments import segment_datasets
+
+    m = _integrator_model()
+    t = np.arange(100) * 0.01
+    d = make_dataset(m, Log("s.csv", t, {"u": np.sin(t), "y": np.cos(t)}), hold="foh")
+    with pytest.raises(DataError, match="needs a horizon"):
+        identify(m, d, method="prediction")
+    with pytest.raises(DataError, match="needs a horizon"):
+        identify(m, d, horizon=10)
+    with pytest.raises(DataError, match="must be an integer >= 2"):
+        identify(m, d, method="prediction", horizon=1)
+    segs = segment_datasets([d], 30)
+    assert [s.time.size for s in segs] == [31, 31, 31]  # samples 1-31, 31-61, 61-91 (the end sample shared)
+    assert segs[1].time[0] == segs[0].time[-1] and segs[0].noise_hint is not None

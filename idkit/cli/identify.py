@@ -215,8 +215,12 @@ def _identify_parser() -> _Parser:
                     help="fit on the first FRACTION of each log and report the fit on the rest (validation) "
                          "(default: fit on the whole log)")
     ap.add_argument("--method", choices=METHODS, default="lm",
-                    help="estimator: Levenberg-Marquardt on the simulated outputs, or multiple shooting "
+                    help="estimator: Levenberg-Marquardt on the simulated outputs, multiple shooting, or the "
+                         "K-step-ahead prediction error for marginally stable or unstable plants (--horizon K) "
                          "(default: lm)")
+    ap.add_argument("--horizon", type=int, default=None, metavar="K",
+                    help="with --method prediction: fit the K-step-ahead prediction error (the log cut into "
+                         "segments of K+1 samples, each with its initial state fitted) (default: none)")
     ap.add_argument("--starts", type=int, default=None, metavar="N",
                     help="multi-start: most starts, 1 a single fit (default: 8)")
     ap.add_argument("--max-iter", type=int, default=100, metavar="N",
@@ -361,7 +365,8 @@ def identify_main(argv: Sequence[str]) -> int:
                    x0=x0 or None, fix_x0=list(a.fix_x0) + held_xc, free_x0=a.free_x0, noise=noise or None,
                    method=a.method,
                    starts=a.starts, workers=a.workers, allow_unidentifiable=a.allow_unidentifiable,
-                   substeps=a.substeps, max_iter=a.max_iter, progress=_progress, verbose=a.verbose)
+                   substeps=a.substeps, max_iter=a.max_iter, progress=_progress, verbose=a.verbose,
+                   horizon=a.horizon)
     doc, units = _result_doc(a, model, res, mapping)
     if loop is not None:  # the result is the plant's: usable by predict, certify and simulate as any other
         doc["model"] = plant.name
@@ -450,9 +455,15 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
             ci = p["ci95"] or [math.nan, math.nan]
             std = p["std"] if p["std"] is not None else math.nan
             print(f"{n:<10} {p['value']:>13.6g} {std:>11.3g}  {un:<8} [{ci[0]:.6g}, {ci[1]:.6g}]")
+    pred = (doc.get("info") or {}).get("prediction")
     per_log = doc["fit"].get("per_log") or [{"data": None, "rmse": doc["fit"]["rmse"],
                                              "nrmse_percent": doc["fit"]["nrmse_percent"]}]
+    if pred:  # one line per output over every segment, not one per segment
+        per_log = [{"data": f"{pred['horizon']}-step-ahead, {pred['segments']} segments", "rmse": doc["fit"]["rmse"],
+                    "nrmse_percent": doc["fit"]["nrmse_percent"]}, {}]
     for f in per_log:  # one line per log and output
+        if not f:
+            continue
         tag = "" if len(per_log) == 1 else f" ({f['data']})"
         for n, v in f["rmse"].items():
             un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
@@ -462,7 +473,7 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
             un = f" {u[n]}" if u.get(n) not in (None, "", "-") else ""
             print(f"validation {n} ({f['data']}): rmse {v:.4g}{un}, nrmse {f['nrmse_percent'][n]:.3g} %, "
                   f"fit {f['fit_percent'][n]:.3g} %")
-    for k, row in enumerate(doc.get("initial_states", [])):
+    for k, row in enumerate(doc.get("initial_states", []) if not pred else []):
         tag = "" if len(doc["initial_states"]) == 1 else f" ({row['data']})"
         for n, e in row["states"].items():
             if e["fixed"]:
@@ -481,7 +492,11 @@ def _print_result(doc: dict[str, Any], units: dict[str, str] | None = None) -> N
           f"{s.get('starts_reached_best', 1)} of {s.get('starts_tried', 1)} reached the best minimum")
     cm = doc.get("info", {}).get("covariance_method") or {}
     if str(cm.get("method", "")).startswith("sandwich"):
-        print(f"intervals: {cm['method']}, Bartlett bandwidth {cm.get('bandwidth')} samples ({cm.get('reason')})")
+        bw = cm.get("bandwidth") or []
+        bw_text = f"{bw[0]}" if len(bw) == 1 else f"{min(bw)}-{max(bw)} over {len(bw)} logs" if bw else "?"
+        why = str(cm.get("reason", ""))
+        print(f"intervals: {cm['method']}, Bartlett bandwidth {bw_text} samples"
+              f" ({why if len(why) < 200 else why[:197] + '...'})")
     for r in s.get("reasons", []):
         print(f"rejected: {r}")
     v = doc.get("verdict") or {}

@@ -40,6 +40,9 @@ class Dataset:
         Input reconstruction.
     hold_reason : str
         Why that reconstruction (``"user"`` when given).
+    noise_hint : dict or None
+        ``{output: sigma}`` estimated on a longer record this one was cut from
+        (used instead of the estimate on this record; the user's ``noise`` wins).
     """
 
     path: str
@@ -48,6 +51,7 @@ class Dataset:
     outputs: dict[str, np.ndarray]
     hold: str
     hold_reason: str
+    noise_hint: dict[str, float] | None = None
 
 
 def make_dataset(model: Model, log: Log | Any, mapping: Mapping[str, str] | None = None,

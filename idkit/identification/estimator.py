@@ -82,6 +82,7 @@ from idkit.identification.multistart import default_workers, run_starts, sobol_s
 from idkit.identification.openloop import choose_substeps
 from idkit.identification.problem import ExperimentProblem, StackedProblem
 from idkit.identification.result import FitState, IdentificationResult, build_result
+from idkit.identification.segments import pooled_fit, segment_datasets
 from idkit.identification.verdict import lack_of_fit_tolerance
 from idkit.model import Model
 
@@ -89,7 +90,7 @@ __all__ = ["resolve_free_fixed", "Dataset", "IdentificationResult", "make_datase
            "identifiability", "fit_initial_state", "default_fixed", "METHODS"]
 
 #: Estimators ``identify(method=...)`` accepts.
-METHODS: tuple[str, ...] = ("lm", "multiple-shooting")
+METHODS: tuple[str, ...] = ("lm", "multiple-shooting", "prediction")
 
 #: Most RK4 substeps per sample the integration-error check raises the count to by itself.
 _MAX_AUTO_SUBSTEPS = 32
@@ -204,8 +205,8 @@ def _setup(model: Model, datasets: list[Dataset], free: list[str], fixed: dict[s
     """
     table = model.parameters
     measured = [[n for n in model.output_names if n in d.outputs] for d in datasets]
-    sig0 = [np.array([noise[n] if n in noise else estimate_noise(d.outputs[n]) for n in ms])
-            for d, ms in zip(datasets, measured)]
+    sig0 = [np.array([noise[n] if n in noise else (d.noise_hint or {}).get(n) or estimate_noise(d.outputs[n])
+                      for n in ms]) for d, ms in zip(datasets, measured)]
     p_start = table.vector({**fixed, **start})
     subs = [int(g) if g is not None else
             choose_substeps(model, d.time, d.inputs, d.hold, p_start, np.clip(i.value, *initial_bounds(model, p_start)))
@@ -472,6 +473,27 @@ def _check_hold(model: Model, datasets: list[Dataset], res: IdentificationResult
     return alt
 
 
+def _identify_prediction(model: Model, datasets: list[Dataset], horizon: int, t_start: float,
+                         options: dict[str, Any]) -> IdentificationResult:
+    """The K-step-ahead prediction-error fit: the logs cut into segments (:mod:`idkit.identification.segments`)."""
+    segs = segment_datasets(datasets, horizon)
+    if options.get("progress") is not None:
+        options["progress"](f"identify: {horizon}-step-ahead prediction error on {len(segs)} segments of "
+                            f"{horizon + 1} samples, each with its initial state fitted")
+    res = identify(model, segs, method="lm", check_hold=False, **options)
+    res.solver["method"] = (f"prediction error, {horizon}-step-ahead (segments of {horizon + 1} samples, each with "
+                            f"its initial state fitted, no continuity), levenberg-marquardt")
+    res.info["prediction"] = {"horizon": horizon, "segments": len(segs), "logs": [d.path for d in datasets]}
+    res.fit["k_step"] = pooled_fit(res, horizon, len(datasets))
+    res.fit["rmse"] = dict(res.fit["k_step"]["rmse"])
+    sd = {n: float(np.nanstd(np.concatenate([d.outputs[n] for d in datasets if n in d.outputs])))
+          for n in res.fit["rmse"]}
+    res.fit["nrmse_percent"] = {n: 100.0 * v / sd[n] if sd[n] > 0 else math.nan for n, v in res.fit["rmse"].items()}
+    res.info["data"] = datasets[0].path
+    res.solver["wall_s"] = float(_time.perf_counter() - t_start)
+    return res
+
+
 def _refine_substeps(model: Model, datasets: list[Dataset], res: IdentificationResult, t_start: float,
                      options: dict[str, Any]) -> IdentificationResult:
     """Refit with twice the substeps (from the estimate, one start) while doubling them would move an estimate.
@@ -512,7 +534,7 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
              progress: Callable[[str], None] | None = None, continuation: bool = True,
              compile: bool | None = None, starts: int | None = None, workers: int | None = None,
              agree: int = 3, spread: float = 1.0, seed: int = 0, noise: Mapping[str, float] | None = None,
-             method: str = "lm", verbose: bool = False, check_hold: bool = True,
+             method: str = "lm", verbose: bool = False, check_hold: bool = True, horizon: int | None = None,
              **method_options: Any) -> IdentificationResult:
     """Fit the free parameters of ``model`` to one or several logs by simulation error.
 
@@ -571,9 +593,13 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
         Seed of the Sobol starts.
     noise : mapping, optional
         ``{output: sigma}`` noise levels to use instead of the estimate from the data.
-    method : {"lm", "multiple-shooting"}
+    method : {"lm", "multiple-shooting", "prediction"}
         Estimator; ``"multiple-shooting"`` dispatches to
-        :func:`idkit.identification.shooting.identify_multiple_shooting`.
+        :func:`idkit.identification.shooting.identify_multiple_shooting`;
+        ``"prediction"`` fits the ``horizon``-step-ahead prediction error
+        (:mod:`idkit.identification.segments`).
+    horizon : int, optional
+        Prediction horizon K in samples (``method="prediction"`` only).
     verbose : bool
         Also send the Levenberg-Marquardt iteration table (one line per
         iteration of the final fits) to ``progress``.
@@ -605,6 +631,14 @@ def identify(model: Model, data: Dataset | Sequence[Dataset], *, free: Sequence[
     inits = [resolve_initial_state(model, d.outputs, values=v, fit_x0=fit_x0, fix=fix_x0, free=free_x0,
                                    where=d.path)
              for d, v in zip(datasets, per_log(x0, len(datasets), "x0"))]
+    if (horizon is not None) != (method == "prediction"):
+        raise DataError("method prediction needs a horizon (--horizon K), and a horizon needs --method prediction")
+    if method == "prediction":
+        return _identify_prediction(model, datasets, int(horizon), t_start, dict(
+            free=free, fixed=fixed, start=start, fit_x0=fit_x0, x0=x0, fix_x0=fix_x0, free_x0=free_x0,
+            substeps=substeps, allow_unidentifiable=allow_unidentifiable, max_iter=max_iter, progress=progress,
+            continuation=continuation, compile=compile, starts=starts, workers=workers, agree=agree, spread=spread,
+            seed=seed, noise=noise or None, verbose=verbose))
     if method == "multiple-shooting":
         return shooting.identify_multiple_shooting(
             model, datasets, free=free, fixed=fixed, start=start, initial_states=inits, substeps=substeps,

@@ -507,7 +507,8 @@ def _verdict(fs: FitState, cv: _Covariance, iv: _Intervals, fq: _FitQuality, p_h
     inter = (intersample_shift(fs.model, fs.prob, fs.theta, fs.info["J"], fs.info["r"], cv.cov, names_theta,
                                cv.held, nf) if cv.finite else None)
     if inter is not None and inter["max_shift_sd"] is not None and inter["max_shift_sd"] > SHIFT_WARN_SD:
-        pairs = ", ".join(f"{a} instead of {h}" for h, a in zip(inter["holds"], inter["alternatives"]) if a)
+        pairs = ", ".join(dict.fromkeys(f"{a} instead of {h}" for h, a in zip(inter["holds"], inter["alternatives"])
+                                        if a))
         better = inter["cost_alternative"] < inter["cost"]
         verdict["warnings"].append(
             f"input intersample error: reconstructing the input with {pairs} would move the estimate of "
