@@ -14,7 +14,7 @@ import pytest
 from idkit.cli.main import COMMANDS, main
 
 SUBCOMMANDS = ["identify", "predict", "certify", "verify", "simulate", "run", "montecarlo", "linearize", "models",
-               "describe", "tune", "design-experiment"]
+               "describe", "tune", "design-experiment", "compare"]
 
 
 def _help(cmd: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> str:

@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "simulate": ("idkit.cli.simulate", "main", "simulate a design file's closed loops"),
     "identify": ("idkit.cli.identify", "identify_main", "identify model parameters from a CSV log"),
     "predict": ("idkit.cli.identify", "predict_main", "simulate identified parameters on another log"),
+    "compare": ("idkit.cli.compare", "main", "compare identified models on a log: fit % per output and a plot"),
     "certify": ("idkit.cli.certify", "certify_main", "check a design's gain conditions and certify gains (writes only with --out)"),
     "verify": ("idkit.cli.certify", "verify_main", "re-check a certificate from its contents alone"),
     "run": ("idkit.cli.run", "main", "run an identify -> certify -> simulate pipeline"),
