@@ -3,7 +3,8 @@
 Modules: ``spec`` (the ``[tune]`` table), ``binding`` (where a gain lives in a design file),
 ``samples`` (parameter samples and risk measures), ``evaluate`` (objective, constraints and
 condition margins of candidate gains, batched through the compiled simulator), ``search``
-(unit-box coordinates, incumbent, history), ``cmaes`` and ``gradient`` (the optimisers),
+(unit-box coordinates, incumbent, history), ``cmaes`` and ``gradient`` (the optimisers), ``synthesis``
+(an LMI state feedback to start from),
 ``prepare`` (reading a design), ``measure`` (fresh re-simulation), ``tune`` (the steps),
 ``result`` (:class:`~idkit.tuning.result.TuneResult`), ``plots`` and ``output``.
 """

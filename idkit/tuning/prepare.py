@@ -64,11 +64,14 @@ class Prepared:
     samples: ParameterSamples
     all_gains: dict[str, float]
     params: str | None
+    start_values: dict[str, float] | None = None
+    start_info: dict[str, Any] | None = None
 
     @property
     def start(self) -> np.ndarray:
-        """The design's own values of the free gains."""
-        return np.array([self.all_gains[n] for n in self.spec.names], float)
+        """Where the search starts: the design's own values of the free gains, or the LMI gain (``start = "lmi"``)."""
+        src = self.start_values or self.all_gains
+        return np.array([src[n] for n in self.spec.names], float)
 
     def design_with(self, values: Mapping[str, float]) -> tuple[dict[str, Any], Any, Any]:
         """``(data, scenario, design)`` with ``values`` written into the design (validated by the scenario).
@@ -197,5 +200,34 @@ def prepare(path: str, *, params: str | None = None, overrides: Sequence[str] = 
                                 report if not spec.uncertainty else None, spec.uncertainty)
     prep = Prepared(path, data, mod, design, run, report, identified, spec, samples, run_gains(run), params)
     _check_bounds(prep)
+    if spec.start == "lmi":
+        prep.start_values, prep.start_info = _lmi_start(prep)
     return prep
+
+
+def _lmi_start(prep: Prepared) -> tuple[dict[str, float], dict[str, Any]]:
+    """The LMI state feedback of :func:`idkit.tuning.synthesis.lmi_state_feedback` as the start."""
+    from idkit.tuning.synthesis import lmi_state_feedback
+
+    setup = getattr(prep.scenario, "setup", None)
+    s = setup(prep.design) if callable(setup) else None
+    if s is None or getattr(s, "design_A", None) is None:
+        raise DesignError("start = \"lmi\" needs a generic state-feedback or LQR design", file=prep.file,
+                          key="tune.start")
+    names = list(prep.run.controller.gains.names)
+    missing = [n for n in names if n not in prep.spec.names]
+    if missing:
+        raise DesignError(f"start = \"lmi\" sets the whole gain: make {missing[0]} free too", file=prep.file,
+                          key="tune.gains")
+    K, info = lmi_state_feedback(s.design_A, s.design_B, prep.spec.lmi_decay)
+    nx = s.design_A.shape[0] - (1 if any(n.startswith("Kz_") for n in names) else 0)
+    vals = {}
+    for i in range(K.shape[0]):
+        vals.update({f"K_{i}_{j}": float(K[i, j]) for j in range(nx)})
+        if f"Kz_{i}" in names:
+            vals[f"Kz_{i}"] = float(K[i, nx])
+    out = [n for n in names if not any(g.name == n and g.lower <= vals[n] <= g.upper for g in prep.spec.gains)]
+    info["outside_bounds"] = out  # the search clips these into the bounds
+    info["gains"] = vals
+    return vals, info
 

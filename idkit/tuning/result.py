@@ -96,6 +96,10 @@ class TuneResult:
                     f"(margin {_fmt(b['margin'])})")
         if self.status == "budget":
             head += "; search stopped by the budget"
+        if not self.tuned.get("optimiser_consistent", True):
+            head += (f"; NOTE: the optimiser saw objective {_fmt(self.tuned['optimiser_objective'])}, the tuned design "
+                     f"file re-simulates to {_fmt(self.tuned['objective'])} (the design derives more than the free "
+                     f"gains from them); the reported figures are the re-simulated ones")
         return head
 
     def to_dict(self) -> dict[str, Any]:
@@ -111,6 +115,7 @@ class TuneResult:
             "samples": prep.samples.n, "samples_source": prep.samples.source, "safety": prep.spec.safety,
             "objective": [{"term": t.label, "weight": t.weight} for t in prep.spec.terms],
             "bounds": {g.name: [g.lower, g.upper] for g in prep.spec.gains},
+            "start": {"from": prep.spec.start, **({"lmi": prep.start_info} if prep.start_info else {})},
             "tuned": self.tuned, "design_gains": self.start,
             "certificate": {"verdict": self.cert.get("verdict"),
                             "box": (self.cert.get("gain_set") or {}).get("box"),

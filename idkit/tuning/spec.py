@@ -18,6 +18,8 @@
     itae = { e = 0.0 }           # integral of t |e| dt
     effort = { u = 1e-3 }        # integral of u^2 dt       (plant inputs)
     peak = { u = 0.0 }           # max |u| over the horizon (inputs, states or recorded signals)
+    start = "design"             # design | lmi: the design's gains, or an LMI state feedback (generic
+    lmi_decay = 1.0              #   state-feedback/LQR designs; every closed-loop eigenvalue left of -lmi_decay)
     [tune.uncertainty]           # without --params / plant.params: ranges of plant parameters
     theta1 = [0.05, 0.15]
 
@@ -40,7 +42,7 @@ TERMS = {"ise": "integral of e^2 dt", "iae": "integral of |e| dt", "itae": "inte
          "effort": "integral of u^2 dt", "peak": "max |signal| over the horizon"}
 METHODS = ("auto", "cmaes", "gradient")
 _KEYS = {"method", "robustness", "risk", "seed", "budget", "max_evaluations", "safety", "gains", "objective",
-         "uncertainty", "population"}
+         "uncertainty", "population", "start", "lmi_decay"}
 _MAX_CORNERS = 256
 
 
@@ -85,6 +87,8 @@ class TuneSpec:
     safety: float = 1e-3
     population: int = 0
     uncertainty: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    start: str = "design"
+    lmi_decay: float = 1.0
 
     @property
     def names(self) -> list[str]:
@@ -224,6 +228,9 @@ def parse_tune(table: Any, *, file: str | None, gain_names: list[str], signals: 
             raise _err(f"unknown plant parameter {name!r} (known: {', '.join(parameter_names)})", file,
                        f"tune.uncertainty.{name}")
         unc[name] = _pair(v, file, f"tune.uncertainty.{name}")
+    start = table.get("start", "design")
+    if start not in ("design", "lmi"):
+        raise _err(f"needs design or lmi, got {start!r}", file, "tune.start")
     if rob == "corners" and 2 ** len(unc) > _MAX_CORNERS:
         raise _err(f"{len(unc)} uncertain parameters: 2^{len(unc)} corners, at most {_MAX_CORNERS}", file,
                    "tune.uncertainty")
@@ -234,4 +241,5 @@ def parse_tune(table: Any, *, file: str | None, gain_names: list[str], signals: 
         max_evaluations=_integer(table.get("max_evaluations", 400), file, "tune.max_evaluations", 4, 10**6),
         safety=_number(table.get("safety", 1e-3), file, "tune.safety", lo=0.0),
         population=_integer(table.get("population", 0), file, "tune.population", 0, 1000),
-        uncertainty=unc)
+        uncertainty=unc, start=str(start),
+        lmi_decay=_number(table.get("lmi_decay", 1.0), file, "tune.lmi_decay", lo=0.0))

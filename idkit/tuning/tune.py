@@ -134,6 +134,12 @@ def finish(prep: Prepared, rec: Any, status: str, info: Mapping[str, Any], metho
     cert, problems = _certificate(prob_t, mod_t, design_t, prep.identified)
     tuned = measure(run_t, prob_t, prep.spec, prep.samples)
     start = measure(prep.run_of(prep.scenario, prep.design), prep.problem({}), prep.spec, prep.samples)
+    # the optimiser's own number for the incumbent against the fresh re-simulation of the tuned design file
+    opt = rec.best_objective if rec.best_feasible else None
+    res_obj = tuned["objective"]
+    tuned["optimiser_objective"] = opt
+    tuned["optimiser_consistent"] = bool(opt is None or (res_obj is not None and abs(res_obj - opt)
+                                                              <= 1e-6 * max(abs(res_obj), abs(opt), 1e-300)))
     snippet = gains_snippet(prep.data, data_t, prep.spec.names,
                             f"idkit tune {prep.file}: {method}, status {status}")
     return TuneResult(
