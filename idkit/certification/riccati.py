@@ -289,7 +289,7 @@ def solve_riccati(problem: RiccatiProblem, *, imag_tol: float = 1e-6, cond_max: 
     Pt = (Pt + Pt.T) / 2
     if not np.all(np.isfinite(Pt)):
         return v.refused("the computed P has non-finite entries", cond=cond, asym=asym)
-    Pt, steps, cl, fwd = _newton(At, Mt, Qt, Pt, refine)
+    Pt, steps, cl, fwd = _newton(At, Mt, Qt, Pt, refine, target=rtol / 2)
     return _checked(v, A, M, Q, Pt, s, d, cl, rtol=rtol, cond=cond, asym=asym, steps=steps, fwd=fwd,
                     Acl_t=At + Mt @ Pt)
 
@@ -551,9 +551,14 @@ def _lyapunov_schur(T: np.ndarray, U: np.ndarray, C: np.ndarray) -> np.ndarray:
     return Y / scale
 
 
-def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray,
-            steps: int) -> tuple[np.ndarray, int, np.ndarray | None, float]:
+def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray, steps: int,
+            target: float = 0.0) -> tuple[np.ndarray, int, np.ndarray | None, float]:
     """Newton (Kleinman) steps with exact line search; each kept only if it lowers the recomputed residual.
+
+    The iteration stops after a kept step that lowered the relative residual by
+    less than 10 % or, once it is at most ``target``, by less than a factor 4
+    (the rounding floor is reached: a further step costs a Schur form and
+    changes the residual in its last digits).
 
     Each step solves ``(A + M P)^T dP + dP (A + M P) = -R`` through one real
     Schur form of the closed loop.  The Schur form at the returned ``P`` also
@@ -592,7 +597,7 @@ def _newton(A: np.ndarray, M: np.ndarray, Q: np.ndarray, P: np.ndarray,
         Rn, _, rn = _residuals(A, M, Q, Pn)
         if not rn < best:
             return P, done, cl, fwd
-        if not rn < 0.9 * best:
+        if not rn < 0.9 * best or (rn <= target and not rn < 0.25 * best):
             cap = done + 1  # kept, but converging no further: one more Schur form at the new P, then stop
         P, R, best, done = Pn, Rn, rn, done + 1
 
