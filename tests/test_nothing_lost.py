@@ -608,3 +608,21 @@ def test_a_plant_whose_nominal_lies_outside_its_bounds_is_refused_by_simulate(tm
     lines = [ln for ln in _err_lines(capsys) if not ln.startswith("idkit: loading user code")]
     assert rc == 2 and len(lines) == 1 and "dc_motor.py:" in lines[0], lines
     assert "parameter K: nominal value 5 lies outside its own bounds [0.01, 1]" in lines[0]
+
+
+# ------------------------------------------------------------------------------ (c) identify --substeps sized
+@pytest.mark.parametrize("substeps, what", [(100000, "GiB"), (2000, r"2e\+07 RK4 steps")])
+def test_identify_substeps_are_sized_before_the_integrator_is_built(substeps, what):
+    """`identify --substeps 100000` hung (input stages of 45 GiB built before anything was checked)."""
+    from idkit.errors import BudgetError
+    from idkit.identification.openloop import MAX_OPENLOOP_STEPS, OpenLoop
+    from idkit.models import get_model
+
+    model = get_model("piezo_boucwen", input="u")
+    t = np.arange(10000) * 1e-3
+    t0 = time.monotonic()
+    with pytest.raises(BudgetError, match=rf"--substeps {substeps}: simulating 10000 samples.*{what}"):
+        OpenLoop(model, t, np.sin(t)[:, None], "foh", substeps)
+    assert time.monotonic() - t0 < 5 and 9999 * substeps > MAX_OPENLOOP_STEPS
+    ol = OpenLoop(model, t[:200], np.sin(t[:200])[:, None], "foh", 4)  # ordinary sizes are built as before
+    assert ol.substeps == 4

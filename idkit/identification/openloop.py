@@ -121,6 +121,35 @@ class CompiledSensitivities:
         return np.hstack([np.asarray(y0)] + Ys[1:])[:, :self._n]
 
 
+#: Most RK4 steps of one simulation of a log (samples x substeps): above it a fit is refused, not started.
+MAX_OPENLOOP_STEPS = 10**7  # 2000 substeps on the 10,000-sample piezo log (2e7) fitted for 6 min 21 s
+
+
+def _check_size(m: Model, n: int, substeps: int) -> None:
+    """Refuse an integrator that the memory budget or the step cap cannot hold, before it is built (issue 21).
+
+    The input stages (``2 * substeps + 1`` per interval, values and rates, and their stacked table) and the
+    RK4 step unrolled ``substeps`` times in CasADi (four evaluations of ``f`` each, about 64 bytes a node).
+    """
+    from idkit.errors import BudgetError
+    from idkit.simulation.budget import default_budget, format_bytes
+
+    steps = (n - 1) * substeps
+    stages = 3 * 8 * (n - 1) * (2 * substeps + 1) * max(m.nu, 1)
+    try:
+        nodes = int(m.f.n_nodes())
+    except (AttributeError, RuntimeError):
+        nodes = 1000
+    graph = 4 * substeps * max(nodes, 1) * 64
+    need, limit = stages + graph, default_budget()
+    if steps > MAX_OPENLOOP_STEPS or need > limit:
+        raise BudgetError(f"--substeps {substeps}: simulating {n} samples takes {steps:.3g} RK4 steps (at most "
+                          f"{MAX_OPENLOOP_STEPS:.0e} a simulation) and about {format_bytes(need)} (input stages "
+                          f"{format_bytes(stages)}, the unrolled step {format_bytes(graph)}; memory budget "
+                          f"{format_bytes(limit)}); give fewer substeps (by default they are chosen by the "
+                          "integration check)")
+
+
 @dataclass
 class OpenLoop:
     """Open-loop simulator of ``model`` over the sample times of one log.
@@ -168,6 +197,7 @@ class OpenLoop:
         self._m = m
         t = np.asarray(self.time, dtype=float)
         u = np.asarray(self.inputs, dtype=float).reshape(t.size, m.nu)
+        _check_size(m, t.size, self.substeps)  # the input stages are built on the whole log, also with a horizon
         L = 2 * self.substeps
         v, dv = stage_values(t, u, self.hold, L) if m.nu else (np.zeros((t.size - 1, L + 1, 0)),) * 2
         if self.horizon is not None and 2 <= self.horizon < t.size:
