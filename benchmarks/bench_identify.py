@@ -1,7 +1,7 @@
 """Identification benchmarks (figures measured in one run, printed).
 
     .venv/bin/python benchmarks/bench_identify.py [--skip-scipy] [--skip-ehs] [--skip-shooting]
-        [--ehs-scipy-cap=SECONDS]
+        [--ehs-scipy-cap=SECONDS] [--independent-only]
 
 The timed fits run with a warm compile cache (one warm-up call each).
 
@@ -14,6 +14,14 @@ The timed fits run with a warm compile cache (one warm-up call each).
    ``_scipy_baseline`` for the tuning to equal accuracy).  Both fit the same parameters from the
    same start with the initial state known (rest); accuracy is compared by the
    final RMSE and the parameter errors.
+1b. piezo_boucwen on a log of the independent scipy simulator (tests/independent_sims.py,
+   seed 0, 10 s at 1 kHz; not a whole period: the hold rule says ``foh``, the intersample check
+   may keep ``bandlimited`` when it fits better; the baseline uses the hold and substeps idkit used):
+   idkit against the baseline of issue 20, a user matching idkit's discretisation by hand:
+   fixed-step RK4 with the same hold and substeps written as a plain Python loop, fitted by
+   ``scipy.optimize.least_squares`` with a finite-difference Jacobian over the same decision
+   vector (6 parameters and 3 initial states) from the same start (``_rk4_loop_baseline``);
+   target >= 10x.  ``--independent-only`` runs only this one.
 2. ehs_pump physical form, 20 s at 2 ms (data/ehs_random.csv): the default
    free set (8 of Section 4's 10; C_cpil and b4 fixed, see
    ``idkit.identification.estimator.default_fixed``) from a start 20-35 % off, target <= 10 s;
@@ -145,6 +153,127 @@ def bench_piezo(skip_scipy: bool, skip_shooting: bool) -> None:
     print(f"piezo_boucwen: speed-up vs scipy, same problem (x0 known, one start): {swall / wallk:.1f}x; "
           f"idkit defaults (x0 fitted, multi-start) vs scipy: {swall / wall:.1f}x (target >= 5x) at "
           f"{'equal' if equal else 'UNEQUAL'} accuracy (rmse ratio {rmse / known.fit['rmse']['x']:.5f})")
+
+
+def _stage_inputs(t: np.ndarray, u: np.ndarray, hold: str, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Input and its rate on the grid of RK4 stage times (``2 substeps`` points per sample interval), by hand.
+
+    ``foh``: straight lines, the rate the slope of each interval (the value at
+    an interval's end point belongs to that interval).  ``bandlimited``: the
+    trigonometric interpolant of the samples (numpy FFT, zero-padded; the
+    Nyquist coefficient split evenly between +N/2 and -N/2, as idkit does) and
+    its exact derivative.  Returns arrays of shape ``(N - 1, 2 substeps + 1)``.
+    """
+    n, f = t.size, 2 * substeps
+    if hold == "foh":
+        frac = np.arange(f + 1) / f
+        uu = u[:-1, None] + (u[1:] - u[:-1])[:, None] * frac[None, :]
+        ud = np.repeat(((u[1:] - u[:-1]) / np.diff(t))[:, None], f + 1, axis=1)
+        return uu, ud
+    if hold != "bandlimited":
+        raise ValueError(hold)
+    dt = float((t[-1] - t[0]) / (n - 1))
+    m = f * n
+    c = np.fft.rfft(u)
+    fine = np.zeros(m // 2 + 1, dtype=complex)
+    fine[:c.size] = c
+    if n % 2 == 0:
+        fine[n // 2] = c[n // 2] / 2
+    w = 2 * np.pi * np.arange(fine.size) / (n * dt)
+    uf = np.fft.irfft(fine, m) * (m / n)
+    udf = np.fft.irfft(1j * w * fine, m) * (m / n)
+    idx = np.arange(n - 1)[:, None] * f + np.arange(f + 1)[None, :]
+    return uf[idx], udf[idx]
+
+
+def _rk4_loop_baseline(t: np.ndarray, u: np.ndarray, x: np.ndarray, start: dict[str, float], x0: np.ndarray,
+                       substeps: int, hold: str) -> tuple[dict[str, float], np.ndarray, float, float, int]:
+    """A user matching idkit's accuracy by hand: fixed-step RK4 with idkit's hold, the integration a Python loop.
+
+    Piezo eqs. 1-3 of 000 (``input="u"``, M = 1, n = 2) typed again; the input
+    and its rate at the RK4 stage times come from :func:`_stage_inputs` (the
+    reconstruction idkit's fit used, computed once); ``substeps`` RK4 steps
+    per sample, as idkit's fit used.  ``scipy.optimize.least_squares`` (trf,
+    x_scale 'jac', 2-point finite-difference Jacobian, ftol = xtol = gtol =
+    1e-10) fits the same decision vector as idkit, the six parameters and the
+    three initial states, from the same start.  Returns the estimates, the
+    initial state, the RMSE, the wall time and the number of simulations.
+    """
+    from scipy.optimize import least_squares
+
+    names = list(TRUE)
+    n = t.size
+    nfev = [0]
+    uu, udd = _stage_inputs(t, u, hold, substeps)
+    hs = np.diff(t) / substeps
+
+    def simulate(th: np.ndarray) -> np.ndarray:
+        D, F, mu1, mu2, beta, chi = (float(v) for v in th[:6])
+        s1, s2, s3 = (float(v) for v in th[6:])
+        out = np.empty(n)
+        out[0] = s1
+        nfev[0] += 1
+        with np.errstate(all="ignore"):
+            for k in range(n - 1):
+                h = float(hs[k])
+                uk, udk = uu[k], udd[k]
+                for j in range(substeps):
+                    u0, um, ue = float(uk[2 * j]), float(uk[2 * j + 1]), float(uk[2 * j + 2])
+                    d0, dm, de = float(udk[2 * j]), float(udk[2 * j + 1]), float(udk[2 * j + 2])
+                    k1 = (s2, mu1 * u0 + mu2 * s3 - D * s2 - F * s1,
+                          d0 - beta * abs(d0) * abs(s3) * s3 - chi * d0 * s3 * s3)
+                    a1, a2, a3 = s1 + 0.5 * h * k1[0], s2 + 0.5 * h * k1[1], s3 + 0.5 * h * k1[2]
+                    k2 = (a2, mu1 * um + mu2 * a3 - D * a2 - F * a1,
+                          dm - beta * abs(dm) * abs(a3) * a3 - chi * dm * a3 * a3)
+                    b1, b2, b3 = s1 + 0.5 * h * k2[0], s2 + 0.5 * h * k2[1], s3 + 0.5 * h * k2[2]
+                    k3 = (b2, mu1 * um + mu2 * b3 - D * b2 - F * b1,
+                          dm - beta * abs(dm) * abs(b3) * b3 - chi * dm * b3 * b3)
+                    c1, c2, c3 = s1 + h * k3[0], s2 + h * k3[1], s3 + h * k3[2]
+                    k4 = (c2, mu1 * ue + mu2 * c3 - D * c2 - F * c1,
+                          de - beta * abs(de) * abs(c3) * c3 - chi * de * c3 * c3)
+                    s1 += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                    s2 += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+                    s3 += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+                out[k + 1] = s1
+        return out
+
+    th0 = np.array([start[k] for k in names] + list(x0), dtype=float)
+    t0 = time.perf_counter()
+    sol = least_squares(lambda th: simulate(th) - x, th0, method="trf", x_scale="jac", ftol=1e-10, xtol=1e-10,
+                        gtol=1e-10)
+    wall = time.perf_counter() - t0
+    rmse = float(np.sqrt(np.mean(sol.fun ** 2)))
+    return dict(zip(names, sol.x[:6])), sol.x[6:], rmse, wall, nfev[0]
+
+
+def bench_piezo_independent(skip_scipy: bool) -> None:
+    """Piezo on a log of the independent scipy simulator (not a whole period: idkit picks foh) against the RK4 loop."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from independent_sims import piezo_log
+    from idkit.identification.logs import Log
+
+    d = piezo_log(0, T=10.0, dt=1e-3, sigma=5e-3)
+    m = get_model("piezo_boucwen", input="u")
+    ds = make_dataset(m, Log("independent_piezo.csv", d["t"], {"u": d["u"], "x": d["x"]}))
+    fixed = {"M": 1.0, "n": 2.0}
+    identify(m, ds, fixed=fixed, start=START, starts=1)  # warm the compile cache
+    res, wall = _timed(identify, m, ds, fixed=fixed, start=START)
+    one, wall1 = _timed(identify, m, ds, fixed=fixed, start=START, starts=1)
+    print(f"piezo independent log (10 s @ 1 kHz, scipy DOP853 simulator, hold {one.info['hold']}, "
+          f"{one.info['substeps']} substep(s)): idkit defaults wall {wall:.3f} s ({res.solver['starts_tried']} starts), "
+          f"single start {wall1:.3f} s, rmse {one.fit['rmse']['x']:.6g}, status {one.solver['status']}", flush=True)
+    if skip_scipy:
+        return
+    x0 = np.array([float(v) for v in np.asarray(d["x"])[:1]] + [0.0, 0.0])  # as idkit starts: x1 from the log
+    est, x0b, rmse, bwall, nfev = _rk4_loop_baseline(ds.time, ds.inputs[:, 0], ds.outputs["x"], START, x0,
+                                                     int(one.info["substeps"]), one.info["hold"])
+    diff = max(abs(est[n] / one.value(n) - 1) for n in TRUE)
+    print(f"piezo independent log: plain-Python RK4 loop ({one.info['hold']}, {one.info['substeps']} substep(s)) + scipy "
+          f"least_squares (trf, 2-point jac, x_scale jac), same 6 parameters + 3 initial states from the same start: "
+          f"wall {bwall:.3f} s, {nfev} simulations, rmse {rmse:.6g} (idkit {one.fit['rmse']['x']:.6g}), "
+          f"max |baseline/idkit - 1| {diff:.1e}")
+    print(f"piezo independent log: speed-up vs the RK4-loop baseline, single start: {bwall / wall1:.1f}x; "
+          f"idkit defaults (multi-start): {bwall / wall:.1f}x (target >= 10x)", flush=True)
 
 
 EHS_START = {"M": 12.0, "b1": 5.0, "b23": 200.0, "V10": 4.0e-4, "V20": 3.2e-4, "C_cli": 1.2e-10, "D1": 5.0e-7,
@@ -393,7 +522,11 @@ def _compare_ehs_scipy(m, ds, res, wall: float, cap: float) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmarks and print the figures."""
     args = sys.argv[1:] if argv is None else argv
+    if "--independent-only" in args:
+        bench_piezo_independent("--skip-scipy" in args)
+        return 0
     bench_piezo("--skip-scipy" in args, "--skip-shooting" in args)
+    bench_piezo_independent("--skip-scipy" in args)
     if "--skip-ehs" not in args:
         caps = [float(a.split("=", 1)[1]) for a in args if a.startswith("--ehs-scipy-cap=")]
         bench_ehs("--skip-shooting" in args, "--skip-scipy" in args, caps[-1] if caps else EHS_SCIPY_CAP)

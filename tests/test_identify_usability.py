@@ -41,17 +41,20 @@ def build():
 '''
 
 
-def _model():
-    from idkit.model import ModelBuilder
+_PLANT_FILE: list = []
 
-    b = ModelBuilder("decay")
-    x = b.state("x")
-    u = b.input("u")
-    a = b.parameter("a", 2.0, lower=0.1, upper=50.0, scale="log")
-    k = b.parameter("k", 1.0, lower=-10, upper=10)
-    b.ode("x", -a * x + k * u)
-    b.output("y", x)
-    return b.build()
+
+def _model():
+    """The plant of ``PLANT``, loaded as a user's plant file (one declaration for the API and the CLI tests)."""
+    import tempfile
+
+    from idkit.models import get_model
+
+    if not _PLANT_FILE:
+        path = Path(tempfile.mkdtemp(prefix="idkit_decay_")) / "decay.py"
+        path.write_text(PLANT)
+        _PLANT_FILE.append(path)
+    return get_model(str(_PLANT_FILE[0]))
 
 
 def _exact(a: float, k: float, x0: float, u: np.ndarray, dt: float = DT) -> np.ndarray:
