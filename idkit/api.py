@@ -55,8 +55,10 @@ def identify(model: Any, data: Any, *, options: Mapping[str, Any] | None = None,
     ----------
     model : str or Model
         Built-in name, plug-in name, plant file ``path/to/plant.py[:factory]``, or a Model.
-    data : str or Log
-        The CSV log (path) or a log read by :func:`idkit.identification.logs.read_log`.
+    data : str, Log, DataFrame, mapping or ndarray
+        The CSV log (path), a log read by :func:`idkit.identification.logs.read_log`, or a table
+        (:func:`idkit.identification.frames.as_log`: the time column ``time_column`` or the index;
+        an array in the order time, inputs, outputs); missing output samples (nan) are masked.
     options : mapping, optional
         Build options of the model factory.
     map : mapping, optional
@@ -91,9 +93,11 @@ def identify(model: Any, data: Any, *, options: Mapping[str, Any] | None = None,
     from idkit.identification.estimator import identify as _identify
     from idkit.identification.estimator import make_dataset
     from idkit.identification.logs import read_log
+    from idkit.identification.frames import as_log
 
     m = as_model(model, options)
-    log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else data
+    log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else as_log(
+        data, time_column=time_column, model=m, name=f"<{type(data).__name__}>")
     ds = make_dataset(m, log, dict(map) if map else None, hold)
     res = _identify(m, ds, free=list(free) if free else None, fixed=dict(fixed or {}), start=dict(start or {}),
                     fit_x0=fit_x0, max_iter=max_iter, allow_unidentifiable=allow_unidentifiable)
@@ -205,8 +209,8 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
         The model the result is for.
     result : str or IdentificationReport
         ``result.json`` or a loaded result (refused when it is for another model).
-    data : str or Log
-        The log.
+    data : str, Log, DataFrame, mapping or ndarray
+        The log (as for :func:`identify`).
     options : mapping, optional
         Build options of the model factory (default: those recorded in the result).
     map : mapping, optional
@@ -220,6 +224,7 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
     """
     from idkit.identification.estimator import fit_initial_state, make_dataset
     from idkit.identification.logs import read_log
+    from idkit.identification.frames import as_log
     from idkit.identification.discretization import prediction_substeps
     from idkit.identification.openloop import OpenLoop
 
@@ -228,7 +233,8 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
     m = as_model(model, opts)
     rep = _as_report(rep0, m)
     p = m.parameters.vector(rep.values)
-    log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else data
+    log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else as_log(
+        data, time_column=time_column, model=m, name=f"<{type(data).__name__}>")
     ds = make_dataset(m, log, dict(map) if map else None, hold)
     ns = prediction_substeps(m, ds, p, rep0.info)
     x0 = fit_initial_state(m, ds, p, substeps=ns) if fit_x0 else m.x0

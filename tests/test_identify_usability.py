@@ -111,9 +111,14 @@ def test_api_identify_takes_a_dataframe():
     import idkit
 
     t, u, y = _signals(1)
-    rep = idkit.identify(_model(), pd.DataFrame({"t": t, "u": u, "y": y}), hold="zoh")
+    m = _model()
+    rep = idkit.identify(m, pd.DataFrame({"time": t, "u": u, "y": y}), hold="zoh", time_column="time")
     (a, k, _), sd = _reference_fit(u, y)
     assert abs(rep.values["a"] - a) < 0.05 * sd[0]
+    pred = idkit.predict(m, rep, pd.DataFrame({"u": u, "y": y}, index=pd.Index(t)), hold="zoh")
+    x0 = least_squares(lambda z: _exact(rep.values["a"], rep.values["k"], z[0], u) - y, [y[0]]).x[0]
+    ref = _exact(rep.values["a"], rep.values["k"], x0, u)
+    assert pred.rmse["y"] == pytest.approx(float(np.sqrt(np.mean((y - ref) ** 2))), rel=1e-3)
 
 
 def test_missing_samples_are_masked_out_of_the_cost():
