@@ -168,3 +168,18 @@ def test_budget_exhausted_exit_1(tmp_path: Path) -> None:
     res = idkit.tune(_design(tmp_path, budget=1e-6), method="cmaes", plots=False)
     assert res.status == "budget" and res.exit_code == 1
     assert res.record.evaluations >= 1 and math.isfinite(res.tuned["objective"])
+
+
+def test_gradient_with_an_active_constraint(tmp_path: Path) -> None:
+    """|ua| <= 4.5 from x(0) = (1, 0) caps k1 at 4.5 (u(0) = -k1): the optimum is k1 = 4.5 and the k2 that
+    minimises the analytic cost there (scipy's bounded scalar minimiser)."""
+    import idkit
+    from scipy.optimize import minimize_scalar
+
+    res = idkit.tune(_design(tmp_path, extra="u_limit = 4.5\n"), method="gradient", plots=False)
+    ref = minimize_scalar(lambda k2: analytic_cost(np.array([4.5, k2])), bounds=(0.5, 40.0), method="bounded",
+                          options={"xatol": 1e-9})
+    assert res.feasible and res.certified
+    assert res.gains["k1"] == pytest.approx(4.5, rel=2e-3)
+    assert res.gains["k2"] == pytest.approx(ref.x, rel=1e-2)
+    assert res.tuned["constraints"]["|ua| <= 4.5"]["nominal"] == pytest.approx(0.0, abs=2e-3)
