@@ -626,3 +626,18 @@ def test_identify_substeps_are_sized_before_the_integrator_is_built(substeps, wh
     assert time.monotonic() - t0 < 5 and 9999 * substeps > MAX_OPENLOOP_STEPS
     ol = OpenLoop(model, t[:200], np.sin(t[:200])[:, None], "foh", 4)  # ordinary sizes are built as before
     assert ol.substeps == 4
+
+
+@pytest.mark.parametrize("entry, phrase", [
+    ({"D": {"value": 1e9, "std": 1e8, "ci95": [1e8, 1e10], "fixed": False}},
+     "the range [1e+08, 1e+10] lies wholly outside the bounds [0.0001, 1000] that plant piezo_boucwen declares for D"),
+    ({"bogus": {"value": 1.0, "std": 0.1, "ci95": [0.8, 1.2], "fixed": False}},
+     "parameter 'bogus' is not a parameter of the plant piezo_boucwen"),
+])
+def test_a_hand_written_result_is_checked_against_the_plant(tmp_path, capsys, entry, phrase):
+    """Hand-written --params (no model name) with D in [1e8, 1e10], or naming a parameter the plant lacks."""
+    result = tmp_path / "hand.json"
+    result.write_text(json.dumps({"parameters": entry}))
+    rc = idkit_main(["certify", str(LI_SF), "--params", str(result)])
+    lines = _err_lines(capsys)
+    assert rc == 2 and len(lines) == 1 and phrase in lines[0], lines

@@ -50,12 +50,26 @@ def _check_result_model(design: str, sets: list[str], params: str) -> None:
         named = isinstance(json.loads(Path(params).read_text(encoding="utf-8")).get("model"), str)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
         named = False  # load_identified reports the file's problem
-    if not named:
-        return
     mod, d = load_design(design, sets)
     runs = list(mod.runs(d)) if hasattr(mod, "runs") else []
-    if runs:
+    if runs and named:
         load_result(params).check_model(runs[0].plant)
+    if runs:  # also a hand-written result: names the plant declares, intervals that meet its bounds (issue 21)
+        _check_against_plant(params, runs[0].plant)
+
+
+def _check_against_plant(params: str, plant: Any) -> None:
+    """Refuse ranges for a parameter the plant lacks, or that lie wholly outside its declared bounds."""
+    from idkit.errors import DataError
+
+    for name, (lo, hi) in load_identified(params).items():
+        if name not in plant.parameters:
+            raise DataError(f"parameter {name!r} is not a parameter of the plant {plant.name} (its parameters: "
+                            f"{', '.join(plant.parameters.names)})", file=params, key=name)
+        p = plant.parameters[name]
+        if hi < p.lower or lo > p.upper:
+            raise DataError(f"the range [{lo:.6g}, {hi:.6g}] lies wholly outside the bounds [{p.lower:.6g}, "
+                            f"{p.upper:.6g}] that plant {plant.name} declares for {name}", file=params, key=name)
 
 
 def certify_main(argv: list[str]) -> int:
