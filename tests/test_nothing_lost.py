@@ -342,6 +342,18 @@ def test_identify_plots_never_overwrite_a_log(tmp_path):
     assert log.read_text() == "t,u,y\n0,0,0\n" and sorted(p.name for p in tmp_path.iterdir()) == ["compare_1.png"]
 
 
+def test_identify_plots_refused_before_the_fit_when_a_figure_would_replace_the_log(tmp_path, capsys):
+    log = tmp_path / "compare_1.png"
+    shutil.copy(ROOT / "data" / "piezo_multisine.csv", log)
+    before = log.read_bytes()
+    t0 = time.monotonic()
+    rc = idkit_main(["identify", "--model", "piezo_boucwen", "--option", "input=u", "--data", str(log),
+                     "--plots", str(tmp_path)])
+    lines = _err_lines(capsys)
+    assert rc == 2 and len(lines) == 1 and "--plots" in lines[0] and "is the input" in lines[0], lines
+    assert time.monotonic() - t0 < 10 and log.read_bytes() == before  # no fit ran, the log is intact
+
+
 _WRITER = r"""
 import os, signal, sys, time
 from pathlib import Path

@@ -278,6 +278,10 @@ def _check_identify_args(a: argparse.Namespace) -> None:
         # work; never over a log or the plant file (issue 12)
     if a.plots is not None and Path(a.plots).exists() and not Path(a.plots).is_dir():
         raise DataError(f"--plots {a.plots}: exists and is not a folder")
+    if a.plots is not None:  # before any work: no figure replaces a log, the plant file or --out (issue 21)
+        from idkit.identification.fitplots import check_plot_targets
+
+        check_plot_targets(a.plots, len(a.data), [*a.data, a.model if a.model.endswith(".py") else None, a.out])
     for opt, v in (("--starts", a.starts), ("--workers", a.workers), ("--max-iter", a.max_iter)):
         if v is not None and v < 1:
             raise DataError(f"{opt} {v}: must be >= 1")

@@ -16,7 +16,7 @@ from idkit.identification.openloop import OpenLoop
 from idkit.jsonio import check_not_an_input, replaced_atomically
 from idkit.model import Model
 
-__all__ = ["plot_fit", "plot_prediction"]
+__all__ = ["plot_fit", "plot_prediction", "check_plot_targets"]
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -24,6 +24,29 @@ def _save(fig: Any, path: Path) -> Path:
     with replaced_atomically(path, ".png") as tmp:
         fig.savefig(tmp, format="png", dpi=90)
     return path
+
+
+def check_plot_targets(out_dir: str | Path, n_logs: int, inputs: Sequence[Any]) -> None:
+    """Refuse a ``--plots`` folder where a figure (``compare_<k>.png``, ``residuals_<k>.png``) would replace an input.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The plots folder.
+    n_logs : int
+        Number of logs (one pair of figures each).
+    inputs : sequence
+        Every file the command reads (logs, plant file, ``--out``); None entries are skipped.
+
+    Raises
+    ------
+    OutputError
+        A figure's path is one of the inputs (issue 21: ``--data DIR/compare_1.png`` was overwritten).
+    """
+    out = Path(out_dir)
+    for k in range(n_logs):
+        for name in (f"compare_{k + 1}.png", f"residuals_{k + 1}.png"):
+            check_not_an_input(out / name, inputs, directory=False, option="--plots")
 
 
 def plot_fit(model: Model, datasets: Sequence[Any], result: Any, out_dir: str | Path) -> list[Path]:
@@ -54,9 +77,7 @@ def plot_fit(model: Model, datasets: Sequence[Any], result: Any, out_dir: str | 
     from idkit.reporting.units import model_units
 
     out = Path(out_dir)
-    for k in range(len(datasets)):  # never over a log of the fit (issue 21: --data DIR/compare_1.png)
-        for name in (f"compare_{k + 1}.png", f"residuals_{k + 1}.png"):
-            check_not_an_input(out / name, [d.path for d in datasets], directory=False, option="--plots")
+    check_plot_targets(out, len(datasets), [d.path for d in datasets])
     out.mkdir(parents=True, exist_ok=True)
     units = model_units(model)
     noise = result.info.get("noise_std") if isinstance(result.info.get("noise_std"), dict) else None
