@@ -21,6 +21,15 @@ def refuse_special_file(path: str | Path, error: Type[IdkitError], what: str) ->
 
     A missing file or a folder is left to the caller's own message.
 
+    Parameters
+    ----------
+    path : str or Path
+        The file named by the user.
+    error : type
+        The :class:`~idkit.errors.IdkitError` subclass to raise (it takes ``file=``).
+    what : str
+        What the file should be, for the message ("CSV log", "design file"...).
+
     Raises
     ------
     IdkitError
