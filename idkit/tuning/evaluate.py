@@ -165,6 +165,7 @@ class Evaluation:
     safety: float = 0.0
     non_strict: set[str] = field(default_factory=set)
     step_check: dict[int, float] = field(default_factory=dict)
+    step_checked: bool = False
 
     def required(self, cid: str) -> float:
         """Smallest margin condition ``cid`` must keep while searching (0 for a non-strict one).
@@ -256,6 +257,7 @@ class Evaluator:
         self.simulations += self.samples.n
         d = step_disagreement(ev, i, half, 0)
         ev.step_check[i] = d
+        ev.step_checked = True
         if not d <= TOL_HALF_STEP and not ev.errors[i]:
             ev.errors[i] = (f"integration unreliable: a figure changes by {d:.3g} (relative) at dt / 2 = "
                             f"{self.run.dt / 2:g} s")

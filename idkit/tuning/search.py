@@ -5,7 +5,9 @@ The optimisers work in the unit box: each free gain ``g`` in ``[lower, upper]`` 
 (``scale = "log"``, chosen for positive ranges spanning a decade or more).  A
 :class:`SearchRecord` keeps every evaluated batch: the incumbent is the best feasible
 candidate seen (the start included, so the result is never worse than the start when the start
-is feasible); while nothing is feasible, the least-violating one.
+is feasible); while nothing is feasible, the least-violating one.  Only candidates whose figures
+were re-simulated at ``dt / 2`` and held (:data:`idkit.tuning.evaluate.TOL_HALF_STEP`) may become the
+incumbent.
 """
 from __future__ import annotations
 
@@ -97,9 +99,13 @@ class SearchRecord:
         simulations : int
             Simulations run so far.
         """
+        from idkit.tuning.evaluate import TOL_HALF_STEP
+
         feas = ev.feasible()
         viol = ev.violation()
         for i in range(len(ev.gains)):
+            if ev.step_checked and not ev.step_check.get(i, float("inf")) <= TOL_HALF_STEP:
+                continue  # only a candidate whose figures hold at dt / 2 may become the incumbent
             better = (feas[i] and (not self.best_feasible or ev.objective[i] < self.best_objective)) or (
                 not feas[i] and not self.best_feasible and viol[i] < self.best_violation)
             if better:
