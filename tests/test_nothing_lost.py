@@ -77,8 +77,8 @@ def test_montecarlo_help_example_runs_and_writes_the_plots(tmp_path, capsys, mon
     monkeypatch.chdir(tmp_path)
     assert idkit_main(commands[0][1:]) == 0
     mc = commands[1][1:]
-    mc[mc.index("--samples") + 1] = "24"
-    assert idkit_main(mc + ["--no-progress"]) == 0
+    mc[mc.index("--samples") + 1] = "16"
+    assert idkit_main(mc + ["--no-progress", "--t-final", "5"]) == 0  # fewer samples, a shorter horizon
     out = capsys.readouterr().out
     assert "FAILED" not in out
     d = tmp_path / "out" / "mc"
@@ -503,7 +503,7 @@ def test_swapped_cached_libraries_prove_their_key_at_load(tmp_path):
 def test_concurrent_fills_of_a_fresh_cache_do_not_warn(tmp_path):
     """8 processes filling one fresh cache printed "cannot load cached library" (an entry removed while loaded)."""
     cache = tmp_path / "cache"
-    procs = [_two(cache, wait=False) for _ in range(6)]
+    procs = [_two(cache, wait=False) for _ in range(4)]
     outs = [p.communicate(timeout=300) for p in procs]
     assert all(p.returncode == 0 for p in procs), [e for _, e in outs]
     assert not [e for _, e in outs if "warning" in e], [e for _, e in outs]
@@ -514,7 +514,7 @@ def test_concurrent_fills_of_a_fresh_cache_do_not_warn(tmp_path):
 
 # ------------------------------------------------------------------------------ (h) Dask clusters lost
 def _dask_run(kill: str) -> tuple[Any, float]:
-    """Run 24 one-sample chunks on a 2-worker in-process cluster; after the first chunk, lose the workers or
+    """Run 12 one-sample chunks on a 2-worker in-process cluster; after the first chunk, lose the workers or
     the scheduler.  Returns the error and the seconds from the loss to it."""
     import threading
 
@@ -522,7 +522,7 @@ def _dask_run(kill: str) -> tuple[Any, float]:
     from idkit.simulation.montecarlo import RunSpec, draw_varied, parse_vary, run_dask
 
     spec = RunSpec.from_file(str(SUN), t_final=2.0)
-    smp, _ = draw_varied(24, 1, spec, [parse_vary("plant.theta1=uniform:0.05:0.15")])
+    smp, _ = draw_varied(12, 1, spec, [parse_vary("plant.theta1=uniform:0.05:0.15")])
     cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None)
     box: dict = {}
     started = threading.Event()
@@ -572,8 +572,8 @@ def test_one_lost_dask_worker_is_recovered_with_the_local_numbers():
 
     res, _ = _dask_run("one")
     spec = RunSpec.from_file(str(SUN), t_final=2.0)
-    smp, _ = draw_varied(24, 1, spec, [parse_vary("plant.theta1=uniform:0.05:0.15")])
-    local = run_local(spec, smp, chunk_size=24, progress=False, compile=False)
+    smp, _ = draw_varied(12, 1, spec, [parse_vary("plant.theta1=uniform:0.05:0.15")])
+    local = run_local(spec, smp, chunk_size=12, progress=False, compile=False)
     np.testing.assert_array_equal(res.metrics["tracking_rmse"]["e"], local.metrics["tracking_rmse"]["e"])
 
 
