@@ -279,7 +279,7 @@ def _write_error(exc: OSError, dest: Path) -> OutputError:
     """A write the system refused (ENOSPC, EDQUOT, EIO...) as one line naming the output; nothing was replaced."""
     what = f" ({Path(exc.filename).name})" if exc.filename else ""
     return OutputError(f"cannot be written{what}: {exc.strerror or exc}; the previous output is kept",
-                       path=str(dest))
+                       path=str(dest), option="output")
 
 
 #: Infix of the temporary files of :func:`replaced_atomically` (found again by :func:`remove_stale_temps`).
