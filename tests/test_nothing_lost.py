@@ -115,11 +115,15 @@ def test_montecarlo_t_final_not_a_positive_number(value, tmp_path, capsys):
     assert not (tmp_path / "mc").exists()
 
 
-def test_scheduler_empty_string_is_refused(tmp_path, capsys):
-    rc = idkit_main(["montecarlo", str(SUN), "--samples", "2", "--seed", "1", "--scheduler", "",
-                     "--out", str(tmp_path / "mc")])
+@pytest.mark.parametrize("command", ["montecarlo", "run"])
+def test_scheduler_empty_string_is_refused(tmp_path, capsys, command):
+    """`--scheduler ""` ran locally without a word."""
+    argv = {"montecarlo": ["montecarlo", str(SUN), "--samples", "2", "--seed", "1"],
+            "run": ["run", str(ROOT / "design" / "pipeline_ehs.toml")]}[command]
+    rc = idkit_main(argv + ["--scheduler", "", "--out", str(tmp_path / "o")])
     lines = _err_lines(capsys)
-    assert rc == 2 and len(lines) == 1 and "--scheduler" in lines[0]
+    assert rc == 2 and len(lines) == 1 and "--scheduler ''" in lines[0], lines
+    assert not (tmp_path / "o").exists()
 
 
 # ------------------------------------------------------------------------------ (a) staging folders

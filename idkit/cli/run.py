@@ -49,6 +49,11 @@ def main(argv: Sequence[str]) -> int:
     from idkit.simulation.budget import parse_size
 
     budget = parse_size(args.max_memory) if args.max_memory is not None else None
+    if args.scheduler is not None and not args.scheduler.strip():
+        from idkit.errors import DesignError
+
+        raise DesignError("--scheduler '': empty address (give tcp://host:port or 'local', or leave the option out "
+                          "to run in this process)")
     check_output_dir(args.out, force=args.force, inputs=[args.pipeline])
     res = run_pipeline(args.pipeline, args.out, scheduler=args.scheduler, samples=args.samples,
                        overrides=args.sets, progress=not args.no_progress, force=args.force, max_memory=budget)
