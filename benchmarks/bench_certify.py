@@ -19,11 +19,13 @@
   (:func:`idkit.certification.exact.hamiltonian_axis_proof`) at n = 10..60 against the rational Sturm count it
   replaced (run on the same q, n <= 30), and ``solve_riccati`` at n = 20..150 on random stabilisable LQR problems and
   on a near-uncontrollable n = 30 case against ``scipy.linalg.solve_continuous_are`` (same data, interleaved, best
-  of 3) and against the solver of commit ``10dd65e`` (loaded from git, same run).  The BLAS thread setting
-  (``OPENBLAS_NUM_THREADS``) is printed: on a loaded machine multi-threaded BLAS calls vary by 10x and more.
+  of 3) and against the solver of commit ``10dd65e`` (loaded from git, same run); the solver table is then
+  repeated in a fresh process with ``OPENBLAS_NUM_THREADS=1`` (``--default-threads-only`` leaves that out).  The BLAS
+  thread setting and the load are printed: on a loaded 2-core machine OpenBLAS's worker threads make every
+  BLAS/LAPACK call vary by 10x and more, and a solver making many short calls suffers most.
 
 Run: ``.venv/bin/python benchmarks/bench_certify.py [--carex20] [--certificates-only] [--no-baseline]``,
-``.venv/bin/python benchmarks/bench_certify.py --riccati-scale``
+``.venv/bin/python benchmarks/bench_certify.py --riccati-scale [--default-threads-only]``
 """
 from __future__ import annotations
 
@@ -272,10 +274,22 @@ def riccati_scale_table() -> None:
     print(f"ours/scipy: min {min(ratios):.2f}, max {max(ratios):.2f}")
 
 
+def riccati_scale_one_thread() -> None:
+    """The solver table again in a fresh process with ``OPENBLAS_NUM_THREADS=1`` (same run, same data)."""
+    import os
+    import subprocess
+
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    code = ("import sys; sys.path.insert(0, 'benchmarks'); import bench_certify as b; b.riccati_scale_table()")
+    subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[1], env=env, check=True)
+
+
 if __name__ == "__main__":
     if "--riccati-scale" in sys.argv:
         axis_scale_table()
         riccati_scale_table()
+        if "--default-threads-only" not in sys.argv:
+            riccati_scale_one_thread()
         sys.exit(0)
     if "--certificates-only" not in sys.argv:
         main()
