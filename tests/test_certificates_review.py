@@ -12,7 +12,6 @@ Reference figures are computed here independently (a plain formula, a grid), nev
 """
 from __future__ import annotations
 
-import copy
 import json
 import math
 from pathlib import Path
@@ -20,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from idkit.certification.certify import canonical_hash
 from idkit.cli.main import main as idkit_main
 from idkit.errors import DataError
 
@@ -32,16 +30,7 @@ DO1 = str(ROOT / "design" / "do2020_seat_control1.toml")
 DO2 = str(ROOT / "design" / "do2020_seat_control2.toml")
 
 
-def _run(argv: list[str], capsys) -> tuple[int, str, str]:
-    code = idkit_main(argv)
-    out = capsys.readouterr()
-    return code, out.out, out.err
-
-
-def _rehash(c: dict) -> dict:
-    c = copy.deepcopy(c)
-    c["integrity"]["sha256"] = canonical_hash(c)
-    return c
+from test_certificates_honest import _rehash, _run  # the first review's helpers (run the CLI, rehash a forgery)
 
 
 # ----------------------------------------------------------------------------------------- (a) pipelines
@@ -67,9 +56,6 @@ def test_pipeline_style_problem_records_overrides_and_identified_values():
 
 @pytest.mark.slow
 def test_run_pipeline_certificate_says_modified_design(tmp_path, capsys):
-    import sys
-
-    sys.path.insert(0, str(ROOT / "tests"))
     from test_pipeline import _small
 
     pipe = _small(tmp_path)
@@ -175,7 +161,8 @@ def test_teleop_reads_the_arm_and_states_the_unknown_bounds(tmp_path, capsys):
     assert c["extra"]["b_s1"] <= 2 * k_s / hi * (1 + 1e-12)
     first = out.splitlines()[0]
     assert "under 1 assumption" in first and "alpha_s = (0.5, 0, 0)" in first and "delta_amp = 2 N m" in first
-    assert any("alpha_s0 = 0.5 is below the plant's disturbance amplitude delta_amp = 2 N m" in f for f in c["findings"])
+    below = "alpha_s0 = 0.5 is below the plant's disturbance amplitude delta_amp = 2 N m"
+    assert any(below in f for f in c["findings"])
     assert _run(["verify", cert], capsys)[0] == 0
     plain = str(tmp_path / "plain.json")  # without the radius conditions nothing rests on alpha or W
     _run(["certify", TELEOP, "--no-box", "--no-lmi", "--out", plain], capsys)

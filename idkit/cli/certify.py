@@ -21,7 +21,8 @@ from typing import Any, Mapping
 
 from idkit.certification.fromdesign import (PARAMS_NEEDS_DESIGN, design_data_from_file, load_identified,
                                             problem_from_design)
-from idkit.certification.summary import SHOWN_CHARS, certificate_summary, deviation_lines, printable, shown, verdict_line
+from idkit.certification.summary import (SHOWN_CHARS, certificate_summary, deviation_lines, printable, shown,
+                                        verdict_line)
 from idkit.errors import DataError, DesignError
 from idkit.jsonio import check_output_file, read_json, write_json_atomic
 
