@@ -305,3 +305,21 @@ def test_a_forged_face_note_is_named_not_reported_as_equal_beyonds(sf_cert_path,
     code, out, _ = _run(["verify", _write(tmp_path, c)], capsys)
     assert code == 1 and "stored note differ(s) from the record the search from the design gives" in out
     assert "but the search from the design stops it" not in out  # was: "beyond = 0, but ... at beyond = 0"
+
+
+def test_the_verdict_line_names_the_identified_ranges_it_rests_on(tmp_path, capsys):
+    """A certificate over a result's 95 % intervals (not the paper's Table 3) says so on its verdict line."""
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps({"parameters": {"V10": {"value": 4.3e-4, "std": 1e-6, "ci95": [4.2e-4, 4.4e-4]},
+                                              "beta_e": {"value": 5.3e8, "std": 1e6, "ci95": [5.2e8, 5.4e8]}}}))
+    cert = tmp_path / "c.json"
+    ehs = str(ROOT / "design" / "ehs_ibs.toml")
+    code, out, _ = _run(["certify", ehs, "--params", str(res), "--no-box", "--no-lmi", "--out", str(cert)], capsys)
+    first = out.splitlines()[0]
+    assert f"design ehs_ibs ({ehs}): " in first
+    assert "over the identified 95 % ranges of V10, beta_e (--params, not the design's own values)" in first
+    code, out, _ = _run(["verify", str(cert)], capsys)
+    assert code == 0 and "over the identified 95 % ranges of V10, beta_e" in out.splitlines()[0]
+    plain = tmp_path / "p.json"
+    _run(["certify", ehs, "--no-box", "--no-lmi", "--out", str(plain)], capsys)
+    assert "identified" not in _run(["verify", str(plain)], capsys)[1].splitlines()[0]
