@@ -323,3 +323,27 @@ def test_the_verdict_line_names_the_identified_ranges_it_rests_on(tmp_path, caps
     plain = tmp_path / "p.json"
     _run(["certify", ehs, "--no-box", "--no-lmi", "--out", str(plain)], capsys)
     assert "identified" not in _run(["verify", str(plain)], capsys)[1].splitlines()[0]
+
+
+def test_generic_verdict_line_says_local_and_delay_free(tmp_path, capsys):
+    """A delayed plant was 'CERTIFIED' on the verdict line while only its delay-free linearisation was proved."""
+    import shutil
+
+    src = (ROOT / "examples" / "dc_motor" / "dc_motor.py").read_text()
+    old = '    b.ode("i", (V - R * i - K * w) / L)'
+    assert old in src
+    (tmp_path / "dc_delay.py").write_text(src.replace(old, '    wd = b.delayed("omega", 0.05)\n'
+                                                           '    b.ode("i", (V - R * i - K * wd) / L)'))
+    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
+    text = (ROOT / "examples" / "dc_motor" / "motor_pid.toml").read_text().split("[tune]")[0]
+    text = text.replace('params = "result.json"', "").replace(
+        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
+    (tmp_path / "pid.toml").write_text(text)
+    (tmp_path / "pid_delay.toml").write_text(text.replace('"dc_motor.py"', '"dc_delay.py"'))
+    code, out, _ = _run(["certify", str(tmp_path / "pid_delay.toml"), "--no-box"], capsys)
+    first = out.splitlines()[0]
+    assert code == 0 and "CERTIFIED under 2 assumptions" in first
+    assert "stability with the delays is NOT proved" in first and "local exponential stability" in first
+    code, out, _ = _run(["certify", str(tmp_path / "pid.toml"), "--no-box"], capsys)
+    first = out.splitlines()[0]
+    assert code == 0 and "under 1 assumption: the linearisation at the operating point (i = 0.35, omega = 30)" in first

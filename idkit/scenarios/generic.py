@@ -665,8 +665,11 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
         box_gains = ()
         findings.append("No gain box searched (certification.gain_box = false): the Routh-Hurwitz conditions "
                         "are proved at the design gains only.")
+    local = ("the linearisation at the operating point (" + ", ".join(f"{n} = {v:.6g}" for n, v in
+                                                                     zip(model.state_names, s.x_op))
+             + "): local exponential stability of that equilibrium only (no region of attraction, no saturation)")
     return CertificationProblem(design=NAME, point=point if conds else {}, conditions=conds, box_gains=box_gains,
-                                riccati=ric, findings=findings, extra=extra)
+                                riccati=ric, findings=findings, extra=extra, assumptions=[local] + scope)
 
 
 _MAX_BOX_ORDER = 5   # Laplace expansion of the Hurwitz minors: fine up to 5 x 5
