@@ -317,9 +317,9 @@ def test_the_verdict_line_names_the_identified_ranges_it_rests_on(tmp_path, caps
     code, out, _ = _run(["certify", ehs, "--params", str(res), "--no-box", "--no-lmi", "--out", str(cert)], capsys)
     first = out.splitlines()[0]
     assert f"design ehs_ibs ({ehs}): " in first
-    assert "over the identified 95 % ranges of V10, beta_e (--params, not the design's own values)" in first
+    assert "with the identified 95 % ranges of V10, beta_e (--params, not the design's own values)" in first
     code, out, _ = _run(["verify", str(cert)], capsys)
-    assert code == 0 and "over the identified 95 % ranges of V10, beta_e" in out.splitlines()[0]
+    assert code == 0 and "with the identified 95 % ranges of V10, beta_e" in out.splitlines()[0]
     plain = tmp_path / "p.json"
     _run(["certify", ehs, "--no-box", "--no-lmi", "--out", str(plain)], capsys)
     assert "identified" not in _run(["verify", str(plain)], capsys)[1].splitlines()[0]
@@ -347,3 +347,22 @@ def test_generic_verdict_line_says_local_and_delay_free(tmp_path, capsys):
     code, out, _ = _run(["certify", str(tmp_path / "pid.toml"), "--no-box"], capsys)
     first = out.splitlines()[0]
     assert code == 0 and "under 1 assumption: the linearisation at the operating point (i = 0.35, omega = 30)" in first
+
+
+def test_generic_identified_ranges_are_said_to_be_checked_at_corners_only(tmp_path, capsys):
+    import shutil
+
+    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
+    text = (ROOT / "examples" / "dc_motor" / "motor_lqr.toml").read_text().split("[tune]")[0]
+    text = text.replace('params = "result.json"', "").replace(
+        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
+    (tmp_path / "lqr.toml").write_text(text)
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps({"model": "dc_motor", "parameters": {
+        k: {"value": v, "std": v / 100, "ci95": [0.98 * v, 1.02 * v], "fixed": False}
+        for k, v in {"K": 0.1, "J": 1e-3, "b": 5e-4, "Tc": 0.02}.items()}
+        | {k: {"value": v, "fixed": True} for k, v in {"R": 2.0, "L": 0.05}.items()}}))
+    code, out, _ = _run(["certify", str(tmp_path / "lqr.toml"), "--params", str(res)], capsys)
+    first = out.splitlines()[0]
+    assert code == 0 and "with the identified 95 % ranges of" in first
+    assert "the identified ranges of K, J, b, Tc are checked at their corners only, not over the box" in first

@@ -66,7 +66,7 @@ def deviation_lines(cert: Mapping[str, Any], indent: str = "  ") -> list[str]:
 
 
 def verdict_line(cert: Mapping[str, Any], prefix: str = "", compared: bool = True) -> str:
-    """``design X (FILE): CERTIFIED [for a modified design (...)] [over the identified 95 % ranges ...] [under ...]``.
+    """``design X (FILE): CERTIFIED [for a modified design (...)] [with the identified 95 % ranges ...] [under ...]``.
 
     Parameters
     ----------
@@ -92,7 +92,7 @@ def verdict_line(cert: Mapping[str, Any], prefix: str = "", compared: bool = Tru
         line += " (not compared with a design file: none was recorded)"
     ident = cert.get("identified")
     if isinstance(ident, Mapping) and ident:  # a result's intervals, not the design's (or the paper's) values
-        line += (f" over the identified 95 % ranges of {shown(', '.join(str(k) for k in ident))} (--params, not the "
+        line += (f" with the identified 95 % ranges of {shown(', '.join(str(k) for k in ident))} (--params, not the "
                  f"design's own values)")
     k = len(cert.get("assumptions") or [])
     if k:

@@ -636,6 +636,7 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
         findings.append(note)
     iv = dict(identified) if identified is not None else (s.report.intervals if s.report is not None else {})
     iv = {k: v for k, v in iv.items() if k in model.parameters and v[0] < v[1]}
+    corners_only: list[str] = []
     if iv and design.certification.corners:
         use = list(iv)
         if len(use) > _MAX_CORNER_PARAMS:
@@ -660,16 +661,23 @@ def certification(design: Design, identified: Mapping[str, tuple[float, float]] 
                         f"{', '.join(use)} (each about its own equilibrium): a check at the corners, not a proof "
                         f"over the box.")
         extra["corner_parameters"] = {n: list(iv[n]) for n in use}
+        corners_only = [f"the identified ranges of {', '.join(use)} are checked at their corners only, not over "
+                        f"the box"]
     point = {n: float(v) for n, v in zip(s.controller.gains.names, g)}
     if conds and not design.certification.gain_box:
         box_gains = ()
         findings.append("No gain box searched (certification.gain_box = false): the Routh-Hurwitz conditions "
                         "are proved at the design gains only.")
-    local = ("the linearisation at the operating point (" + ", ".join(f"{n} = {v:.6g}" for n, v in
-                                                                     zip(model.state_names, s.x_op))
-             + "): local exponential stability of that equilibrium only (no region of attraction, no saturation)")
     return CertificationProblem(design=NAME, point=point if conds else {}, conditions=conds, box_gains=box_gains,
-                                riccati=ric, findings=findings, extra=extra, assumptions=[local] + scope)
+                                riccati=ric, findings=findings, extra=extra,
+                                assumptions=[_local(model, s.x_op)] + scope + corners_only)
+
+
+def _local(model: Any, x_op: np.ndarray) -> str:
+    """What every generic certificate rests on, for its verdict line: the linearisation at the operating point."""
+    at = ", ".join(f"{n} = {v:.6g}" for n, v in zip(model.state_names, x_op))
+    return (f"the linearisation at the operating point ({at}): local exponential stability of that equilibrium "
+            f"only (no region of attraction, no saturation)")
 
 
 _MAX_BOX_ORDER = 5   # Laplace expansion of the Hurwitz minors: fine up to 5 x 5
