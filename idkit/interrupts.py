@@ -115,6 +115,15 @@ def run_child_group(argv: list[str], *, cwd: str | os.PathLike[str], env: dict[s
     :class:`~idkit.errors.Terminated`) kills the group first; a forked worker that dies on SIGTERM
     does the same through :func:`die_on_sigterm`.
 
+    Parameters
+    ----------
+    argv : list of str
+        The command.
+    cwd : path-like
+        Its working folder.
+    env : dict
+        Its environment.
+
     Returns
     -------
     subprocess.CompletedProcess
