@@ -435,7 +435,8 @@ def _check_hold(model: Model, datasets: list[Dataset], res: IdentificationResult
     factor of two in the input's energy near Nyquist does not flip the
     decision: the fit does).  Then the fit is repeated with the other hold
     from the estimate (substeps chosen again for it, unless the user gave
-    them) and the one with the lower weighted cost is kept.  A
+    them) and the one with the lower weighted cost is kept (an accepted fit
+    over a rejected one).  A
     hold the user gave is kept (the check's warning stands).
     """
     rec = res.info.get("intersample")
@@ -455,9 +456,14 @@ def _check_hold(model: Model, datasets: list[Dataset], res: IdentificationResult
         progress(f"identify: input reconstruction in doubt; refitting with hold {', '.join(d.hold for d in other)}")
     alt = identify(model, other, start={n: res.value(n) for n in options["free"]},
                    substeps=substeps, continuation=False, starts=1, check_hold=False, **options)
-    if not alt.info.get("s2", math.inf) < res.info.get("s2", math.inf):
-        res.info["intersample"]["decision"] = "kept: the refit with the other hold fits worse"
-        return res
+    if alt.accepted != res.accepted or not alt.info.get("s2", math.inf) < res.info.get("s2", math.inf):
+        # an accepted fit is kept over a rejected one; among equals, the lower weighted residual variance
+        if not (alt.accepted and not res.accepted):
+            res.info["intersample"]["decision"] = ("kept: the refit with the other hold fits worse"
+                                                   if alt.accepted == res.accepted else
+                                                   "kept: the refit with the other hold is rejected ("
+                                                   + "; ".join(alt.verdict.get("reasons", [])) + ")")
+            return res
     alt.info["intersample"] = {**(alt.info.get("intersample") or {}), "decision": "switched",
                                "switched_from": {"holds": [d.hold for d in datasets], "s2": res.info["s2"],
                                                  "shift_sd": rec.get("shift_sd"), "near_threshold": near}}
@@ -468,8 +474,8 @@ def _check_hold(model: Model, datasets: list[Dataset], res: IdentificationResult
     alt.verdict["multistart"] = res.verdict.get("multistart")
     alt.verdict.setdefault("notes", []).append(
         f"input reconstruction: hold {', '.join(d.hold for d in other)} instead of "
-        f"{', '.join(d.hold for d in datasets)}: it fits better (weighted residual variance {alt.info['s2']:.6g} "
-        f"against {res.info['s2']:.6g})")
+        f"{', '.join(d.hold for d in datasets)} (weighted residual variance {alt.info['s2']:.6g} against "
+        f"{res.info['s2']:.6g}" + ("" if res.accepted else "; the fit with the rule's hold was rejected") + ")")
     return alt
 
 
