@@ -209,19 +209,25 @@ def test_do2020_heavy_seat_is_no_longer_certified(capsys):
 
 
 # ----------------------------------------------------------------------------------------- (b) generic
+def _motor_design(tmp_path: Path, name: str) -> Path:
+    """A copy of the DC motor example ``name`` (and its plant file) with every plant value given, no result."""
+    import shutil
+
+    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
+    text = (ROOT / "examples" / "dc_motor" / name).read_text().split("[tune]")[0]
+    text = text.replace('params = "result.json"', "").replace(
+        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
+    out = tmp_path / name
+    out.write_text(text)
+    return out
+
+
 def test_generic_lqr_certificate_reads_the_plant_values(tmp_path, capsys):
     """The closed loop a generic certificate proves is the linearisation at the [plant] values: re-derived by
     hand for the DC motor (operating point, Jacobian) with scipy's CARE for the LQR gain."""
-    import shutil
-
     import scipy.linalg as sl
 
-    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
-    text = (ROOT / "examples" / "dc_motor" / "motor_lqr.toml").read_text().split("[tune]")[0]
-    text = text.replace('params = "result.json"', "").replace(
-        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
-    design = tmp_path / "lqr.toml"
-    design.write_text(text)
+    design = _motor_design(tmp_path, "motor_lqr.toml")
     cert = str(tmp_path / "c.json")
     code, out, _ = _run(["certify", str(design), "--set", "plant.values.R=3.5", "--out", cert], capsys)
     assert code == 0 and "modified: plant.values.R = 3.5" in out
@@ -327,42 +333,30 @@ def test_the_verdict_line_names_the_identified_ranges_it_rests_on(tmp_path, caps
 
 def test_generic_verdict_line_says_local_and_delay_free(tmp_path, capsys):
     """A delayed plant was 'CERTIFIED' on the verdict line while only its delay-free linearisation was proved."""
-    import shutil
-
     src = (ROOT / "examples" / "dc_motor" / "dc_motor.py").read_text()
     old = '    b.ode("i", (V - R * i - K * w) / L)'
     assert old in src
     (tmp_path / "dc_delay.py").write_text(src.replace(old, '    wd = b.delayed("omega", 0.05)\n'
                                                            '    b.ode("i", (V - R * i - K * wd) / L)'))
-    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
-    text = (ROOT / "examples" / "dc_motor" / "motor_pid.toml").read_text().split("[tune]")[0]
-    text = text.replace('params = "result.json"', "").replace(
-        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
-    (tmp_path / "pid.toml").write_text(text)
-    (tmp_path / "pid_delay.toml").write_text(text.replace('"dc_motor.py"', '"dc_delay.py"'))
+    pid = _motor_design(tmp_path, "motor_pid.toml")
+    (tmp_path / "pid_delay.toml").write_text(pid.read_text().replace('"dc_motor.py"', '"dc_delay.py"'))
     code, out, _ = _run(["certify", str(tmp_path / "pid_delay.toml"), "--no-box"], capsys)
     first = out.splitlines()[0]
     assert code == 0 and "CERTIFIED under 2 assumptions" in first
     assert "stability with the delays is NOT proved" in first and "local exponential stability" in first
-    code, out, _ = _run(["certify", str(tmp_path / "pid.toml"), "--no-box"], capsys)
+    code, out, _ = _run(["certify", str(pid), "--no-box"], capsys)
     first = out.splitlines()[0]
     assert code == 0 and "under 1 assumption: the linearisation at the operating point (i = 0.35, omega = 30)" in first
 
 
 def test_generic_identified_ranges_are_said_to_be_checked_at_corners_only(tmp_path, capsys):
-    import shutil
-
-    shutil.copy(ROOT / "examples" / "dc_motor" / "dc_motor.py", tmp_path / "dc_motor.py")
-    text = (ROOT / "examples" / "dc_motor" / "motor_lqr.toml").read_text().split("[tune]")[0]
-    text = text.replace('params = "result.json"', "").replace(
-        "values = { R = 2.0, L = 0.05 }", "values = { R = 2.0, L = 0.05, K = 0.1, J = 1e-3, b = 5e-4, Tc = 0.02 }")
-    (tmp_path / "lqr.toml").write_text(text)
+    design = _motor_design(tmp_path, "motor_lqr.toml")
     res = tmp_path / "r.json"
     res.write_text(json.dumps({"model": "dc_motor", "parameters": {
         k: {"value": v, "std": v / 100, "ci95": [0.98 * v, 1.02 * v], "fixed": False}
         for k, v in {"K": 0.1, "J": 1e-3, "b": 5e-4, "Tc": 0.02}.items()}
         | {k: {"value": v, "fixed": True} for k, v in {"R": 2.0, "L": 0.05}.items()}}))
-    code, out, _ = _run(["certify", str(tmp_path / "lqr.toml"), "--params", str(res)], capsys)
+    code, out, _ = _run(["certify", str(design), "--params", str(res)], capsys)
     first = out.splitlines()[0]
     assert code == 0 and "with the identified 95 % ranges of" in first
     assert "the identified ranges of K, J, b, Tc are checked at their corners only, not over the box" in first
