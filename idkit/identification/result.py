@@ -77,7 +77,9 @@ class IdentificationResult:
     info : dict
         Hold, substeps, noise levels, data file.
     covariance : dict or None
-        ``{"names": [...], "matrix": [[...]]}``: Gauss-Newton covariance, in physical
+        ``{"names": [...], "matrix": [[...]], "method": ...}``: the covariance the
+        intervals come from (Gauss-Newton, or the HAC sandwich when whiteness is
+        rejected; ``info["covariance_method"]`` says which and why), in physical
         units (first-order map from the scaled variables), of the free parameters that
         the data determine (neither at a bound nor undetermined).
     initial_states : list of dict
