@@ -175,7 +175,9 @@ def _draw(samples: int, seed: int, spec: Any, vary: Sequence[str], params: Any,
     dist = None
     if params is not None:
         from idkit.jsonio import read_json
+        from idkit.results import load_result
 
+        load_result(str(params))  # the checks of every result consumer: each estimate inside its own 95 % interval
         doc = read_json(str(params), what="identification result")
         dist = parameter_distribution(doc, file=str(params))
     return draw_samples(samples, seed, dist, box)

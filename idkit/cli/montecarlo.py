@@ -145,9 +145,12 @@ def _check_args(args: Any) -> None:
                           "on this machine)")
 
 
-def _gain_box(args: Any) -> dict[str, Any]:
-    """The verified gain box of ``--gains`` (checked exactly as simulate --gains checks it)."""
-    from idkit.cli.simulate import check_gains_certificate
+def _gain_box(args: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The verified gain box of ``--gains`` (checked exactly as simulate --gains checks it), and its verdict record.
+
+    The certificate's verdict line and deviations are printed here, before anything runs.
+    """
+    from idkit.cli.simulate import certificate_said, check_gains_certificate
     from idkit.errors import DataError
     from idkit.scenario import load_design
 
@@ -155,6 +158,7 @@ def _gain_box(args: Any) -> dict[str, Any]:
     # gain box (exit 2 otherwise), before anything runs
     mod, design = load_design(args.design, list(args.set))
     cert = check_gains_certificate(args.gains, mod, design)
+    said, record = certificate_said(cert, args.gains)
     try:
         box = dict(cert["gain_set"]["box"] or {})
     except (KeyError, TypeError, ValueError) as exc:
@@ -167,7 +171,8 @@ def _gain_box(args: Any) -> dict[str, Any]:
                             key=f"gain_set.box.{n}")
     if not box:
         raise DataError("the certificate has no verified gain box to sample", file=args.gains, key="gain_set.box")
-    return box
+    print("\n".join(said))
+    return box, record
 
 
 def failures(summary: dict[str, Any]) -> list[str]:
@@ -243,7 +248,7 @@ def main(argv: list[str]) -> int:
     spec = RunSpec.from_file(args.design, args.set, label=args.run, t_final=args.t_final)
     inputs = [args.design, args.gains, *referenced_files(spec.design_data, os.path.dirname(args.design))]
     check_output_dir(args.out, force=args.force, inputs=inputs)  # before any work
-    box = _gain_box(args) if args.gains else {}
+    box, cert_record = _gain_box(args) if args.gains else ({}, None)
     run = spec.build()
     errors = set(run.errors)
     for opt, bd in (("--bound", bounds), ("--rmse-bound", rmse_bounds)):
@@ -269,6 +274,8 @@ def main(argv: list[str]) -> int:
     doc = _summary_doc(args, run, samples, vary, mapping, box, res, wall, summ)
     failed = failures(summ)
     doc["all_pass"], doc["failures"] = not failed, failed
+    if cert_record is not None:
+        doc["certificate_verdict"] = cert_record
     with staged_directory(args.out, ".idkit-mc-", force=args.force, inputs=inputs) as tmp:
         write_json_atomic(tmp / "summary.json", doc, indent=2)
         write_samples_csv(tmp / "samples.csv", samples, res.metrics)

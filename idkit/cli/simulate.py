@@ -39,7 +39,7 @@ import numpy as np
 from idkit.errors import DataError
 from idkit.jsonio import staged_directory, write_json_atomic
 
-__all__ = ["main", "box_corner_runs", "check_gains_certificate", "refined_run", "design_files"]
+__all__ = ["main", "box_corner_runs", "check_gains_certificate", "certificate_said", "refined_run", "design_files"]
 
 
 def _outputs(result: Any) -> dict[str, np.ndarray]:
@@ -97,6 +97,33 @@ def check_gains_certificate(cert_path: str, module: Any, design: Any,
         raise DataError(f"the certificate has no verified gain box ({gs.get('reason', 'none')})", file=cert_path,
                         key="gain_set")
     return cert
+
+
+def certificate_said(cert: Mapping[str, Any], cert_path: str) -> tuple[list[str], dict[str, Any]]:
+    """What ``--gains`` prints before anything runs, and records: the certificate's verdict line and deviations.
+
+    The same verdict line as ``idkit verify`` (:func:`idkit.certification.summary.verdict_line`): what was
+    certified, for the named design file or "for a modified design", under which assumptions; every
+    string from the certificate escaped.
+
+    Parameters
+    ----------
+    cert : mapping
+        The certificate (already checked by :func:`check_gains_certificate`).
+    cert_path : str
+        Its file, named in the first line.
+
+    Returns
+    -------
+    (list of str, dict)
+        The printed lines and ``{"verdict_line", "deviations"}`` for the output's JSON.
+    """
+    from idkit.certification.summary import deviation_lines, verdict_line
+    from idkit.text import printable
+
+    line = verdict_line(cert)
+    lines = [f"--gains {printable(cert_path)}: the certificate verifies for this design; it says:", line]
+    return lines + deviation_lines(cert), {"verdict_line": line, "deviations": deviation_lines(cert, indent="")}
 
 
 def box_corner_runs(run: Any, cert_path: str, design: Any, cert: Mapping[str, Any] | None = None
@@ -386,6 +413,8 @@ def main(argv: list[str]) -> int:
         from idkit.cli.certify import load_identified
 
         cert = check_gains_certificate(args.gains, mod, design, load_identified(args.params) if args.params else None)
+        said, cert_record = certificate_said(cert, args.gains)
+        print("\n".join(said))  # before any run: what the box's certificate proves, and for which design
     runs = identified_runs(mod, list(mod.runs(design)), args.params, corners=args.param_corners,
                            allow_rejected=args.allow_rejected)
     from idkit.simulation.runner import check_run
@@ -455,6 +484,7 @@ def main(argv: list[str]) -> int:
         if box_info is not None:
             metrics["gain_box"] = box_info
             metrics["gain_box"]["spread"] = spread
+            metrics["gain_box"].update(cert_record)
         for i, (run, res) in enumerate(results):  # the first run in trajectory.csv, no table twice
             every = trajectory_every(len(res.time), args.max_rows)
             res.metrics["trajectory_file"] = "trajectory.csv" if i == 0 else f"trajectory_{run.label}.csv"

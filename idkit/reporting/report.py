@@ -241,8 +241,18 @@ def _table_comments(container: Any, prefix: str, out: dict[str, str]) -> None:
 
 
 def certificate_lines(cert: Mapping[str, Any]) -> list[str]:
-    """Markdown lines summarising a certificate (verdict, conditions, Riccati, gain box, findings)."""
-    lines = [f"**Verdict: {str(cert.get('verdict', '?')).upper()}** (design `{cert.get('design')}`)", ""]
+    """Markdown lines summarising a certificate (verdict, conditions, Riccati, gain box, findings).
+
+    The verdict is the line ``idkit verify`` prints (:func:`idkit.certification.summary.verdict_line`:
+    the design file or "for a modified design", the identified ranges, the assumptions), then one
+    line per deviation; every string from the certificate escaped.
+    """
+    from idkit.certification.summary import deviation_lines, verdict_line
+
+    lines = ["**Verdict:** " + verdict_line(cert), ""]
+    devs = deviation_lines(cert, indent="")
+    if devs:
+        lines += [f"- {d}" for d in devs] + [""]
     conds = cert.get("conditions", [])
     if conds:
         rows = [[c["id"], f"`{c['expression']}`", c.get("value"),
@@ -263,6 +273,13 @@ def certificate_lines(cert: Mapping[str, Any]) -> list[str]:
     if cert.get("findings"):
         lines += ["", "Findings:", ""] + [f"- {f}" for f in cert["findings"]]
     return lines
+
+
+def _verdict_of(cert: Mapping[str, Any]) -> str:
+    """The verdict line of ``idkit verify`` (escaped), for the report's summary."""
+    from idkit.certification.summary import verdict_line
+
+    return verdict_line(cert)
 
 
 def fraction_table(summary: Mapping[str, Any], units: Mapping[str, str] | None = None) -> list[str]:
@@ -417,7 +434,7 @@ def write_report(out_dir: str | Path, *, title: str, identification: Mapping[str
     L += [f"- **Identification**: {'accepted' if verdict.get('accepted', True) else 'REJECTED'}"
           + (f" ({'; '.join(verdict.get('reasons') or [])})" if verdict.get("reasons") else "")
           + f"; {sum(not e['fixed'] for e in identification['parameters'].values())} parameters estimated.",
-          f"- **Certificate**: {str(certificate.get('verdict', '?')).upper()}"
+          f"- **Certificate**: {_verdict_of(certificate)}"
           + (" with a verified gain box." if certificate.get("gain_set", {}).get("verified") else "."),
           f"- **Nominal closed loop**: " + ", ".join(f"{k} RMSE {_with_unit(v, mu['tracking_rmse'].get(k))}"
                                                   for k, v in m["tracking_rmse"].items())
