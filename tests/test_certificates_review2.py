@@ -82,7 +82,7 @@ def test_report_uses_the_verify_verdict_line(short_cert):
     assert "\nOK: all 5 papers certified" not in text
     for dev in deviation_lines(cert, indent=""):
         assert dev in text
-    assert "**Verdict: CERTIFIED**" not in text
+    assert f"**Verdict: CERTIFIED**: {verdict_line(forged)}" in text.splitlines()
 
 
 # ----------------------------------------------------------------------------------------- 3. montecarlo(params=)

@@ -176,6 +176,16 @@ def file_deviations(path: str, certified: Mapping[str, Any], file_overrides: Seq
         return {"design_file": str(path), "changes": changes}
 
 
+def _check_runs(mod: Any, design: Any, path: str) -> None:
+    """Refuse a design whose runs ``idkit simulate`` refuses (:func:`idkit.simulation.runner.check_run`)."""
+    if not hasattr(mod, "runs"):
+        return
+    from idkit.simulation.runner import check_run
+
+    for run in mod.runs(design):
+        check_run(run, file=path)
+
+
 def problem_from_design(path: str, overrides: Sequence[str], identified: Mapping[str, tuple[float, float]] | None,
                         file_overrides: Sequence[str] = ()) -> tuple[str, Any]:
     """Read and validate a design file and return ``(scenario_name, CertificationProblem)``.
@@ -214,6 +224,7 @@ def problem_from_design(path: str, overrides: Sequence[str], identified: Mapping
     name = mod.NAME
     if not hasattr(mod, "certification"):
         raise DesignError(f"scenario {name!r} has no certification conditions", file=path, key="scenario")
+    _check_runs(mod, design, path)  # horizon, step, transient: refused here exactly as simulate refuses them
     # only the identified ranges that change the problem are used (and embedded in the certificate)
     problem = mod.certification(design, identified=effective_identified(mod, design, identified))
     return name, with_file_deviations(problem, path, file_overrides, overrides)

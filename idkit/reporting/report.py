@@ -247,9 +247,9 @@ def certificate_lines(cert: Mapping[str, Any]) -> list[str]:
     the design file or "for a modified design", the identified ranges, the assumptions), then one
     line per deviation; every string from the certificate escaped.
     """
-    from idkit.certification.summary import deviation_lines, verdict_line
+    from idkit.certification.summary import deviation_lines, shown, verdict_line
 
-    lines = ["**Verdict:** " + verdict_line(cert), ""]
+    lines = [f"**Verdict: {shown(cert.get('verdict', '?')).upper()}**: {verdict_line(cert)}", ""]
     devs = deviation_lines(cert, indent="")
     if devs:
         lines += [f"- {d}" for d in devs] + [""]

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 import casadi as ca
 
 from idkit.certification.problem import CertificationProblem, records_origin
-from idkit.certification.conditions import FLOAT, check_point
+from idkit.certification.conditions import FLOAT, Condition, check_point
 from idkit.controllers.ehs import (DBS_GAINS, ESTIMATES, IBS_GAINS, OBSERVER_GAINS, PID_GAINS, bound_terms, conditions,
                                dbs_controller, ibs_controller, pid_controller, projection_point)
 from idkit.design import bounded, count, nonnegative, one_of, positive, step
@@ -36,7 +36,8 @@ from idkit.references import ReferenceSpec, reference_derivatives, reference_exp
 from idkit.scenario import Run
 
 __all__ = ["NAME", "Reference", "Load", "Gains", "Rates", "PID", "DBS", "ModelOptions", "Initial", "Simulation",
-           "Certification", "Design", "plant_for", "runs", "certification", "parameter_box"]
+           "Certification", "Design", "plant_for", "runs", "certification", "parameter_box", "reference_bound",
+           "REFERENCE_RANGE"]
 
 NAME = "ehs_ibs"
 
@@ -333,6 +334,46 @@ def _reference_peak_speed(design: Design, samples: int = 20001) -> float:
     return float(np.max(np.abs(np.asarray(f.map(samples)(grid)).ravel())))
 
 
+def reference_bound(design: Design) -> float:
+    """An upper bound of ``sup_t |x_d(t)|`` over all t, from the reference's parameters (not sampled).
+
+    ``chirp``/``sine``: ``|amplitude|`` (offset 0).  ``steps``: ``x_d`` is a sum of increments
+    ``(l_i - l_(i-1)) s_i(t)`` with ``s_i`` in ``[0, 1]``; with step times in increasing order
+    ``s_1 >= s_2 >= ...`` and ``x_d`` is a convex combination of 0 and the levels (bound: the largest
+    ``|level|``), otherwise the sum of ``|increments|`` bounds it.
+
+    Parameters
+    ----------
+    design : Design
+        The validated design.
+
+    Returns
+    -------
+    float
+        The bound [m], compared with ``d_f/2`` by ``working_range.reference``.
+    """
+    r = design.reference
+    if r.kind in ("chirp", "sine"):
+        return abs(float(r.amplitude))
+    levels = [0.0, *(float(v) for v in r.levels)]
+    if all(a <= b for a, b in zip(r.times, r.times[1:])):
+        return max(abs(v) for v in levels)
+    return float(sum(abs(b - a) for a, b in zip(levels, levels[1:])))
+
+
+def _reference_in_range(v: Mapping[str, Any], ops: Any) -> Any:
+    return v["d_f"] / 2 - v["x_ref_max"]
+
+
+#: The reference must stay in the working range the conditions are derived on (004, Section 2, eq. (9)).
+REFERENCE_RANGE = Condition(
+    "working_range.reference", "sup |x_d| <= d_f/2 (the reference stays in the working range of eq. (9))",
+    _reference_in_range, False,
+    "004 Section 2, eq. (9): x in [-d_f/2, d_f/2] (d_f = 0.3 m, Table 2); bound_terms bound f3, f4 and "
+    "f4' over this range only; x_ref_max is an upper bound of sup|x_d| from the reference's parameters "
+    "(ehs_ibs.reference_bound)", ("d_f", "x_ref_max"))
+
+
 def _assumptions(design: Design, peak: float) -> tuple[list[str], list[str]]:
     """The assumptions of 004's conditions for this design, and findings on them."""
     c = design.certification
@@ -365,6 +406,7 @@ def certification(design: Design, identified: Mapping[str, Any] | None = None) -
     point: dict[str, float] = {"k1": g.k1, "k2": g.k2, "k2l": g.k2l, "k3": g.k3, "k3l": g.k3l, "l3": g.l3,
                                "A1": pv["A1"], "A2": pv["A2"], "d_f": pv["d_f"], "K_dr": pv["K_dr"],
                                "v_max": c.v_max, "s_inf": c.s_inf, "e3_inf": c.e3_inf,
+                               "x_ref_max": reference_bound(design),
                                **projection_point(pv, _plant_ranges(identified))}
     for k, (lo, hi) in box.items():
         point[f"{k}_lo"], point[f"{k}_hi"] = lo, hi
@@ -381,12 +423,13 @@ def certification(design: Design, identified: Mapping[str, Any] | None = None) -
         f"v2 = k2l s_inf / k2 with the assumed |s|_inf = {c.s_inf:g}; v3 = k3l e3_inf / (k3 f3min) with the "
         f"assumed |e3|_inf = {c.e3_inf:g} N (the paper gives k2l, k3l, not v2, v3)",
     ]
-    for cond in conditions():
+    conds = conditions() + [REFERENCE_RANGE]
+    for cond in conds:
         res = check_point(cond, point)
         if res.holds is False:
             findings.append(f"{cond.id} fails at the paper's numbers: margin {res.value:.4g}")
     return CertificationProblem(
-        design=NAME, point=point, conditions=conditions(), box_gains=("k3", "l3"),
+        design=NAME, point=point, conditions=conds, box_gains=("k3", "l3"),
         box_limits={"k3": (0.0, 10.0), "l3": (0.0, 1e4)}, findings=findings, assumptions=assumptions,
         extra={"k3_min": k3min, "l3_min": l3min, **{k: float(v) for k, v in t.items()},
                "box": {k: list(v) for k, v in box.items()}, "reference_peak_speed_sampled": peak},
