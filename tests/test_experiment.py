@@ -140,11 +140,18 @@ def _bandlimited(t_s: np.ndarray, u_s: np.ndarray):
 
 @pytest.mark.slow  # a whole design and an identification (minutes on a cold compile cache)
 def test_small_piezo_design_predicts_the_identified_sd_on_an_independent_log(tmp_path) -> None:
+    import idkit
+
     out = tmp_path / "d"
-    r = _cli(*PIEZO, "--fix", "M=1", "--duration", "6", "--dt", "0.002", "--u-min", "-2.5", "--u-max", "2.5",
-             "--rate-max", "40", "--max-iter", "25", "--no-progress", "--out", str(out))
-    assert r.returncode == 0, r.stderr
+    res = idkit.design_experiment("piezo_boucwen", options={"input": "u"}, fixed={"M": 1.0}, noise={"x": 5e-3},
+                                  duration=6.0, dt=0.002, u_min=-2.5, u_max=2.5, rate_max=40.0, max_iter=25, out=out)
     doc = json.loads((out / "design.json").read_text())
+    assert sorted(p.name for p in out.iterdir()) == ["design.json", "design.png", "input.csv"]
+    df = res.to_pandas()
+    assert list(df.index) == PIEZO_FREE and np.allclose(df["sd_designed"], [doc["designed"]["predicted_sd"][n]
+                                                                            for n in PIEZO_FREE])
+    assert "improvement" in res.summary() and "<table" in res._repr_html_()
+    assert len(res.plot().axes) == 2
     data = np.loadtxt(out / "input.csv", delimiter=",", skiprows=1)
     t_s, u_s = data[:, 0], data[:, 1]
     assert np.all(np.abs(u_s) <= 2.5 + 1e-9)
