@@ -80,9 +80,9 @@ def piezo_log(seed: int, *, T: float = 10.0, dt: float = 1e-3, sigma: float = 5e
     n = int(round(T / dt))
     t = np.arange(n) * dt
     sol = solve_ivp(rhs, (-pre, t[-1]), [0.0, 0.0, 0.0], method="DOP853", rtol=1e-10, atol=1e-12,
-                    t_eval=np.concatenate([[-pre], t]), max_step=2e-3)
+                    t_eval=np.concatenate([[-pre], t]) if pre > 0 else t, max_step=2e-3)
     assert sol.success
-    X = sol.y[:, 1:]
+    X = sol.y[:, 1:] if pre > 0 else sol.y
     noise = np.random.default_rng(10_000 + seed).standard_normal(n)
     return {"t": t, "u": u(t), "x": X[0] + sigma * noise, "x_true": X[0], "state0": X[:, 0]}
 
