@@ -42,6 +42,7 @@ from idkit.experiment.problem import DesignProblem, StateLimit, named_limits
 from idkit.experiment.result import Candidate, ExperimentDesign
 from idkit.identification.estimator import identifiability, resolve_free_fixed
 from idkit.identification.initial import resolve_initial_state
+from idkit.identification.inputs import stage_values
 from idkit.identification.openloop import OpenLoop, choose_substeps
 from idkit.model import Model, linearize
 
@@ -260,8 +261,6 @@ def _candidate(req: DesignRequest, name: str, u: np.ndarray, hold: str, substeps
 
 
 def _margins(req: DesignRequest, u: np.ndarray, hold: str, substeps: int, X: np.ndarray) -> dict[str, float]:
-    from idkit.identification.inputs import stage_values
-
     v, dv = stage_values(req.time, u[:, None], hold, _FINE)
     m = {"u_min": float(np.min(v) - req.limits.u_min), "u_max": float(req.limits.u_max - np.max(v))}
     if req.limits.rate_max is not None:
@@ -352,8 +351,6 @@ def _repair(req: DesignRequest, basis: Any, z: np.ndarray, substeps: int) -> np.
     lb, ub = basis.bounds()
     z = np.clip(z, lb, ub)
     u = basis.samples(z)
-    from idkit.identification.inputs import stage_values
-
     v, dv = stage_values(req.time, u[:, None], basis.hold, _FINE)
     c, h = req.limits.center, req.limits.half
     f = min(1.0, h / max(float(np.max(np.abs(v - c))), 1e-300))

@@ -292,10 +292,9 @@ class FisherEngine:
         """Transpose of the linear map ``u -> stage values`` applied to ``(gv, gd)``.
 
         :func:`~idkit.identification.inputs.stage_values` is linear in the samples; its
-        transpose is obtained column by column from unit samples only for short
-        records, otherwise through the structure of the hold (``foh``: two
-        neighbours; ``bandlimited``: the same periodic interpolation read backwards
-        by FFT).
+        transpose follows the structure of the hold (``foh``: each stage value reads two
+        neighbouring samples; ``bandlimited``: the periodic interpolation read backwards
+        by FFT, :func:`_bl_transpose`).
         """
         L = 2 * self.substeps
         n = self.n

@@ -117,7 +117,7 @@ def ipopt_minimize(fun: FunJac, jac: FunJac, n_nonlinear: int, z0: np.ndarray, l
     gg = ca.vertcat(*g) if g else ca.MX(0, 1)
     lbg = np.concatenate(([-np.inf] * n_nonlinear, lo)) if gg.shape[0] else np.zeros(0)
     ubg = np.concatenate(([0.0] * n_nonlinear, hi)) if gg.shape[0] else np.zeros(0)
-    opts = {"ipopt.print_level": int(__import__("os").environ.get("IDKIT_IPOPT_PRINT", "0")), "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iter),
             "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4,
             "ipopt.acceptable_iter": 5, "ipopt.mu_strategy": "adaptive"}
     solver = ca.nlpsol("ed_ipopt", "ipopt", {"x": z, "f": v[0], "g": gg}, opts)
