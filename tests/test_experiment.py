@@ -167,3 +167,15 @@ def test_small_piezo_design_predicts_the_identified_sd_on_an_independent_log(tmp
     got = {n: res.std[res.names.index(n)] for n in PIEZO_FREE}
     ratio = np.array([got[n] / pred[n] for n in PIEZO_FREE])
     assert np.all(np.abs(np.log(ratio)) < np.log(1.25)), dict(zip(PIEZO_FREE, ratio))
+
+
+@pytest.mark.slow  # baselines and information matrices of a 4 s record (compiles on a cold cache)
+def test_a_design_that_does_not_beat_the_baselines_is_refused_with_exit_1(tmp_path) -> None:
+    # no IPOPT iteration: the design stays at its start, the baseline multisine shrunk by 3 %, which has a
+    # worse D criterion than the baseline itself
+    r = _cli(*PIEZO, "--fix", "M=1", "--duration", "4", "--dt", "0.004", "--u-min", "-2.5", "--u-max", "2.5",
+             "--max-iter", "0", "--no-progress", "--out", str(tmp_path / "o"))
+    assert r.returncode == 1, r.stderr
+    assert "does not improve on the baselines" in r.stderr and "nothing written" in r.stderr
+    assert "NOT improved" in r.stdout
+    assert not (tmp_path / "o").exists()

@@ -107,9 +107,12 @@ class ExperimentDesign:
 
     @property
     def improved(self) -> bool:
-        """Better criterion and smaller geometric-mean sd than every baseline, and feasible."""
-        return (self.feasible and all(self.design.criterion < b.criterion for b in self.baselines)
-                and all(r > 1.0 for r in self.improvement.values()))
+        """A better value of the chosen criterion than every baseline, and every limit met.
+
+        (The geometric-mean sd ratio, :attr:`improvement`, is reported beside it: an A- or
+        E-optimal design may trade it for the criterion it was asked to minimise.)
+        """
+        return self.feasible and all(self.design.criterion < b.criterion for b in self.baselines)
 
     def to_json(self) -> dict[str, Any]:
         """The ``design.json`` dictionary."""
@@ -221,10 +224,9 @@ class ExperimentDesign:
         if not self.feasible:
             why.append("limits violated: " + ", ".join(f"{k} {v:.3g}" for k, v in self.design.margins.items() if v < 0))
         for b in self.baselines:
-            r = self.improvement[b.name]
-            if not (self.design.criterion < b.criterion and r > 1.0):
-                why.append(f"no better than the {b.name} (criterion {self.design.criterion:.4g} vs {b.criterion:.4g}, "
-                           f"geometric-mean sd ratio {r:.3g})")
+            if not self.design.criterion < b.criterion:
+                why.append(f"no better than the {b.name} ({self.request.kind} criterion {self.design.criterion:.4g} "
+                           f"vs {b.criterion:.4g}, geometric-mean sd ratio {self.improvement[b.name]:.3g})")
         return "the designed input does not improve on the baselines: " + "; ".join(why)
 
     def write_folder(self, out: str | Path, *, force: bool = False) -> list[str]:
