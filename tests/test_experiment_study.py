@@ -41,7 +41,7 @@ def _fit(log: dict, hold: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return res.values[idx], res.std[idx], np.column_stack([res.ci_low[idx], res.ci_high[idx]])
 
 
-def piezo_study(out: Path, seeds: int = SEEDS) -> dict:
+def piezo_study(out: Path, seeds: int = SEEDS, first: int = 0) -> dict:
     """Figures of the piezo study (module docstring)."""
     doc = _design(out)
     data = np.loadtxt(out / "input.csv", delimiter=",", skiprows=1)
@@ -49,7 +49,7 @@ def piezo_study(out: Path, seeds: int = SEEDS) -> dict:
     pred = np.array([doc["designed"]["predicted_sd"][n] for n in PIEZO_FREE])
     truth = np.array([PIEZO_TRUE[n] for n in PIEZO_FREE])
     est, sds, cover = [], [], []
-    for s in range(seeds):
+    for s in range(first, first + seeds):
         v, sd, ci = _fit(piezo_log(s, T=10.0, dt=0.002, pre=0.0, inputs=(u, ud)), doc["designed"]["hold"])
         est.append(v)
         sds.append(sd)
@@ -63,7 +63,8 @@ def piezo_study(out: Path, seeds: int = SEEDS) -> dict:
             "empirical_sd": dict(zip(PIEZO_FREE, est.std(axis=0, ddof=1).tolist())),
             "mean_abs_rel_error_identified_vs_predicted": float(np.mean(np.abs(sds.mean(axis=0) / pred - 1))),
             "mean_abs_rel_error_empirical_vs_predicted": float(np.mean(np.abs(est.std(axis=0, ddof=1) / pred - 1))),
-            "coverage_95": float(np.mean(cover)), "seeds": seeds,
+            "coverage_95": float(np.mean(cover)), "covered": int(np.sum(cover)), "seeds": seeds, "first_seed": first,
+            "estimates": est.tolist(),
             "geomean_rel_sd_designed": gm, "geomean_rel_sd_random_multisine": gm_base,
             "measured_improvement": gm_base / gm, "predicted_improvement": doc["predicted_improvement"]}
 
@@ -81,4 +82,5 @@ if __name__ == "__main__":
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:
-        print(json.dumps(piezo_study(Path(d) / "d", int(sys.argv[1]) if len(sys.argv) > 1 else SEEDS), indent=1))
+        n, k = (int(sys.argv[1]) if len(sys.argv) > 1 else SEEDS), (int(sys.argv[2]) if len(sys.argv) > 2 else 0)
+        print(json.dumps(piezo_study(Path(d) / "d", n, k), indent=1))
