@@ -11,11 +11,11 @@ from scipy.integrate import solve_ivp
 
 from idkit.simulation.closedloop import assemble
 from idkit.controller import ControllerBuilder
-from idkit.design import parse_design, read_toml
+from idkit.design import read_toml
 from idkit.errors import DesignError, ModelError
 from idkit.model import ModelBuilder
 from idkit.references import ReferenceSpec
-from idkit.scenario import Run
+from idkit.scenario import Run, design_from_data
 from idkit.scenarios import sun2018
 from idkit.simulation.runner import simulate_run, simulate_samples
 
@@ -96,7 +96,7 @@ def _sun_run(t_final=20.0, dt=1e-3):
     data["simulation"]["t_final"] = t_final
     data["simulation"]["dt"] = dt
     data["simulation"]["transient"] = min(float(data["simulation"]["transient"]), 0.5 * t_final)
-    d = parse_design(data, sun2018.Design, file="design/sun2018_blf.toml")
+    _, d = design_from_data(data, file="design/sun2018_blf.toml")  # the scenario's tables, [tune] set aside
     return sun2018.runs(d)[0]
 
 
