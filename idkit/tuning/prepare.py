@@ -97,7 +97,7 @@ class Prepared:
         design : object
             The validated design.
         """
-        from idkit.api import identified_runs
+        from idkit.identified import identified_runs
 
         return identified_runs(mod, list(mod.runs(design))[:1], self.params)[0]
 
@@ -167,7 +167,7 @@ def prepare(path: str, *, params: str | None = None, overrides: Sequence[str] = 
     DesignError
         A bad design or ``[tune]`` table (exit 2).
     """
-    from idkit.api import design_sets
+    from idkit.identified import design_sets
     from idkit.design import apply_overrides, read_toml
     from idkit.scenario import design_from_data, resolve_design_paths
 
@@ -185,13 +185,13 @@ def prepare(path: str, *, params: str | None = None, overrides: Sequence[str] = 
     if not hasattr(mod, "certification"):
         raise DesignError(f"scenario {mod.NAME!r} declares no conditions: tune certifies its result", file=path,
                           key="scenario")
-    from idkit.cli.certify import load_identified
+    from idkit.certification.fromdesign import load_identified
 
     from idkit.certification.fromdesign import effective_identified
 
     identified = effective_identified(mod, design, load_identified(params)) if params else None
     report = _report(mod, data, params)
-    from idkit.api import identified_runs
+    from idkit.identified import identified_runs
 
     run = identified_runs(mod, list(mod.runs(design))[:1], params)[0]
     spec = parse_tune(table, file=path, gain_names=list(run.controller.gains.names), signals=_signals(run),
