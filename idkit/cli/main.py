@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import io
 import signal
 import sys
 from typing import Any, Iterator
@@ -167,11 +168,15 @@ def main(argv: list[str] | None = None) -> int:
     module, func, _ = COMMANDS[cmd]
     from idkit.errors import Terminated
 
+    # argparse drops a failed write of its help silently: hold the text and write it here, where it is checked
+    held = io.StringIO() if {"-h", "--help"} & set(rest) else None
     try:
-        with _sigterm_as_interrupt():
+        with _sigterm_as_interrupt(), (contextlib.redirect_stdout(held) if held else contextlib.nullcontext()):
             code = int(getattr(importlib.import_module(module), func)(rest) or 0)
-            sys.stdout.flush()  # a full stdout (/dev/full) fails here, inside the handlers below
-            return code
+        if held is not None:
+            return _write_held(cmd, held, code)
+        sys.stdout.flush()  # a full stdout (/dev/full) fails here, inside the handlers below
+        return code
     except IdkitError as exc:
         from idkit.text import one_line  # always one line, spaces kept, control characters escaped
 
@@ -190,12 +195,26 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except OSError as exc:
         return _write_failure(cmd, exc)
-    except SystemExit:  # --help: its text may not fit either
-        try:
-            sys.stdout.flush()
-        except OSError as exc:
-            return _write_failure(cmd, exc)
+    except SystemExit:  # --help: its text may not fit either; argparse's exit stands once it is written
+        if _write_held(cmd, held, 0) != 0:
+            return 2
         raise
+
+
+def _write_held(cmd: str, held: "io.StringIO | None", code: int) -> int:
+    """Write the held ``--help`` text to stdout: ``code``, or one line (exit 2) when the write fails."""
+    try:
+        if held is not None:
+            sys.stdout.write(held.getvalue())
+        sys.stdout.flush()
+    except BrokenPipeError:
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return code
+    except OSError as exc:
+        return _write_failure(cmd, exc)
+    return code
 
 
 #: errno values of a write that the disk, quota or device refused (one line, exit 2, nothing replaced).
