@@ -151,7 +151,7 @@ def test_small_piezo_design_predicts_the_identified_sd_on_an_independent_log(tmp
     assert list(df.index) == PIEZO_FREE and np.allclose(df["sd_designed"], [doc["designed"]["predicted_sd"][n]
                                                                             for n in PIEZO_FREE])
     assert "improvement" in res.summary() and "<table" in res._repr_html_()
-    assert len(res.plot().axes) == 2
+    assert len(res.plot().axes) == 2 + 3  # input, the three states, the sd bars
     data = np.loadtxt(out / "input.csv", delimiter=",", skiprows=1)
     t_s, u_s = data[:, 0], data[:, 1]
     assert np.all(np.abs(u_s) <= 2.5 + 1e-9)

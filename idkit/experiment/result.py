@@ -178,27 +178,30 @@ class ExperimentDesign:
         return pd.DataFrame({"t": self.request.time, "u": self.design.u})
 
     def plot(self) -> Any:
-        """Input, predicted limited states and predicted relative sd against the baselines (one Figure)."""
+        """Input, predicted states (with their limits) and predicted relative sd against the baselines (one Figure)."""
         from matplotlib.figure import Figure
 
         req = self.request
-        lims = req.state_limits
-        fig = Figure(figsize=(8, 2.4 * (2 + len(lims))))
-        ax = fig.add_subplot(2 + len(lims), 1, 1)
+        names = req.model.state_names
+        rows = 2 + len(names)
+        fig = Figure(figsize=(8, 1.9 * rows))
+        ax = fig.add_subplot(rows, 1, 1)
         ax.plot(req.time, self.design.u, lw=0.7, label="designed")
         ax.plot(req.time, self.baselines[0].u, lw=0.5, alpha=0.6, label=self.baselines[0].name)
         for v in (req.limits.u_min, req.limits.u_max):
             ax.axhline(v, color="k", ls="--", lw=0.7)
         ax.set_ylabel(req.model.input_names[0])
         ax.legend(fontsize=7, loc="upper right")
-        for j, lim in enumerate(lims):
-            a = fig.add_subplot(2 + len(lims), 1, 2 + j)
-            a.plot(req.time, self.design.states[:, lim.index], lw=0.7, label="designed (predicted)")
-            a.axhline(lim.lower, color="r", ls="--", lw=0.7)
-            a.axhline(lim.upper, color="r", ls="--", lw=0.7, label="limit")
-            a.set_ylabel(lim.state)
+        limits = {lim.index: lim for lim in req.state_limits}
+        for j, name in enumerate(names):
+            a = fig.add_subplot(rows, 1, 2 + j)
+            a.plot(req.time, self.design.states[:, j], lw=0.7, label="designed (predicted)")
+            if j in limits:
+                a.axhline(limits[j].lower, color="r", ls="--", lw=0.7)
+                a.axhline(limits[j].upper, color="r", ls="--", lw=0.7, label="limit")
+            a.set_ylabel(name)
             a.legend(fontsize=7, loc="upper right")
-        a = fig.add_subplot(2 + len(lims), 1, 2 + len(lims))
+        a = fig.add_subplot(rows, 1, rows)
         x = np.arange(len(req.free))
         w = 0.8 / (1 + len(self.baselines))
         for k, c in enumerate([self.design] + self.baselines):
