@@ -1,7 +1,7 @@
 """Experiment design checked by re-identification on logs of the independent scipy simulators (slow).
 
 Piezo (000): a D-optimal multisine (10 s at 2 ms, |u| <= 2.5 V, M fixed) is played into
-``tests/independent_sims.piezo_log`` with noise for 20 seeds; every log is identified.  The predicted
+``tests/independent_sims.piezo_log`` with noise for 40 seeds; every log is identified.  The predicted
 standard deviations must match the identified ones within 20 % on average, the 95 % intervals must cover
 the truth 92-98 % of the time (pooled over parameters and seeds), and the geometric mean of the identified
 standard deviations must be at least 2x smaller than with the simulator's own random-phase multisine of the
@@ -22,7 +22,7 @@ from idkit.models import get_model
 from independent_sims import PIEZO_TRUE, piezo_log
 from test_experiment import PIEZO, PIEZO_FREE, _bandlimited
 
-SEEDS = 20
+SEEDS = 40
 
 
 def _design(out: Path) -> dict:
@@ -73,7 +73,7 @@ def piezo_study(out: Path, seeds: int = SEEDS, first: int = 0) -> dict:
 def test_piezo_predicted_sd_coverage_and_improvement_by_reidentification(tmp_path) -> None:
     f = piezo_study(tmp_path / "d")
     assert f["mean_abs_rel_error_identified_vs_predicted"] <= 0.20, f
-    assert f["mean_abs_rel_error_empirical_vs_predicted"] <= 0.35, f  # 20 seeds: the spread's own sd is ~16 %
+    assert f["mean_abs_rel_error_empirical_vs_predicted"] <= 0.20, f  # 40 seeds: the spread's own sd is ~11 %
     assert 0.92 <= f["coverage_95"] <= 0.98, f
     assert f["measured_improvement"] >= 2.0, f
 
