@@ -211,7 +211,7 @@ Verdicts of [docs/reproductions.md](../docs/reproductions.md) and
 
 | claim | verdict | reason |
 |---|---|---|
-| (20)/(41) give P at Table 1 | **refuted** | with Q = -2I there is no real symmetric solution: the Hamiltonian has eigenvalues +-2.085j (20) and +-2.82j (41), proved exactly; scipy's CARE returns an indefinite P with residual 27 without an error |
+| (20)/(41) give P at Table 1 | **refuted** | with Q = -2I there is no real symmetric solution: the Hamiltonian has eigenvalues +-2.085j (20) and +-2.82j (41), proved exactly; scipy's CARE returned an indefinite P with residual 27 without an error up to scipy 1.16 (1.17.1 raises) |
 | Figs. 7/9: better vibration suppression | **not reproduced** | every controlled run is 2-7x worse than the passive seat (compare the seat RMS above); the 0.1 s input delay together with Table 1's adaptation rates, above all gamma_D/beta = 1.2e4 in (24), destabilises the loop; with the adaptation frozen both controls beat passive |
 | Figs. 8/10: lower control energy | **not reproduced** (control 1), partly (control 2) | the command energy of control 1 is orders of magnitude above the compared control's |"""),
         md("""
@@ -242,8 +242,10 @@ plant be identified from a log, and do the paper's gains meet Remark 4 and track
 * Identification: `data/piezo_multisine.csv` (a synthetic multisine log, see `data/README.md`),
   model `piezo_boucwen` driven by the applied voltage (`input=u`).  M is fixed to 1: only the ratios
   of M, D, F, mu1, mu2 to M are identifiable from a displacement log.
-  No second (validation) experiment is bundled: `piezo_multisine_v.csv` is the same run with a
-  velocity column, so the fit below is judged by its residuals, not on fresh data.
+  The fit is judged by its residuals and then on a second experiment, `data/piezo_validation.csv`
+  (another input and noise realisation, from a simulator written outside idkit, starting in
+  motion; see `data/README.md`).  `piezo_multisine_v.csv` is not one: it is the same run with a
+  velocity column.
 * Closed loop: `design/li2020_piezo_sf.toml`, 20 s, the proposed SF controller, the same with
   h = 0.01, the bounded-disturbance variant and a PID.  The transient window is 5 s.
 * `idkit.certify` checks the 12 Remark 4 conditions and searches a verified gain box."""),
@@ -263,6 +265,11 @@ pred = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" /
 doc = json.loads((OUT / "piezo_result.json").read_text())  # the residual analysis of the fit
 display(pred.plot(noise_std=result.info.get("noise_std")))
 pred.plot_residuals(analysis=(doc.get("residuals") or {}).get("datasets", [{}])[0].get("outputs"))'''),
+        md("""
+On the second experiment (its initial state fitted from its first samples, the parameters held) the
+RMSE is that log's noise level (sigma_x = 5e-3 m), as on the estimation log:"""),
+        code('''val = idkit.predict("piezo_boucwen", OUT / "piezo_result.json", ROOT / "data" / "piezo_validation.csv")
+print(val.summary())'''),
         md("### Closed loop at the paper's SF gains"),
         code('''runs = idkit.simulate(DESIGN / "li2020_piezo_sf.toml")
 runs.metrics_table()'''),
@@ -298,7 +305,9 @@ makes the identified ranges usable in the certificate (`idkit certify --params`)
 * `idkit certify design/li2020_piezo_sf.toml --params out/notebooks/piezo_result.json`: Remark 4
   over the identified intervals instead of the nominal values.
 * `idkit simulate design/li2020_piezo_sf.toml --gains cert.json --out out/box`: the closed loop at
-  every corner of the certified box.
+  every corner of the certified box.  The box is proved for Remark 4, not for performance: the
+  command prints the spread of every figure over the corners, and some corners track far worse
+  than the design point.
 * The output-feedback design: `idkit certify design/li2020_piezo_of.toml` (Remark 5 and beta)."""),
     ])
 
