@@ -37,6 +37,18 @@ def as_model(model: Any, options: Mapping[str, Any] | None = None) -> Any:
     return resolve_model(str(model), dict(options or {}))
 
 
+def _signal_to_column(mapping: Mapping[str, str] | None) -> dict[str, str] | None:
+    """The API's ``{column: signal}`` (as ``--map COLUMN=signal``) as make_dataset's ``{signal: column}``."""
+    if not mapping:
+        return None
+    out: dict[str, str] = {}
+    for col, sig in mapping.items():
+        if sig in out:
+            raise DataError(f"map: signal {sig!r} mapped twice (from columns {out[sig]!r} and {col!r})")
+        out[str(sig)] = str(col)
+    return out
+
+
 def _as_report(result: Any, model: Any = None) -> IdentificationReport:
     rep = result if isinstance(result, IdentificationReport) else load_result(result)
     if model is not None:
@@ -99,7 +111,7 @@ def identify(model: Any, data: Any, *, options: Mapping[str, Any] | None = None,
     m = as_model(model, options)
     log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else as_log(
         data, time_column=time_column, model=m, name=f"<{type(data).__name__}>")
-    ds = make_dataset(m, log, dict(map) if map else None, hold)
+    ds = make_dataset(m, log, _signal_to_column(map), hold)
     res = _identify(m, ds, free=list(free) if free else None, fixed=dict(fixed or {}), start=dict(start or {}),
                     fit_x0=fit_x0, max_iter=max_iter, allow_unidentifiable=allow_unidentifiable)
     doc = res.to_json()
@@ -236,7 +248,7 @@ def predict(model: Any, result: Any, data: Any, *, options: Mapping[str, Any] | 
     p = m.parameters.vector(rep.values)
     log = read_log(data, time_column=time_column) if isinstance(data, (str, Path)) else as_log(
         data, time_column=time_column, model=m, name=f"<{type(data).__name__}>")
-    ds = make_dataset(m, log, dict(map) if map else None, hold)
+    ds = make_dataset(m, log, _signal_to_column(map), hold)
     ns = prediction_substeps(m, ds, p, rep0.info)
     x0 = fit_initial_state(m, ds, p, substeps=ns) if fit_x0 else m.x0
     ol = OpenLoop(m, ds.time, ds.inputs, ds.hold, ns)

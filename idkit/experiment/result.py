@@ -181,8 +181,11 @@ class ExperimentDesign:
         """Input, predicted states (with their limits) and predicted relative sd against the baselines (one Figure)."""
         from matplotlib.figure import Figure
 
+        from idkit.reporting.units import label, model_units
+
         req = self.request
         names = req.model.state_names
+        units = model_units(req.model)
         rows = 2 + len(names)
         fig = Figure(figsize=(8, 1.9 * rows))
         ax = fig.add_subplot(rows, 1, 1)
@@ -190,7 +193,7 @@ class ExperimentDesign:
         ax.plot(req.time, self.baselines[0].u, lw=0.5, alpha=0.6, label=self.baselines[0].name)
         for v in (req.limits.u_min, req.limits.u_max):
             ax.axhline(v, color="k", ls="--", lw=0.7)
-        ax.set_ylabel(req.model.input_names[0])
+        ax.set_ylabel(label(req.model.input_names[0], units.get(req.model.input_names[0])))
         ax.legend(fontsize=7, loc="upper right")
         limits = {lim.index: lim for lim in req.state_limits}
         for j, name in enumerate(names):
@@ -199,8 +202,9 @@ class ExperimentDesign:
             if j in limits:
                 a.axhline(limits[j].lower, color="r", ls="--", lw=0.7)
                 a.axhline(limits[j].upper, color="r", ls="--", lw=0.7, label="limit")
-            a.set_ylabel(name)
+            a.set_ylabel(label(name, units.get(name)))
             a.legend(fontsize=7, loc="upper right")
+        a.set_xlabel("t [s]")
         a = fig.add_subplot(rows, 1, rows)
         x = np.arange(len(req.free))
         w = 0.8 / (1 + len(self.baselines))
@@ -213,6 +217,15 @@ class ExperimentDesign:
         fig.axes[0].set_title(f"{req.model.name}: {req.kind}-optimal input")
         fig.tight_layout()
         return fig
+
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        req = self.request
+        return short_repr("ExperimentDesign", [req.model.name, f"{req.kind}-optimal",
+                                               f"{len(req.time)} samples",
+                                               "improved" if self.improved else "not improved",
+                                               ", ".join(f"{k} {v:.3g}x" for k, v in self.improvement.items())])
 
     def _repr_html_(self) -> str:
         df = self.to_pandas()

@@ -49,11 +49,14 @@ def plot_responses(result: Any, fig: Any = None) -> Any:
             ax.plot(res.time, _series(res, n), color=color, ls=ls, lw=1.0, label=label)
     limits = {c.signal: c.limit for c in run0.constraints}
     limits.update({s.name: s.limit for s in run0.plant.states if s.limit is not None})
+    from idkit.reporting.units import label, run_units
+
+    units = run_units(run0)
     for ax, n in zip(axes, names):
         if n in limits:
             for sgn in (1, -1):
                 ax.axhline(sgn * limits[n], color="tab:red", lw=0.8, ls=":")
-        ax.set_ylabel(n)
+        ax.set_ylabel(label(n, units.get(n)))
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     legend_outside(axes[0])

@@ -144,6 +144,12 @@ class TuneResult:
     def __str__(self) -> str:
         return self.summary()
 
+    def __repr__(self) -> str:
+        from idkit.reporting.display import short_repr
+
+        return short_repr("TuneResult", [Path(self.prep.file).name, self.verdict().split(":")[0], self.status,
+                                         ", ".join(f"{n}={v:.4g}" for n, v in self.gains.items())])
+
     def to_pandas(self) -> Any:
         """Rows: objective, terms, constraint and condition margins; columns: design/tuned x nominal/worst."""
         import pandas as pd

@@ -1,0 +1,68 @@
+"""Review of issue 22 (notebook display): results a new user meets through ``import idkit``.
+
+Each result must have a short ``repr`` (no dataclass dump of arrays, CasADi objects or design
+dictionaries), plots with units on their axes (the units the DC motor plant file declares:
+i in A, omega in rad/s, V in V), and the API's ``map`` must mean what its docstring says
+(``{column: signal}``, as the CLI's ``--map COLUMN=signal``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import idkit
+
+ROOT = Path(__file__).resolve().parents[1]
+MOTOR = str(ROOT / "examples" / "dc_motor" / "dc_motor.py")
+LQR = str(ROOT / "examples" / "dc_motor" / "motor_lqr.toml")
+ID_LOG = ROOT / "data" / "dc_motor_id.csv"
+VAL_LOG = ROOT / "data" / "dc_motor_val.csv"
+DECLARED = {"i": "A", "omega": "rad/s", "V": "V"}  # as examples/dc_motor/dc_motor.py declares them
+
+
+@pytest.fixture(scope="module")
+def motor_result(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("motor") / "result.json"
+    idkit.identify(MOTOR, str(ID_LOG), fixed={"R": 2.0, "L": 0.05}, hold="zoh", out=out)
+    return out
+
+
+def _ylabels(fig) -> list[str]:
+    return [a.get_ylabel() for a in fig.axes]
+
+
+def test_tune_result_repr_is_short_and_plot_has_units(motor_result: Path) -> None:
+    res = idkit.tune(LQR, params=motor_result, overrides=["simulation.t_final=0.3", "simulation.transient=0.15"],
+                     max_evaluations=4, plots=False)
+    text = repr(res)
+    assert len(text) < 300, text[:300]
+    assert "Prepared(" not in text and "array(" not in text
+    labels = _ylabels(res.plot())
+    for name in ("V", "i"):
+        assert f"{name} [{DECLARED[name]}]" in labels, labels
+
+
+def test_experiment_design_repr_is_short_and_plot_has_units(motor_result: Path) -> None:
+    res = idkit.design_experiment(MOTOR, params=str(motor_result), duration=0.5, dt=0.005, u_min=-5.0, u_max=5.0,
+                                  max_iter=5)
+    text = repr(res)
+    assert len(text) < 300, text[:300]
+    assert "array(" not in text and "object at 0x" not in text
+    fig = res.plot()
+    labels = _ylabels(fig)
+    for name, unit in DECLARED.items():
+        assert f"{name} [{unit}]" in labels, labels
+    assert any(a.get_xlabel() == "t [s]" for a in fig.axes), [a.get_xlabel() for a in fig.axes]
+
+
+def test_api_map_is_column_to_signal(motor_result: Path) -> None:
+    frame = pd.read_csv(VAL_LOG)
+    plain = idkit.predict(MOTOR, str(motor_result), frame)
+    renamed = frame.rename(columns={"speed": "w_meas"})
+    mapped = idkit.predict(MOTOR, str(motor_result), renamed, map={"w_meas": "speed"})
+    assert set(mapped.predicted) == set(plain.predicted) == {"current", "speed"}
+    np.testing.assert_allclose(mapped.predicted["speed"], plain.predicted["speed"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mapped.measured["speed"], frame["speed"].to_numpy(), rtol=0, atol=0)
