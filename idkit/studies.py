@@ -236,7 +236,10 @@ def montecarlo(design: str | Path, *, samples: int, seed: int, gains: Any = None
     """
     from idkit.simulation.montecarlo import RunSpec, run_local, summarize
 
+    from idkit.identified import design_sets
+
     design = str(design)
+    overrides = design_sets(design, overrides, params)  # the result is the design's, as certify/simulate read it
     spec = RunSpec.from_file(design, list(overrides), label=run, t_final=t_final)
     the_run = spec.build()
     for what, bounds in (("tracking_bounds", tracking_bounds), ("rmse_bounds", rmse_bounds)):

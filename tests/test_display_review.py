@@ -66,3 +66,18 @@ def test_api_map_is_column_to_signal(motor_result: Path) -> None:
     assert set(mapped.predicted) == set(plain.predicted) == {"current", "speed"}
     np.testing.assert_allclose(mapped.predicted["speed"], plain.predicted["speed"], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(mapped.measured["speed"], frame["speed"].to_numpy(), rtol=0, atol=0)
+
+
+def test_montecarlo_params_applies_the_result_to_the_design(motor_result: Path) -> None:
+    """``params=`` is the design's identification result as in certify/simulate (the design's own
+    ``plant.params``, a result.json that does not exist in examples/dc_motor, is not read)."""
+    common = dict(samples=3, seed=1, progress=False, compile=False)
+    short = ["simulation.t_final=0.2", "simulation.transient=0.1"]
+    study = idkit.montecarlo(LQR, params=motor_result, overrides=short, **common)
+    text = Path(LQR).read_text()  # the same design with plant.params pointing at the result itself
+    assert text.count('params = "result.json"') == 1
+    own = motor_result.parent / "motor_lqr_own.toml"
+    own.write_text(text.replace('model = "dc_motor.py"', f'model = "{MOTOR}"')
+                   .replace('params = "result.json"', f'params = "{motor_result}"'))
+    explicit = idkit.montecarlo(own, params=motor_result, overrides=short, **common)
+    pd.testing.assert_frame_equal(study.to_pandas(), explicit.to_pandas())
