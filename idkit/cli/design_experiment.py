@@ -112,8 +112,8 @@ def _robust(text: str | None) -> int:
     if text is None:
         return 0
     head, sep, n = text.partition(":")
-    if head != "samples" or not sep or not n.isdigit():
-        raise DataError(f"--robust {text!r}: expected samples:N")
+    if head != "samples" or not sep or not n.isdigit() or int(n) < 1:
+        raise DataError(f"--robust {text!r}: expected samples:N with N >= 1 (omit --robust for the nominal design)")
     return int(n)
 
 

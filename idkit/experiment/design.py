@@ -68,6 +68,10 @@ class DesignRequest:
             raise DataError(f"--basis {basis}: choose from {', '.join(BASES)}")
         if robust < 0:
             raise DataError(f"--robust samples:{robust}: must be >= 0")
+        if levels is not None and not int(levels) >= 1:
+            raise DataError(f"--levels {levels}: must be a positive number of levels")
+        if not int(seed) >= 0:
+            raise DataError(f"--seed {seed}: must be >= 0")
         self.model, self.kind, self.basis_name, self.robust, self.seed = model, kind, basis, int(robust), int(seed)
         unknown = [n for n in values if n not in model.parameters]
         if unknown:
@@ -314,6 +318,8 @@ def design(req: DesignRequest, *, max_iter: int = 60, progress: Callable[[str], 
     bar : tqdm-like, optional
         Progress bar, advanced once per IPOPT iteration.
     """
+    if not int(max_iter) >= 1:
+        raise DataError(f"--max-iter {max_iter}: must be >= 1")
     rng = np.random.default_rng(req.seed)
     basis = make_basis(req.basis_name, req.time, req.limits, req.band, req.levels)
     ms = random_phase_multisine(req.time, req.band, req.limits, rng)

@@ -102,13 +102,24 @@ def ipopt_minimize(fun: FunJac, jac: FunJac, n_nonlinear: int, z0: np.ndarray, l
         re-checks everything at ``z``).
     """
     nz = int(z0.size)
+    raised: list[BaseException] = []  # CasADi turns a callback's exception (Ctrl-C, SIGTERM) into a solver status
+
+    def guarded(f: FunJac) -> FunJac:
+        def call(z: np.ndarray) -> np.ndarray:
+            try:
+                return f(z)
+            except BaseException as e:
+                raised.append(e)
+                raise
+
+        return call
 
     def jac_counted(z: np.ndarray) -> np.ndarray:
         if on_iteration is not None:
             on_iteration()
         return jac(z)
 
-    core = _Values("ed_core", nz, 1 + n_nonlinear, fun, jac_counted)
+    core = _Values("ed_core", nz, 1 + n_nonlinear, guarded(fun), guarded(jac_counted))
     z = ca.MX.sym("z", nz)
     v = core(z)
     g = [v[1:]] if n_nonlinear else []
@@ -121,7 +132,12 @@ def ipopt_minimize(fun: FunJac, jac: FunJac, n_nonlinear: int, z0: np.ndarray, l
             "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4,
             "ipopt.acceptable_iter": 5, "ipopt.mu_strategy": "adaptive"}
     solver = ca.nlpsol("ed_ipopt", "ipopt", {"x": z, "f": v[0], "g": gg}, opts)
-    sol = solver(x0=z0, lbx=lbz, ubx=ubz, lbg=lbg, ubg=ubg)
+    try:
+        sol = solver(x0=z0, lbx=lbz, ubx=ubz, lbg=lbg, ubg=ubg)
+    except BaseException as e:
+        raise (raised[0] if raised else e) from None
+    if raised:
+        raise raised[0]
     st = solver.stats()
     return {"z": np.array(sol["x"]).ravel(), "status": str(st.get("return_status")),
             "iterations": int(st.get("iter_count", 0))}

@@ -1,0 +1,86 @@
+"""Review of ``idkit design-experiment`` (issue 19): defects found by a hostile user, each pinned by a test.
+
+- an exception raised inside IPOPT's callbacks (Ctrl-C, SIGTERM, a bug) was swallowed by CasADi and
+  the half-optimised input was written as the design (status ``NonIpopt_Exception_Thrown``, exit 0);
+- ``--levels -5``, ``--seed -3`` and ``--max-iter -1`` ended in a traceback instead of one line, exit 2;
+- ``--robust samples:0`` was accepted (a robust design over no sample).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from idkit.errors import DataError
+from idkit.experiment.basis import Limits
+from idkit.experiment.design import DesignRequest, design
+from idkit.experiment.optimize import ipopt_minimize
+from idkit.model import ModelBuilder
+
+
+def _first_order():
+    b = ModelBuilder("first_order")
+    x = b.state("x")
+    u = b.input("u")
+    a = b.parameter("a", 2.0, lower=0.1, upper=10.0, scale="log")
+    g = b.parameter("g", 1.0, lower=0.1, upper=10.0, scale="log")
+    b.ode("x", -a * x + g * u)
+    b.output("y", x)
+    return b.build()
+
+
+def _request(**kw) -> DesignRequest:
+    args = dict(values={}, free=None, fixed={}, noise={"y": 0.01}, duration=4.0, dt=0.02,
+                limits=Limits(-1.0, 1.0, None), state_limits={}, kind="D", basis="multisine", band=None,
+                levels=None, robust=0, seed=0, sample_sd=None)
+    args.update(kw)
+    return DesignRequest(_first_order(), **args)
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, RuntimeError])
+def test_an_exception_inside_the_ipopt_callbacks_is_raised_not_swallowed(exc) -> None:
+    calls = {"n": 0}
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise exc("stop")
+        return np.array([float(np.sum((z - 0.3) ** 2))])
+
+    def jac(z: np.ndarray) -> np.ndarray:
+        return (2 * (z - 0.3))[None, :]
+
+    z0 = np.zeros(2)
+    with pytest.raises(exc):
+        ipopt_minimize(fun, jac, 0, z0, -np.ones(2), np.ones(2), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+
+
+def test_ipopt_minimize_still_solves_a_known_quadratic() -> None:
+    def fun(z: np.ndarray) -> np.ndarray:
+        return np.array([float(np.sum((z - np.array([0.3, 2.0])) ** 2))])
+
+    def jac(z: np.ndarray) -> np.ndarray:
+        return (2 * (z - np.array([0.3, 2.0])))[None, :]
+
+    sol = ipopt_minimize(fun, jac, 0, np.zeros(2), -np.ones(2), np.ones(2), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    assert np.allclose(sol["z"], [0.3, 1.0], atol=1e-5)  # the upper bound of z[1] is active
+
+
+@pytest.mark.parametrize("kw, needle", [({"levels": -5, "basis": "piecewise-constant"}, "--levels"),
+                                        ({"levels": 0, "basis": "piecewise-constant"}, "--levels"),
+                                        ({"seed": -3}, "--seed")])
+def test_bad_levels_and_seed_are_one_line_data_errors(kw, needle) -> None:
+    with pytest.raises(DataError, match=needle):
+        _request(**kw)
+
+
+def test_negative_max_iter_is_a_data_error() -> None:
+    with pytest.raises(DataError, match="--max-iter"):
+        design(_request(), max_iter=-1)
+
+
+def test_robust_with_no_sample_is_refused() -> None:
+    from idkit.cli.design_experiment import _robust
+
+    with pytest.raises(DataError, match="samples:N"):
+        _robust("samples:0")
+    assert _robust("samples:3") == 3 and _robust(None) == 0
