@@ -226,7 +226,9 @@ class IdentificationReport:
         if isinstance(cm, dict) and isinstance(cm.get("method"), str):
             bw = cm.get("bandwidth")
             lines.append(f"  intervals from: {cm['method']}" + (f", bandwidth {bw}" if bw else ""))
-        return "\n".join(lines)
+        from idkit.text import printable
+
+        return "\n".join(printable(line) for line in lines)  # names, units, paths read from files: escaped
 
     def __str__(self) -> str:
         return self.summary()

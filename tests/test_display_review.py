@@ -7,6 +7,8 @@ i in A, omega in rad/s, V in V), and the API's ``map`` must mean what its docstr
 """
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -81,3 +83,20 @@ def test_montecarlo_params_applies_the_result_to_the_design(motor_result: Path) 
                    .replace('params = "result.json"', f'params = "{motor_result}"'))
     explicit = idkit.montecarlo(own, params=motor_result, overrides=short, **common)
     pd.testing.assert_frame_equal(study.to_pandas(), explicit.to_pandas())
+
+
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")  # control characters other than tab and line feed
+
+
+def test_identification_report_escapes_what_it_read_from_files(motor_result: Path, tmp_path: Path) -> None:
+    """A log file name and a result file's units with control characters and markup: escaped everywhere."""
+    doc = json.loads(motor_result.read_text())
+    doc["info"]["data"] = "/logs/run\x1b[31m<script>alert(1)</script>.csv"
+    doc["parameters"]["K"]["unit"] = "N m/A\x07<script>"
+    forged = tmp_path / "result.json"
+    forged.write_text(json.dumps(doc))
+    rep = idkit.load_result(forged)
+    for text in (rep.summary(), repr(rep), rep._repr_html_()):
+        assert not _CONTROL.search(text), repr(text[:300])
+    page = rep._repr_html_()
+    assert "<script" not in page and "&lt;script&gt;" in page
