@@ -84,3 +84,31 @@ def test_robust_with_no_sample_is_refused() -> None:
     with pytest.raises(DataError, match="samples:N"):
         _robust("samples:0")
     assert _robust("samples:3") == 3 and _robust(None) == 0
+
+
+def test_ctrl_c_while_ipopt_itself_runs_is_raised_not_turned_into_a_status() -> None:
+    """SIGINT arriving inside IPOPT (C++): CasADi's own interrupt check stops the solver with
+    ``NonIpopt_Exception_Thrown``; that must end the run, not hand back a half-optimised point."""
+    import os
+    import signal
+    import threading
+
+    n = 600
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((n, n))
+    target = rng.uniform(-0.5, 0.5, n)
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        return np.array([float(np.sum((z - target) ** 4))])
+
+    def jac(z: np.ndarray) -> np.ndarray:
+        return (4 * (z - target) ** 3)[None, :]
+
+    timer = threading.Timer(0.2, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            ipopt_minimize(fun, jac, 0, np.zeros(n), -np.ones(n), np.ones(n), A, np.full(n, -50.0), np.full(n, 50.0),
+                           max_iter=100000)
+    finally:
+        timer.cancel()

@@ -100,6 +100,13 @@ def ipopt_minimize(fun: FunJac, jac: FunJac, n_nonlinear: int, z0: np.ndarray, l
     dict
         ``z`` and IPOPT's ``status`` and ``iterations`` (not trusted: the caller
         re-checks everything at ``z``).
+
+    Raises
+    ------
+    BaseException
+        What a callback raised, or ``KeyboardInterrupt`` when IPOPT was
+        interrupted (Ctrl-C, SIGTERM): CasADi would otherwise return the
+        interrupted point with a status.
     """
     nz = int(z0.size)
     raised: list[BaseException] = []  # CasADi turns a callback's exception (Ctrl-C, SIGTERM) into a solver status
@@ -139,5 +146,8 @@ def ipopt_minimize(fun: FunJac, jac: FunJac, n_nonlinear: int, z0: np.ndarray, l
     if raised:
         raise raised[0]
     st = solver.stats()
+    if str(st.get("return_status")) == "NonIpopt_Exception_Thrown":
+        # not from the callbacks (recorded above): CasADi's own interrupt check saw Ctrl-C or SIGTERM
+        raise KeyboardInterrupt("IPOPT interrupted")
     return {"z": np.array(sol["x"]).ravel(), "status": str(st.get("return_status")),
             "iterations": int(st.get("iter_count", 0))}
