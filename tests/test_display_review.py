@@ -100,3 +100,35 @@ def test_identification_report_escapes_what_it_read_from_files(motor_result: Pat
         assert not _CONTROL.search(text), repr(text[:300])
     page = rep._repr_html_()
     assert "<script" not in page and "&lt;script&gt;" in page
+
+
+def _log_text(header: str, end: str = "\n") -> str:
+    rows = [f"{0.1 * k:.1f},{np.sin(k):.6f},{1e-3 * k:.6g}" for k in range(20)]
+    return end.join([header] + rows) + end
+
+
+@pytest.mark.parametrize("header, expected", [("t,,y", "column 2 has no name"),
+                                              ("t,u,y,", "column 4 has no name")])
+def test_csv_header_with_an_unnamed_column_is_one_line_naming_it(tmp_path: Path, header: str, expected: str) -> None:
+    from idkit.errors import DataError
+    from idkit.identification.logs import read_log
+
+    path = tmp_path / "log.csv"
+    trailing = header.endswith(",")  # a trailing comma on every line, as some exporters write
+    path.write_text(_log_text(header[:-1]).replace("\n", ",\n") if trailing else _log_text(header))
+    with pytest.raises(DataError) as info:
+        read_log(path)
+    msg = str(info.value)
+    assert expected in msg and str(path) in msg and "\n" not in msg, msg
+
+
+def test_csv_bare_cr_line_ends_are_named(tmp_path: Path) -> None:
+    from idkit.errors import DataError
+    from idkit.identification.logs import read_log
+
+    path = tmp_path / "mac.csv"
+    path.write_bytes(_log_text("t,u,y", end="\r").encode())
+    with pytest.raises(DataError) as info:
+        read_log(path)
+    msg = str(info.value)
+    assert "line ends" in msg and "universal-newline" not in msg and "\r" not in msg, msg

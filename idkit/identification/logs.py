@@ -133,6 +133,8 @@ def _split_header(raw: bytes, p: str) -> tuple[list[str], int]:
         text = line.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise DataError(f"not UTF-8 text (byte {pos + exc.start} of the header)", file=p) from None
+    if "\r" in text.rstrip("\r\n"):
+        raise DataError("line ends are bare carriage returns (CR): save the file with LF or CR LF line ends", file=p)
     try:
         first = next(csv.reader([text]), [])
     except csv.Error as exc:
@@ -141,6 +143,8 @@ def _split_header(raw: bytes, p: str) -> tuple[list[str], int]:
 
 
 def _check_header(header: list[str], p: str, names: Iterable[str]) -> None:
+    if "" in header:
+        raise DataError(f"header: column {header.index('') + 1} has no name (a trailing comma?)", file=p)
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})[0]
         raise DataError("duplicated column name in header", file=p, column=dup)
