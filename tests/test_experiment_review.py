@@ -112,3 +112,9 @@ def test_ctrl_c_while_ipopt_itself_runs_is_raised_not_turned_into_a_status() -> 
                            max_iter=100000)
     finally:
         timer.cancel()
+
+
+def test_an_information_that_overflows_under_every_input_is_a_data_error_not_a_traceback() -> None:
+    # sigma = 1e-300: F ~ 1/sigma^2 overflows for every baseline (was AttributeError: 'float' object has no attribute 'T')
+    with pytest.raises(DataError, match="not finite"):
+        design(_request(noise={"y": 1e-300}), max_iter=5)

@@ -284,6 +284,10 @@ def _structural_check(req: DesignRequest, inputs: Sequence[tuple[np.ndarray, str
         F = _engine(req, hold, s).forward(u, req.p, req.x0)["F"]
         if np.all(np.isfinite(F)):
             Fsum = Fsum + F
+    if not isinstance(Fsum, np.ndarray):
+        raise DataError(f"the predicted information of {req.model.name} is not finite under any of {len(inputs)} "
+                        f"admissible inputs (the simulation diverges or overflows; check the limits and the noise "
+                        f"levels {', '.join(f'{o}={s:g}' for o, s in zip(req.outputs, req.sigma))})")
     w, V = np.linalg.eigh(0.5 * (Fsum + Fsum.T))
     J = (V * np.sqrt(np.maximum(w, 0.0))).T  # J'J = the summed information
     ident = identifiability(J, req.free, nf)
