@@ -132,3 +132,22 @@ def test_csv_bare_cr_line_ends_are_named(tmp_path: Path) -> None:
         read_log(path)
     msg = str(info.value)
     assert "line ends" in msg and "universal-newline" not in msg and "\r" not in msg, msg
+
+
+@pytest.mark.parametrize("argv, hint", [
+    (["certify", "--ot", "x.json", "design.toml"], "--out"),
+    (["identify", "--modle", "piezo_boucwen", "--data", "x.csv"], "--model"),
+    (["tune", "--paramz", "r.json", "design.toml", "--out", "o"], "--params"),
+    (["design-experiment", "--modle", "m"], "--model"),
+    (["linearize", "--modle", "m"], "--model"),
+])
+def test_mistyped_option_is_one_line_with_did_you_mean(argv: list[str], hint: str, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "idkit", *argv], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120)
+    line = p.stderr.strip().splitlines()[-1]
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert line.count(f"idkit {argv[0]}:") == 1, line  # the command named once
+    assert f"did you mean '{hint}'" in line, line

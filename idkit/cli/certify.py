@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 from typing import Any, Mapping
 
+from idkit.cli.main import OneLineParser
 from idkit.certification.fromdesign import (PARAMS_NEEDS_DESIGN, design_data_from_file, load_identified,
                                             problem_from_design)
 from idkit.certification.summary import (SHOWN_CHARS, certificate_summary, deviation_lines, printable, shown,
@@ -32,11 +33,8 @@ __all__ = ["certify_main", "verify_main", "load_identified", "write_json_atomic"
            "design_data_from_file", "PARAMS_NEEDS_DESIGN"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        from idkit.cli.main import usage_hint  # "did you mean" for a mistyped option or choice
-
-        raise DesignError(f"{self.prog}: {message}{usage_hint(self, message)}")
+class _Parser(OneLineParser):
+    """One error line naming the command once, with a "did you mean" (:class:`~idkit.cli.main.OneLineParser`)."""
 
 
 def _check_result_model(design: str, sets: list[str], params: str) -> None:

@@ -28,14 +28,16 @@ import math
 import sys
 from typing import Sequence
 
+from idkit.cli.main import OneLineParser, usage_hint
 from idkit.errors import DataError
 
 __all__ = ["main", "parse_limit", "parse_values"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # pragma: no cover - argparse path
-        raise DataError(f"{self.prog}: {message}")
+class _Parser(OneLineParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        # the dispatcher names the command; a "did you mean" for a mistyped option or choice
+        raise DataError(f"{' '.join(message.split())}{usage_hint(self, message)} (see {self.prog} --help)")
 
 
 def parse_values(items: Sequence[str] | None, option: str) -> dict[str, float]:

@@ -56,6 +56,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from idkit.cli.main import OneLineParser, usage_hint
 from idkit.cli.logargs import add_log_arguments, preprocessing_record, read_preprocessed
 from idkit.errors import DataError, DesignError, FitRejectedError
 from idkit.identification.baseline import format_baseline, online_baseline
@@ -68,11 +69,10 @@ from idkit.jsonio import check_output_file, file_mode, to_jsonable
 __all__ = ["identify_main", "predict_main", "parse_options", "write_atomic"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # pragma: no cover - argparse path
-        from idkit.cli.main import usage_hint  # "did you mean" for a mistyped option or choice
-
-        raise DataError(f"{self.prog}: {message}{usage_hint(self, message)}")
+class _Parser(OneLineParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        # the dispatcher names the command; a "did you mean" for a mistyped option or choice
+        raise DataError(f"{' '.join(message.split())}{usage_hint(self, message)} (see {self.prog} --help)")
 
 
 def parse_options(items: Sequence[str] | None) -> dict[str, Any]:

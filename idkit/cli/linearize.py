@@ -20,16 +20,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from idkit.cli.main import OneLineParser
 from idkit.errors import DesignError
 
 __all__ = ["linearize_main", "linearization_document"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        from idkit.cli.main import usage_hint  # "did you mean" for a mistyped option or choice
-
-        raise DesignError(f"{self.prog}: {message}{usage_hint(self, message)}")
+class _Parser(OneLineParser):
+    """One error line naming the command once, with a "did you mean" (:class:`~idkit.cli.main.OneLineParser`)."""
 
 
 def _pairs(items: Sequence[str], what: str) -> dict[str, Any]:

@@ -13,14 +13,13 @@ import argparse
 import sys
 from typing import Any
 
-from idkit.errors import DesignError
+from idkit.cli.main import OneLineParser
 
 __all__ = ["main"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise DesignError(f"{self.prog}: {message}")
+class _Parser(OneLineParser):
+    """One error line naming the command once, with a "did you mean" (:class:`~idkit.cli.main.OneLineParser`)."""
 
 
 def _parser() -> argparse.ArgumentParser:
