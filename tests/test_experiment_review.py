@@ -118,3 +118,30 @@ def test_an_information_that_overflows_under_every_input_is_a_data_error_not_a_t
     # sigma = 1e-300: F ~ 1/sigma^2 overflows for every baseline (was AttributeError: 'float' object has no attribute 'T')
     with pytest.raises(DataError, match="not finite"):
         design(_request(noise={"y": 1e-300}), max_iter=5)
+
+
+_PLANT = '''from idkit import ModelBuilder
+
+
+def build():
+    b = ModelBuilder("first_order")
+    x = b.state("x")
+    u = b.input("u")
+    a = b.parameter("a", 2.0, lower=0.1, upper=10.0, scale="log")
+    g = b.parameter("g", 1.0, lower=0.1, upper=10.0, scale="log")
+    b.ode("x", -a * x + g * u)
+    b.output("y", x)
+    return b.build()
+'''
+
+
+def test_negative_numbers_in_exponent_form_are_read_as_values(tmp_path) -> None:
+    # argparse took "-1e-1" for an option ("argument --u-min: expected one argument")
+    from idkit.cli.design_experiment import main
+
+    plant = tmp_path / "plant.py"
+    plant.write_text(_PLANT)
+    with pytest.raises(DataError, match=r"--u-min -0.1 >= --u-max -0.2"):
+        main(["--model", str(plant), "--noise", "y=0.01", "--duration", "4", "--dt", "0.02", "--u-min", "-1e-1",
+              "--u-max", "-2E-1", "--no-progress", "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()

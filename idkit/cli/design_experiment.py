@@ -148,13 +148,35 @@ class _LazyBar:
             self._bar.close()
 
 
+_NUMERIC = ("--duration", "--dt", "--u-min", "--u-max", "--rate-max")
+
+
+def _join_negative_numbers(argv: Sequence[str]) -> list[str]:
+    """``--u-min -1e-3`` -> ``--u-min=-1e-3`` (argparse takes ``-1e-3`` for an option)."""
+    out: list[str] = []
+    it = iter(range(len(argv)))
+    for i in it:
+        a = argv[i]
+        if a in _NUMERIC and i + 1 < len(argv) and argv[i + 1].startswith("-") and not argv[i + 1].startswith("--"):
+            try:
+                float(argv[i + 1])
+            except ValueError:
+                out.append(a)
+                continue
+            out.append(f"{a}={argv[i + 1]}")
+            next(it)
+            continue
+        out.append(a)
+    return out
+
+
 def main(argv: list[str]) -> int:
     """Run ``idkit design-experiment``; returns the exit code."""
     from idkit.api import design_experiment
     from idkit.cli.identify import parse_options
     from idkit.jsonio import check_output_dir
 
-    a = _parser().parse_args(argv)
+    a = _parser().parse_args(_join_negative_numbers(argv))
     check_output_dir(a.out, force=a.force, inputs=[a.params])
     limits = dict(parse_limit(s) for s in a.state_limit)
     bar = None if a.no_progress else _LazyBar(a.max_iter)
