@@ -151,3 +151,13 @@ def test_mistyped_option_is_one_line_with_did_you_mean(argv: list[str], hint: st
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert line.count(f"idkit {argv[0]}:") == 1, line  # the command named once
     assert f"did you mean '{hint}'" in line, line
+
+
+def test_mistyped_build_option_of_piezo_is_called_an_option_with_did_you_mean() -> None:
+    from idkit.errors import ModelError
+
+    with pytest.raises(ModelError) as info:
+        idkit.get_model("piezo_boucwen", inptu="u")
+    msg = str(info.value)
+    assert "did you mean 'input'" in msg and "option" in msg, msg
+    assert idkit.get_model("piezo_boucwen", input="u", M=2.0).name == "piezo_boucwen"  # options and values still taken

@@ -110,7 +110,13 @@ def build(
         raise ModelError(f"piezo_boucwen: input must be 'v' or 'u', got {input!r}")
     unknown = set(nominal) - (set(NOMINAL) - {"u_max"})
     if unknown:
-        raise ModelError(f"piezo_boucwen: unknown parameters {sorted(unknown)}")
+        import difflib
+
+        known = ["input", "u_max", "velocity_output"] + [k for k in NOMINAL if k != "u_max"]
+        close = difflib.get_close_matches(sorted(unknown)[0], known, n=1, cutoff=0.6)
+        raise ModelError(f"piezo_boucwen: unknown build option or parameter value {sorted(unknown)} (options: input, "
+                         f"u_max, velocity_output; parameters: {', '.join(known[3:])})"
+                         + (f"; did you mean {close[0]!r}?" if close else ""))
     nom = {**NOMINAL, **{k: float(v) for k, v in nominal.items()}, "u_max": float(u_max)}
     b = ModelBuilder("piezo_boucwen", description=__doc__ or "")
     x1 = b.state("x1", unit="m", description="position x (eq. 5)")
