@@ -725,7 +725,9 @@ def design_experiment(model: Any, *, duration: float, dt: float, u_min: float, u
         rep.check_model(m)
     values = rep.values if rep is not None else {}
     sds = {n: e.std for n, e in rep.parameters.items() if e.std} if rep is not None else {}
-    nz = dict(noise) if noise else {str(k): float(v) for k, v in ((rep.info.get("noise_std") or {}) if rep else {}).items()}
+    from idkit.experiment.design import result_noise
+
+    nz = dict(noise) if noise else (result_noise(rep) if rep is not None else {})
     req = DesignRequest(m, values=values, free=list(free) if free else None, fixed=dict(fixed or {}), noise=nz,
                         duration=duration, dt=dt, limits=Limits(float(u_min), float(u_max), rate_max),
                         state_limits=dict(state_limits or {}), kind=criterion, basis=basis, band=band,

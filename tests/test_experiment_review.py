@@ -145,3 +145,20 @@ def test_negative_numbers_in_exponent_form_are_read_as_values(tmp_path) -> None:
         main(["--model", str(plant), "--noise", "y=0.01", "--duration", "4", "--dt", "0.02", "--u-min", "-1e-1",
               "--u-max", "-2E-1", "--no-progress", "--out", str(tmp_path / "out")])
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("noise", [{"y": "abc"}, [1, 2], {"y": -1.0}, {"y": True}])
+def test_a_bad_noise_level_in_the_result_file_names_the_file_and_key(tmp_path, noise) -> None:
+    import json
+
+    from idkit.api import design_experiment
+
+    plant = tmp_path / "plant.py"
+    plant.write_text(_PLANT)
+    res = {"model": "first_order", "parameters": {"a": {"value": 2.0, "std": 0.01, "ci95": [1.98, 2.02]},
+                                                  "g": {"value": 1.0, "std": 0.01, "ci95": [0.98, 1.02]}},
+           "x0": [0.0], "info": {"noise_std": noise}}
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps(res))
+    with pytest.raises(DataError, match=r"result\.json.*noise_std"):
+        design_experiment(str(plant), params=str(path), duration=4.0, dt=0.02, u_min=-1.0, u_max=1.0)

@@ -46,7 +46,7 @@ from idkit.identification.inputs import stage_values
 from idkit.identification.openloop import OpenLoop, choose_substeps
 from idkit.model import Model, linearize
 
-__all__ = ["DesignRequest", "design", "slowest_time_constant", "physical_sd"]
+__all__ = ["DesignRequest", "design", "slowest_time_constant", "physical_sd", "result_noise"]
 
 _FINE = 8  # points per sample interval at which the reconstructed input is checked against its limits
 
@@ -121,6 +121,31 @@ class DesignRequest:
                     q[i] = float(np.clip(q[i] + s * rng.standard_normal(), par.lower, par.upper))
             pts.append(q)
         return pts
+
+
+def result_noise(report: Any) -> dict[str, float]:
+    """The noise levels ``{output: sigma}`` of a previous identification's ``info.noise_std``, checked.
+
+    Parameters
+    ----------
+    report : IdentificationReport
+        The ``--params`` result.
+
+    Raises
+    ------
+    DataError
+        ``noise_std`` is not a mapping of outputs to positive finite numbers (names the file and key).
+    """
+    raw = report.info.get("noise_std") or {}
+    where = getattr(report, "path", None)
+    if not isinstance(raw, Mapping):
+        raise DataError("must map each measured output to its noise level", file=where, key="info.noise_std")
+    out = {}
+    for k, v in raw.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise DataError(f"{v!r}: must be a positive number", file=where, key=f"info.noise_std.{k}")
+        out[str(k)] = float(v)
+    return out
 
 
 def _check_numbers(duration: float, dt: float, limits: Limits) -> None:
