@@ -161,3 +161,19 @@ def test_mistyped_build_option_of_piezo_is_called_an_option_with_did_you_mean() 
     msg = str(info.value)
     assert "did you mean 'input'" in msg and "option" in msg, msg
     assert idkit.get_model("piezo_boucwen", input="u", M=2.0).name == "piezo_boucwen"  # options and values still taken
+
+
+@pytest.mark.parametrize("bad", ["zz", [1, 2], {"names": ["K"]}])
+def test_montecarlo_refuses_a_malformed_covariance_key(motor_result: Path, tmp_path: Path, bad) -> None:
+    """A result whose 'covariance' is not a names/matrix table is refused naming the key (it was silently
+    replaced by independent draws from the std values)."""
+    from idkit.errors import DataError
+
+    doc = json.loads(motor_result.read_text())
+    doc["covariance"] = bad
+    forged = tmp_path / "result.json"
+    forged.write_text(json.dumps(doc))
+    with pytest.raises(DataError) as info:
+        idkit.montecarlo(LQR, params=forged, samples=2, seed=1, progress=False, compile=False,
+                         overrides=["simulation.t_final=0.2", "simulation.transient=0.1"])
+    assert "key 'covariance'" in str(info.value) and str(forged) in str(info.value), str(info.value)

@@ -274,6 +274,8 @@ def parameter_distribution(result: Mapping[str, Any], names: Sequence[str] | Non
     cov_tab = result.get("covariance")
     source = "std"
     cov = None
+    if cov_tab is not None and not (isinstance(cov_tab, Mapping) and "names" in cov_tab and "matrix" in cov_tab):
+        raise DataError("must be null or a table with 'names' and 'matrix'", file=file, key="covariance")
     if isinstance(cov_tab, Mapping) and "names" in cov_tab and "matrix" in cov_tab:
         cn = list(cov_tab["names"])
         M = np.asarray(cov_tab["matrix"], dtype=float)
