@@ -162,3 +162,35 @@ def test_a_bad_noise_level_in_the_result_file_names_the_file_and_key(tmp_path, n
     path.write_text(json.dumps(res))
     with pytest.raises(DataError, match=r"result\.json.*noise_std"):
         design_experiment(str(plant), params=str(path), duration=4.0, dt=0.02, u_min=-1.0, u_max=1.0)
+
+
+def _offset_model():
+    b = ModelBuilder("offset")
+    x = b.state("x")
+    u = b.input("u")
+    a = b.parameter("a", 1.0, lower=0.1, upper=10.0, scale="log")
+    d0 = b.parameter("d0", 0.0, lower=-1.0, upper=1.0)
+    b.ode("x", -a * x + u + d0)
+    b.output("y", x)
+    return b.build()
+
+
+def test_a_parameter_whose_value_is_zero_gives_no_bogus_relative_sd_and_no_warning() -> None:
+    import warnings
+
+    req = DesignRequest(_offset_model(), values={}, free=None, fixed={}, noise={"y": 0.01}, duration=4.0, dt=0.02,
+                        limits=Limits(-1.0, 1.0, None), state_limits={}, kind="D", basis="multisine", band=None,
+                        levels=None, robust=0, seed=0, sample_sd=None)
+    res = design(req, max_iter=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        doc = res.to_json()
+        res.plot()
+    df = res.to_pandas()
+    # was 6e146: sd / 1e-300 for d0 = 0
+    assert doc["designed"]["geometric_mean_relative_sd"] is None
+    assert doc["designed"]["predicted_relative_sd"]["d0"] is None
+    assert doc["designed"]["predicted_relative_sd"]["a"] == pytest.approx(df.loc["a", "sd_designed"] / 1.0)
+    for b in res.baselines:  # the improvement is the geometric mean of the sd ratios (independent of the values)
+        ratio = float(np.exp(np.mean(np.log(df[f"sd_{b.name}"] / df["sd_designed"]))))
+        assert res.improvement[b.name] == pytest.approx(ratio, rel=1e-9)

@@ -56,8 +56,11 @@ class Candidate:
     margins: dict[str, float]
 
     def geometric_mean_relative_sd(self, values: np.ndarray) -> float:
-        """Geometric mean of ``sd / |value|`` over the free parameters."""
-        r = np.asarray(self.sd) / np.maximum(np.abs(values), 1e-300)
+        """Geometric mean of ``sd / |value|`` over the free parameters (``nan`` when a value is 0)."""
+        v = np.abs(np.asarray(values, float))
+        if not np.all(v > 0):
+            return math.nan
+        r = np.asarray(self.sd) / v
         return float(np.exp(np.mean(np.log(r)))) if np.all(np.isfinite(r)) and np.all(r > 0) else math.inf
 
 
@@ -97,8 +100,7 @@ class ExperimentDesign:
     @property
     def improvement(self) -> dict[str, float]:
         """``{baseline: geometric-mean sd of the baseline / that of the design}``."""
-        d = self.design.geometric_mean_relative_sd(self.values)
-        return {b.name: b.geometric_mean_relative_sd(self.values) / d for b in self.baselines}
+        return {b.name: _geomean_ratio(b.sd, self.design.sd) for b in self.baselines}
 
     @property
     def feasible(self) -> bool:
@@ -121,7 +123,8 @@ class ExperimentDesign:
         def cand(c: Candidate) -> dict[str, Any]:
             return {"criterion": c.criterion, "lambda_min": c.lambda_min, "hold": c.hold, "substeps": c.substeps,
                     "predicted_sd": {n: _num(s) for n, s in zip(req.free, c.sd)},
-                    "predicted_relative_sd": {n: _num(s / abs(v)) for n, s, v in zip(req.free, c.sd, self.values)},
+                    "predicted_relative_sd": {n: _num(s / abs(v)) if v != 0 else None
+                                              for n, s, v in zip(req.free, c.sd, self.values)},
                     "geometric_mean_relative_sd": _num(c.geometric_mean_relative_sd(self.values)),
                     "constraint_margins": c.margins}
 
@@ -208,11 +211,13 @@ class ExperimentDesign:
         a = fig.add_subplot(rows, 1, rows)
         x = np.arange(len(req.free))
         w = 0.8 / (1 + len(self.baselines))
+        typical = np.array([req.model.parameters[n].typical for n in req.free])
+        ref = np.where(self.values != 0, np.abs(self.values), typical)  # a value of 0: relative to its typical size
         for k, c in enumerate([self.design] + self.baselines):
-            a.bar(x + k * w, np.asarray(c.sd) / np.abs(self.values), w, label=c.name)
+            a.bar(x + k * w, np.asarray(c.sd) / ref, w, label=c.name)
         a.set_yscale("log")
         a.set_xticks(x + w, req.free)
-        a.set_ylabel("predicted sd / value")
+        a.set_ylabel("predicted sd / |value|" if np.all(self.values != 0) else "predicted sd / |value| (or typical)")
         a.legend(fontsize=7)
         fig.axes[0].set_title(f"{req.model.name}: {req.kind}-optimal input")
         fig.tight_layout()
@@ -273,6 +278,13 @@ class ExperimentDesign:
         fig = self.plot()
         fig.savefig(folder / "design.png", dpi=110)
         return ["input.csv", "design.json", "design.png"]
+
+
+def _geomean_ratio(a: np.ndarray, b: np.ndarray) -> float:
+    """Geometric mean of ``a / b`` (``inf`` or 0 when an sd is infinite, ``nan`` when both are)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return float(np.exp(np.mean(np.log(a / b))))
 
 
 def _num(x: float) -> float | None:
