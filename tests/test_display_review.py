@@ -177,3 +177,14 @@ def test_montecarlo_refuses_a_malformed_covariance_key(motor_result: Path, tmp_p
         idkit.montecarlo(LQR, params=forged, samples=2, seed=1, progress=False, compile=False,
                          overrides=["simulation.t_final=0.2", "simulation.transient=0.1"])
     assert "key 'covariance'" in str(info.value) and str(forged) in str(info.value), str(info.value)
+
+
+def test_simulation_result_plot_has_units_without_passing_the_run(motor_result: Path) -> None:
+    """``sims[0][1].plot()`` (what a notebook user types) labels its axes with the plant's declared units."""
+    sims = idkit.simulate(LQR, params=motor_result, overrides=["simulation.t_final=0.2", "simulation.transient=0.1"],
+                          compile=False)
+    run, res = sims[0]
+    labels = _ylabels(res.plot())
+    assert labels == _ylabels(res.plot(run=run)), labels
+    assert any("[A]" in s for s in labels) and any("[rad/s]" in s for s in labels), labels
+    assert len(repr(res)) < 300, repr(res)[:300]

@@ -66,6 +66,8 @@ class SimulationResult:
         Recorded signals (errors, references, controller and plant signals).
     metrics : dict
         See :func:`simulate_run`.
+    run : Run or None
+        The run simulated (its units, constraints and transient label :meth:`plot`).
     """
 
     label: str
@@ -78,6 +80,7 @@ class SimulationResult:
     output_names: list[str] = field(default_factory=list)
     signals: dict[str, np.ndarray] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
+    run: Any = field(default=None, repr=False, compare=False)  # the Run simulated: units and limits of plot()
 
     def state(self, name: str) -> np.ndarray:
         """Trajectory of state ``name``."""
@@ -144,7 +147,7 @@ class SimulationResult:
         if ax is None:
             from idkit.reporting.plots import plot_result
 
-            return plot_result(self, names, run=run)
+            return plot_result(self, names, run=run if run is not None else self.run)
         df = self.to_pandas()
         for n in names or self.state_names:
             ax.plot(df.index, df[n], label=n)
@@ -595,6 +598,7 @@ def simulate_run(run: Run, compile: bool | None = None) -> SimulationResult:
         outputs=R[:, nz + nu:nz + nu + ny],
         output_names=list(cl.output_names),
         signals={n: R[:, nz + nu + ny + i] for i, n in enumerate(sig_names)},
+        run=run,
     )
     met = _metrics(run, cl, layout, carry, n_steps)
     met.update({"dt": run.dt, "steps": n_steps, "wall_s": time.perf_counter() - t_start,
