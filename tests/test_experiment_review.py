@@ -194,3 +194,10 @@ def test_a_parameter_whose_value_is_zero_gives_no_bogus_relative_sd_and_no_warni
     for b in res.baselines:  # the improvement is the geometric mean of the sd ratios (independent of the values)
         ratio = float(np.exp(np.mean(np.log(df[f"sd_{b.name}"] / df["sd_designed"]))))
         assert res.improvement[b.name] == pytest.approx(ratio, rel=1e-9)
+
+
+def test_a_band_that_holds_no_harmonic_of_the_record_is_refused() -> None:
+    # 0.15-0.18 Hz over 4 s: harmonics are multiples of 0.25 Hz, none inside (was ZeroDivisionError)
+    with pytest.raises(DataError, match="--band.*harmonic"):
+        _request(band=(0.15, 0.18))
+    assert _request(band=(0.2, 0.3)).band == (0.2, 0.3)  # holds 0.25 Hz

@@ -179,6 +179,10 @@ def _band(band: tuple[float, float] | None, duration: float, dt: float) -> tuple
     b = default_band(duration, dt) if band is None else (float(band[0]), float(band[1]))
     if not (0 <= b[0] < b[1] <= 0.4 / dt and b[1] >= 1.0 / duration):
         raise DataError(f"--band {b[0]:g}:{b[1]:g}: needs 0 <= low < high, high between 1/duration and 0.8 Nyquist")
+    T = int(round(duration / dt)) * dt  # the record's period, as in MultisineBasis
+    if max(1, math.ceil(b[0] * T - 1e-9)) > math.floor(b[1] * T + 1e-9):
+        raise DataError(f"--band {b[0]:g}:{b[1]:g}: holds no harmonic of the {T:g} s record "
+                        f"(multiples of {1 / T:.4g} Hz); widen it")
     return b
 
 
