@@ -197,7 +197,7 @@ def test_a_parameter_whose_value_is_zero_gives_no_bogus_relative_sd_and_no_warni
 
 
 def test_a_band_that_holds_no_harmonic_of_the_record_is_refused() -> None:
-    # 0.15-0.18 Hz over 4 s: harmonics are multiples of 0.25 Hz, none inside (was ZeroDivisionError)
+    # 0.3-0.45 Hz over 4 s: harmonics are multiples of 0.25 Hz, none inside (was ZeroDivisionError)
     with pytest.raises(DataError, match="--band.*harmonic"):
-        _request(band=(0.15, 0.18))
+        _request(band=(0.3, 0.45))
     assert _request(band=(0.2, 0.3)).band == (0.2, 0.3)  # holds 0.25 Hz
