@@ -373,8 +373,8 @@ class Certificate:
                     ax.plot(ev[:, 0], ev[:, 1], "x" if ok else "o", color="tab:blue" if ok else "tab:red", ms=6,
                             label=r["equation"] if len(loops) <= 4 else None)
                 ax.axvline(0.0, color="k", lw=0.8)
-                ax.set_xlabel("Re")
-                ax.set_ylabel("Im")
+                ax.set_xlabel("Re [1/s]")  # continuous-time eigenvalues (the Hurwitz test)
+                ax.set_ylabel("Im [1/s]")
                 ax.set_title(f"closed-loop eigenvalues ({len(loops)} matrices, exact Hurwitz test)")
                 if len(loops) <= 4:
                     ax.legend(fontsize=8)

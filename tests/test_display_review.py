@@ -188,3 +188,10 @@ def test_simulation_result_plot_has_units_without_passing_the_run(motor_result: 
     assert labels == _ylabels(res.plot(run=run)), labels
     assert any("[A]" in s for s in labels) and any("[rad/s]" in s for s in labels), labels
     assert len(repr(res)) < 300, repr(res)[:300]
+
+
+def test_certificate_eigenvalue_plot_has_units(motor_result: Path) -> None:
+    """Continuous-time closed-loop eigenvalues (the Hurwitz test) are in 1/s."""
+    cert = idkit.certify(LQR, params=motor_result)
+    axes = [a for a in cert.plot().axes if "eigenvalues" in a.get_title()]
+    assert axes and (axes[0].get_xlabel(), axes[0].get_ylabel()) == ("Re [1/s]", "Im [1/s]")
