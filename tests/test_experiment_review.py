@@ -201,3 +201,26 @@ def test_a_band_that_holds_no_harmonic_of_the_record_is_refused() -> None:
     with pytest.raises(DataError, match="--band.*harmonic"):
         _request(band=(0.3, 0.45))
     assert _request(band=(0.2, 0.3)).band == (0.2, 0.3)  # holds 0.25 Hz
+
+
+def _thermal():
+    b = ModelBuilder("thermal")
+    T = b.state("T")
+    P = b.input("P")
+    C = b.parameter("C", 10.0, lower=1.0, upper=100.0)
+    R = b.parameter("R", 2.0, lower=0.1, upper=20.0)
+    b.ode("T", (P - T / R) / C)
+    b.output("temp", T)
+    return b.build()
+
+
+def test_limits_missed_only_at_the_centre_input_are_not_called_infeasible_for_every_input() -> None:
+    # P = 0 keeps T = 0 inside [-0.5, 0.5]; only inputs about the centre P = 0.5 (T -> 1) leave it
+    req = DesignRequest(_thermal(), values={}, free=None, fixed={}, noise={"temp": 0.01}, duration=100.0, dt=0.5,
+                        limits=Limits(0.0, 1.0, None), state_limits={"T": (-0.5, 0.5)}, kind="D",
+                        basis="multisine", band=None, levels=None, robust=0, seed=0, sample_sd=None)
+    with pytest.raises(DataError) as e:
+        design(req, max_iter=5)
+    msg = str(e.value)
+    assert "no input of these amplitude limits" not in msg
+    assert "centre" in msg and "0.5" in msg and "--u-min" in msg

@@ -267,9 +267,11 @@ def _fit_state_limits(req: DesignRequest, u: np.ndarray, hold: str, substeps: in
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     if lo < 1e-3:
-        raise DataError("infeasible limits: no input of these amplitude limits keeps "
+        raise DataError("infeasible limits: no input varying about the centre of the amplitude range "
+                        f"(u = {c:g}) keeps "
                         + ", ".join(f"{s.state} in [{s.lower:g}, {s.upper:g}]" for s in req.state_limits)
-                        + " (even a baseline at 0.1 % amplitude leaves them)")
+                        + " (even a baseline at 0.1 % amplitude leaves them); the inputs are designed about that "
+                        "centre: move it with --u-min/--u-max")
     return c + lo * (u - c), lo
 
 
