@@ -7,6 +7,8 @@
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -120,19 +122,15 @@ def test_an_information_that_overflows_under_every_input_is_a_data_error_not_a_t
         design(_request(noise={"y": 1e-300}), max_iter=5)
 
 
-_PLANT = '''from idkit import ModelBuilder
+_PLANT = f"""import sys
+
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from test_experiment_review import _first_order
 
 
 def build():
-    b = ModelBuilder("first_order")
-    x = b.state("x")
-    u = b.input("u")
-    a = b.parameter("a", 2.0, lower=0.1, upper=10.0, scale="log")
-    g = b.parameter("g", 1.0, lower=0.1, upper=10.0, scale="log")
-    b.ode("x", -a * x + g * u)
-    b.output("y", x)
-    return b.build()
-'''
+    return _first_order()
+"""
 
 
 def test_negative_numbers_in_exponent_form_are_read_as_values(tmp_path) -> None:
