@@ -58,11 +58,17 @@ class MonteCarloStudy:
 
         return samples_meeting_bounds(self.result.metrics, self.stats)
 
-    def summary(self) -> str:
-        """Pass rates: finite runs, each constraint, each tracking and RMSE bound (with the worst value)."""
+    def summary(self, timing: bool = True) -> str:
+        """Pass rates: finite runs, each constraint, each tracking and RMSE bound (with the worst value).
+
+        Parameters
+        ----------
+        timing : bool
+            Include the wall time and the backend (False: only results, e.g. in a stored notebook).
+        """
         s = self.stats
-        lines = [f"{self.result.n} samples of {self.run.label} in {self.result.wall_s:.2f} s "
-                 f"({self.result.backend}); finite runs: {100 * s['finite']:.1f} %"]
+        took = f" in {self.result.wall_s:.2f} s ({self.result.backend})" if timing else ""
+        lines = [f"{self.result.n} samples of {self.run.label}{took}; finite runs: {100 * s['finite']:.1f} %"]
         for n, c in s.get("constraints", {}).items():
             lines.append(f"  |{n}| <= {c['limit']:g}: met by {100 * c['fraction_met']:.1f} % (worst {c['worst']:.3g})")
         for key, what in (("tracking", "max |{}| after the transient"), ("rmse", "RMSE of {}")):

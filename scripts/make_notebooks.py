@@ -127,7 +127,7 @@ A sweep (this notebook's choice, not the paper's): 200 gain pairs (k1, k2) drawn
 |x_i| <= 1.5 and, for tracking, max |e| <= 0.1 after the transient (20 % of the amplitude)."""),
         code('''mc = idkit.montecarlo(DESIGN / "sun2018_blf.toml", samples=200, seed=2018,
                       gains={"k1": (0.5, 8.0), "k2": (0.5, 8.0)}, tracking_bounds={"e": 0.1}, progress=False)
-print(mc.summary())
+print(mc.summary(timing=False))  # the wall time varies from run to run
 mc.plot()  # the paper's gains (k1 = k2 = 2) as a star'''),
         md("""
 ## Interpretation

@@ -145,14 +145,35 @@ def test_output_comparison_tolerates_round_off_only():
 
 
 def _texts(nb) -> list[str]:
+    """Per code cell: its printed text (stream messages joined: the kernel splits them as timing has it),
+    then each displayed value's text."""
     out = []
     for c in nb.cells:
-        if c.cell_type == "code":
-            for o in c.outputs:
-                t = o.get("text") or o.get("data", {}).get("text/plain", "")
-                if t and "Figure size" not in t and "<IPython" not in t:
-                    out.append(_REPO_PATH.sub("<repo>/", t.replace(str(ROOT), "<repo>")))
+        if c.cell_type != "code":
+            continue
+        streams = {}
+        shown = []
+        for o in c.outputs:
+            if o.get("output_type") == "stream":
+                streams[o.get("name", "stdout")] = streams.get(o.get("name", "stdout"), "") + o.get("text", "")
+            else:
+                shown.append(o.get("data", {}).get("text/plain", ""))
+        for t in [streams[k] for k in sorted(streams)] + shown:
+            if t and "Figure size" not in t and "<IPython" not in t:
+                out.append(_REPO_PATH.sub("<repo>/", t.replace(str(ROOT), "<repo>")))
     return out
+
+
+def test_stream_messages_are_compared_joined():
+    split = nbformat.from_dict({"cells": [{"cell_type": "code", "source": "", "metadata": {}, "execution_count": 1,
+                                           "outputs": [{"output_type": "stream", "name": "stdout", "text": "a 1\n"},
+                                                       {"output_type": "stream", "name": "stdout", "text": "b 2\n"}]}],
+                                "metadata": {}, "nbformat": 4, "nbformat_minor": 5})
+    whole = nbformat.from_dict({"cells": [{"cell_type": "code", "source": "", "metadata": {}, "execution_count": 1,
+                                           "outputs": [{"output_type": "stream", "name": "stdout",
+                                                        "text": "a 1\nb 2\n"}]}],
+                                "metadata": {}, "nbformat": 4, "nbformat_minor": 5})
+    assert _texts(split) == _texts(whole) == ["a 1\nb 2\n"]
 
 
 # an absolute path into a checkout (the one that made the stored outputs, or this one) is not a result

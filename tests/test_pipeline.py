@@ -82,6 +82,7 @@ def test_pipeline_end_to_end(tmp_path, capsys):
     assert "samples meeting it" in report
 
 
+@pytest.mark.slow  # ~25 s: two whole pipelines; the seeded Monte Carlo draws are checked fast in test_montecarlo
 def test_same_seed_same_study(tmp_path):
     pipe = _small(tmp_path)
     a = run_pipeline(pipe, tmp_path / "a", progress=False, log=lambda m: None, samples=4)
