@@ -297,7 +297,7 @@ def _step_identify(cfg: Identify, base: Path, log: Callable[[str], None], lg: An
     path = _resolve(base, cfg.data)
     lg = read_log(path, time_column=cfg.time_column) if lg is None else lg
     data = make_dataset(model, lg, dict(cfg.map) or None, cfg.hold)
-    log(f"[1/4] identify {model.name} on {cfg.data}: {lg.n} samples, hold {data.hold}, "
+    log(f"[1/5] identify {model.name} on {cfg.data}: {lg.n} samples, hold {data.hold}, "
         f"free {list(cfg.free) or 'all not fixed'}")
     res = identify(model, data, free=list(cfg.free) or None, fixed=dict(cfg.fixed), start=dict(cfg.start),
                    fit_x0=cfg.fit_x0, x0=dict(cfg.x0) or None, fix_x0=tuple(cfg.fix_x0), free_x0=tuple(cfg.free_x0),
@@ -437,7 +437,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     cert = certify(problem)
     timings["certify_s"] = time.perf_counter() - t0
     box = cert.get("gain_set", {}).get("box") or {}
-    _log(f"[2/4] certify {cfg.design.file}: {cert['verdict']}"
+    _log(f"[2/5] certify {cfg.design.file}: {cert['verdict']}"
          + (f"; gain box {', '.join(f'{g} in [{lo:.4g}, {hi:.4g}]' for g, (lo, hi) in box.items())}" if box
             else "; no certified gain box"))
 
@@ -448,7 +448,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     nominal = simulate_run(run)
     timings["simulate_s"] = time.perf_counter() - t0
     nm = nominal.metrics
-    _log(f"[3/4] simulate {run.label}: {run.t_final:g} s at dt {run.dt:g}: "
+    _log(f"[3/5] simulate {run.label}: {run.t_final:g} s at dt {run.dt:g}: "
          + ", ".join(f"{k} rmse {v:.3g}" for k, v in nm["tracking_rmse"].items())
          + f"; violated: {[c['name'] for c in nm['constraints'] if c['violated']] or 'none'}")
 
@@ -470,7 +470,7 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
     mc_spec = RunSpec(design_data=design_data, label=cfg.design.run,
                       t_final=mc_cfg.t_final if mc_cfg.t_final is not None else cfg.simulate.t_final,
                       file=design_file)
-    _log(f"[3/4] monte carlo: {smp.n} samples (seed {mc_cfg.seed}) of {list(dist.names)} "
+    _log(f"[4/5] monte carlo: {smp.n} samples (seed {mc_cfg.seed}) of {list(dist.names)} "
          f"(normal, {dist.source}) and {list(gain_box) or 'no gains'} (uniform in the certified box)"
          + (f" on dask {scheduler}" if scheduler else " locally"))
     chunk = mc_cfg.chunk_size or None
@@ -508,5 +508,5 @@ def run_pipeline(path: str | Path, out: str | Path, *, scheduler: str | None = N
                               mc_metrics=m, samples=smp, fmt=cfg.report.format, plots=cfg.report.plots,
                               timings=timings)
     timings["report_s"] = time.perf_counter() - t0
-    _log("[4/4] report written")
+    _log("[5/5] report written")
     return PipelineResult(out, out / report.name, ident, cert, nm, mc_doc, timings)

@@ -222,3 +222,20 @@ def test_limits_missed_only_at_the_centre_input_are_not_called_infeasible_for_ev
     msg = str(e.value)
     assert "no input of these amplitude limits" not in msg
     assert "centre" in msg and "0.5" in msg and "--u-min" in msg
+
+
+def test_a_given_state_limit_narrows_the_declared_one_and_never_widens_it():
+    """--state-limit x1=-1:1 on the EHS keeps the declared stroke |x1| <= 0.15 m (it used to replace it)."""
+    from idkit.errors import DataError
+    from idkit.experiment.design import _state_limits
+    from idkit.models import get_model
+
+    model = get_model("ehs_pump")
+    stroke = next(s.limit for s in model.states if s.name == "x1")
+    assert stroke is not None and stroke > 0
+    lims = {lim.state: (lim.lower, lim.upper) for lim in _state_limits(model, {"x1": (-1.0, 1.0)})}
+    assert lims["x1"] == (-stroke, stroke)
+    lims = {lim.state: (lim.lower, lim.upper) for lim in _state_limits(model, {"x1": (-0.02, 0.5)})}
+    assert lims["x1"] == (-0.02, stroke)
+    with pytest.raises(DataError, match="only narrows"):
+        _state_limits(model, {"x1": (0.2, 0.3)})

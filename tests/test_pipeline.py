@@ -158,7 +158,7 @@ def test_every_stage_is_checked_before_the_first_runs(tmp_path, capsys):
     (out / "keep.txt").write_text("an earlier study\n")
     assert cli_main(["run", str(good), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--force" in err[0] and "[1/4]" not in "".join(err)
+    assert len(err) == 1 and "--force" in err[0] and "[1/5]" not in "".join(err)
     assert [p.name for p in out.iterdir()] == ["keep.txt"]
 
     out2 = tmp_path / "out2"

@@ -193,7 +193,13 @@ def _state_limits(model: Model, given: Mapping[str, tuple[float, float]]) -> lis
                             f"(states: {', '.join(model.state_names)})")
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise DataError(f"--state-limit {n}={lo}:{hi}: needs finite LO < HI (infeasible limits)")
-    return named_limits(model, given)
+    limits = named_limits(model, given)
+    for lim in limits:
+        if lim.state in given and not lim.lower < lim.upper:
+            declared = next(s.limit for s in model.states if s.name == lim.state)
+            raise DataError(f"--state-limit {lim.state}={given[lim.state][0]:g}:{given[lim.state][1]:g}: outside "
+                            f"the model's declared |{lim.state}| <= {declared:g} (a given limit only narrows it)")
+    return limits
 
 
 def slowest_time_constant(model: Model, p: np.ndarray, x0: np.ndarray, u0: float) -> float:

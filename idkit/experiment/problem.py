@@ -18,6 +18,8 @@ simulation afterwards.
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -139,10 +141,16 @@ def _ks(X: np.ndarray, lim: StateLimit) -> tuple[float, np.ndarray]:
 
 
 def named_limits(model, given: Mapping[str, tuple[float, float]]) -> list[StateLimit]:
-    """State limits from the model's declared ``limit`` (``|x| <= limit``) overridden by ``given``."""
+    """State limits: the model's declared ``limit`` (``|x| <= limit``) narrowed by ``given``.
+
+    A given limit can only narrow a declared one (a stroke or a pressure rating is physical): on a
+    side where ``given`` is wider, the declared bound is kept.
+    """
     out: dict[str, tuple[float, float]] = {}
     for s in model.states:
         if s.limit is not None:
             out[s.name] = (-float(s.limit), float(s.limit))
-    out.update(given)
+    for n, (lo, hi) in given.items():
+        dlo, dhi = out.get(n, (-math.inf, math.inf))
+        out[n] = (max(float(lo), dlo), min(float(hi), dhi))
     return [StateLimit(n, model.state_names.index(n), lo, hi) for n, (lo, hi) in out.items()]
