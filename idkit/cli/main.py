@@ -143,21 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``idkit`` console script."""
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help", "-V", "--version"):
-        try:
-            if args and args[0] in ("-V", "--version"):
-                from idkit import __version__
+        if args and args[0] in ("-V", "--version"):
+            from idkit import __version__
 
-                print(f"idkit {__version__}")
-            else:
-                print(_usage())
-            sys.stdout.flush()
-        except BrokenPipeError:  # piped into head & co.
-            import os
-
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        except OSError as exc:
-            return _write_failure("--help" if not args or args[0] in ("-h", "--help") else "--version", exc)
-        return 0 if args else 2
+            return _write_held("--version", io.StringIO(f"idkit {__version__}\n"), 0)
+        return _write_held("--help", io.StringIO(_usage() + "\n"), 0 if args else 2)
     cmd, rest = args[0], args[1:]
     if cmd not in COMMANDS:
         hint = did_you_mean(cmd, list(COMMANDS))
@@ -189,9 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"idkit {cmd}: interrupted; nothing written", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into head & co.
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _stdout_to_devnull()
         return 0
     except OSError as exc:
         return _write_failure(cmd, exc)
@@ -201,16 +189,23 @@ def main(argv: list[str] | None = None) -> int:
         raise
 
 
+def _stdout_to_devnull() -> None:
+    """Point stdout at /dev/null, so that Python's flush at exit does not fail a second time."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
 def _write_held(cmd: str, held: "io.StringIO | None", code: int) -> int:
-    """Write the held ``--help`` text to stdout: ``code``, or one line (exit 2) when the write fails."""
+    """Write held text (``--help``, the usage, the version) to stdout and flush it: ``code``, ``code`` when
+    the reader went away (a closed pipe), or one line (exit 2) when the write fails."""
     try:
         if held is not None:
             sys.stdout.write(held.getvalue())
         sys.stdout.flush()
-    except BrokenPipeError:
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except BrokenPipeError:  # piped into head & co.
+        _stdout_to_devnull()
         return code
     except OSError as exc:
         return _write_failure(cmd, exc)
@@ -224,7 +219,6 @@ _WRITE_ERRNOS = ("ENOSPC", "EDQUOT", "EFBIG", "EIO", "EROFS")
 def _write_failure(cmd: str, exc: OSError) -> int:
     """One line for a write the system refused (a full disk, /dev/full as stdout); re-raise anything else."""
     import errno
-    import os
 
     if exc.errno not in {getattr(errno, n) for n in _WRITE_ERRNOS if hasattr(errno, n)}:
         raise exc
@@ -232,8 +226,7 @@ def _write_failure(cmd: str, exc: OSError) -> int:
         msg = f"cannot write {exc.filename}: {exc.strerror}; the previous output is kept"
     else:  # a print() (stdout on a full device, /dev/full) or a writer that does not name its file
         msg = f"cannot write standard output or an output file: {exc.strerror}; no file was replaced"
-        with contextlib.suppress(OSError, ValueError):  # so Python does not flush stdout again at exit
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _stdout_to_devnull()
     with contextlib.suppress(OSError):
         print(f"idkit {cmd}: error: {' '.join(msg.split())}", file=sys.stderr)
     return 2
